@@ -119,8 +119,8 @@ def encode_json(obj) -> bytes:
     return json.dumps(obj, sort_keys=True, allow_nan=False, separators=(",", ":")).encode()
 
 
-def decode_json(data: bytes, name: str) -> dict:
+def decode_json(data: bytes | memoryview, name: str) -> dict:
     try:
-        return json.loads(data)
+        return json.loads(bytes(data) if isinstance(data, memoryview) else data)
     except Exception as e:
         raise DecodeError(f"{name}: not valid JSON ({e})") from e

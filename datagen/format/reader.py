@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import geometry
 from . import codecs
+from .tarscan import iter_local_members
 from .spec import CONVENTIONS, FORMAT_VERSION, MASK_VALID, Coverage, parse_key
 
 #: Field names as accepted by Clip.frame (short name -> member suffix).
@@ -34,18 +35,18 @@ class FormatError(ValueError):
     """A shard member violates the format."""
 
 
-def iter_members(url: str | Path) -> Iterator[tuple[str, bytes]]:
-    """(member name, bytes) of a tar in order: a local path through tarfile, anything else (https, s3 via
-    ``pipe:``) through webdataset's gopen."""
+def iter_members(url: str | Path) -> Iterator[tuple[str, bytes | memoryview]]:
+    """(member name, bytes) of a tar in order: a local path memory-mapped (``tarscan``: zero-copy
+    memoryviews, only decoded members are ever read), anything else (https, s3 via ``pipe:``) streamed
+    through webdataset's gopen and tarfile."""
     s = str(url)
-    if "://" in s or s.startswith("pipe:"):
-        import webdataset as wds
+    if not ("://" in s or s.startswith("pipe:")):
+        yield from iter_local_members(s)  # a broken tar raises TarScanError (a tarfile.ReadError)
+        return
+    import webdataset as wds
 
-        stream = wds.gopen(s, "rb")
-        tf = tarfile.open(fileobj=stream, mode="r|*")
-    else:
-        tf = tarfile.open(s, mode="r|*")
-    with tf:
+    stream = wds.gopen(s, "rb")
+    with tarfile.open(fileobj=stream, mode="r|*") as tf:
         for info in tf:
             if not info.isfile():
                 continue
