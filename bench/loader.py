@@ -4,9 +4,13 @@
                            [--native-frames 2000 --native-tracks 20000]
 
 Reports CPU time of this process (``time.process_time``: user + system, pinned to one core; wall time
-is too noisy on a shared machine), per run, for (a) the full loader (tar reading, decode, crop/resize,
-targets, conditioning with every modality given, colour jitter, torch batch), (b) the pure decode cost of
-exactly the fields the loader decoded in that run (same Clip objects, bytes already in memory), and (c) a
+is too noisy on a shared machine), per run, for (a) the full loader as a worker runs it (shard reading,
+view sampling, decode, crop boxes, K, poses, flow tables and track splats, dropout and jitter draws:
+the packed batch of ``loaders.batch``, every modality given), (b) the pure decode cost of exactly the
+fields the loader decoded in that run (the same ``Clip.frame`` calls replayed on the same Clip objects),
+the expansion of the packed batches to the batch contract (``loaders.expand``: crop/resize, rays,
+points, conditioning, jitter, flow), which training runs on the GPU, timed here on this CPU for
+reference only, and (c) a
 baseline that reads the same frames from the PointOdyssey native layout -- rgbs/rgb_%05d.jpg,
 depths/depth_%05d.png (uint16, value / 65535 * 1000 m), masks/mask_%05d.png and the sequence's anno.npz
 (trajs_2d, trajs_3d, visibs, valids, intrinsics, extrinsics; float16, uncompressed, as the generator
@@ -22,6 +26,8 @@ The fixtures come from one synthetic scene rendered at 518x392 (datagen.syntheti
 shards, and written in the native layout. The native layout has no instance ids, instance poses or
 Doppler, so the baseline's per-sample work is lighter (tracks-only flow, no Doppler input) than the
 loader's. Targets (issue 6): >= 100 views/s per core, loader time <= 1.3x decode time, >= 3x the baseline.
+The machine is shared and noisy: runs alternate (a), (b), expansion and (c), and the summary gives the
+median and the range over runs.
 """
 
 from __future__ import annotations
@@ -121,7 +127,7 @@ class NativeClip:
 
         t, out = self.src[i], {"meta": self.meta(i)}
         if "rgb" in fields:
-            out["rgb"] = cv2.imread(str(self.root / "rgbs" / f"rgb_{t:05d}.jpg"))[..., ::-1]
+            out["rgb"] = cv2.cvtColor(cv2.imread(str(self.root / "rgbs" / f"rgb_{t:05d}.jpg")), cv2.COLOR_BGR2RGB)
         if "depth" in fields or "mask" in fields:
             raw = cv2.imread(str(self.root / "depths" / f"depth_{t:05d}.png"), cv2.IMREAD_ANYDEPTH)
             depth = np.where(raw == 65535, 0.0, raw.astype(np.float32) / 65535.0 * 1000.0).astype(np.float32)
@@ -150,6 +156,8 @@ def run_native(native: Path, keys: list, index: dict, cfg) -> tuple[float, list]
     batches are dropped as the loader's are, so their memory is reused)."""
     import hashlib
 
+    import torch
+
     from loaders.batch import BatchBuffers
     from loaders.pipeline import plan_batch
     from loaders.sample import fill_sample
@@ -167,8 +175,9 @@ def run_native(native: Path, keys: list, index: dict, cfg) -> tuple[float, list]
         batch = buf.to_torch()
         total += time.process_time() - t0
         h = hashlib.sha256()
-        for k in sorted(buf.arrays):
-            h.update(buf.arrays[k].tobytes())
+        for k in sorted(batch):
+            if torch.is_tensor(batch[k]):
+                h.update(batch[k].numpy().tobytes())
         digests.append(h.hexdigest())
         del batch, buf
     return total, digests
@@ -179,7 +188,7 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=24, help="frames of the synthetic scene (clips of 8)")
     p.add_argument("--batches", type=int, default=12)
     p.add_argument("--views", type=int, default=4, help="views per sample (batch size = 8 // views)")
-    p.add_argument("--repeat", type=int, default=3, help="measurements of (a), (b), (c) in turn")
+    p.add_argument("--repeat", type=int, default=5, help="measurements of (a), (b), (c) in turn")
     p.add_argument("--native-frames", type=int, default=2000, help="frames of the realistic anno.npz (0: skip)")
     p.add_argument("--native-tracks", type=int, default=20000, help="tracks of the realistic anno.npz")
     p.add_argument("--work", type=Path, default=None, help="keep fixtures here (default: a temporary folder)")
@@ -197,6 +206,7 @@ def main() -> None:
     from datagen.format.reader import Clip
     from datagen.synthetic import SceneConfig, generate_scene
     from loaders import build_loader, load_mixture
+    from loaders.expand import expand_batch
 
     tmp = tempfile.TemporaryDirectory() if args.work is None else None
     work = Path(tmp.name) if tmp else args.work
@@ -238,18 +248,24 @@ def main() -> None:
             return orig(self, i, fields)
 
         Clip.frame = spy
-        keys, views = [], 0
+        keys, views, kept = [], 0, []
         t0, w0 = time.process_time(), time.perf_counter()
-        for batch in build_loader(cfg):
-            views += batch["images"].shape[0] * batch["images"].shape[1]
+        for batch in build_loader(cfg, packed=True):
+            views += batch["shape"][0] * batch["shape"][1]
             keys.append(batch["key"])
+            if len(kept) < 2:
+                kept.append(batch)
         t_loader, w_loader = time.process_time() - t0, time.perf_counter() - w0
         Clip.frame = orig
         t0 = time.process_time()
         for clip, i, fields in calls:
             clip.frame(i, fields)
         t_decode = time.process_time() - t0
-        r = {"a": t_loader, "a_wall": w_loader, "b": t_decode}
+        t0 = time.process_time()
+        for batch in kept:
+            expand_batch(batch)
+        t_expand = (time.process_time() - t0) / sum(b["shape"][0] * b["shape"][1] for b in kept)
+        r = {"a": t_loader, "a_wall": w_loader, "b": t_decode, "e": t_expand}
         outs = {}
         for name, root in natives.items():
             r[name], outs[name] = run_native(root, keys, index, cfg)
@@ -260,13 +276,14 @@ def main() -> None:
         line = (f"run {rep}: (a) {views / t_loader:6.1f} views/s {ms(t_loader):6.2f} ms/view (wall {ms(w_loader):6.2f}) | "
                 f"(b) {ms(t_decode):5.2f} ms/view, a/b {t_loader / t_decode:4.2f}x | (c small) {ms(r['small']):6.2f} ms/view, "
                 f"a vs c {r['small'] / t_loader:4.2f}x")
+        line += f" | expand (CPU) {1e3 * t_expand:5.2f} ms/view"
         if "real" in r:
             line += f" | (c real) {ms(r['real']):6.2f} ms/view, a vs c {r['real'] / t_loader:4.2f}x"
         print(line, flush=True)
 
     def rng(f):
         v = sorted(f(r) for r in rows)
-        return f"{v[0]:.2f}-{v[-1]:.2f}" if len(v) > 1 else f"{v[0]:.2f}"
+        return f"{np.median(v):.2f} (range {v[0]:.2f}-{v[-1]:.2f})" if len(v) > 1 else f"{v[0]:.2f}"
 
     print(f"\nmachine: {platform.processor() or platform.machine()}, pinned to 1 core, CPU time of this process; {views} views "
           f"at {W}x{H}, {args.views} views/sample, all modalities given; {len(calls)} frame decodes; {len(rows)} runs")
@@ -274,6 +291,8 @@ def main() -> None:
           f"   target >= 100 views/s")
     print(f"(b) decode, same fields    : {rng(lambda r: views / r['b'])} views/s ({rng(lambda r: 1e3 * r['b'] / views)} ms/view)"
           f"   loader/decode {rng(lambda r: r['a'] / r['b'])}x   target <= 1.3x")
+    print(f"    expansion to the contract: {rng(lambda r: 1e3 * r['e'])} ms/view on this CPU (1 thread); in training it runs "
+          f"on the GPU (loaders.expand), not in the workers")
     for name in natives:
         label = "small anno" if name == "small" else f"anno {args.native_frames} fr x {args.native_tracks} tr"
         print(f"(c) native, {label:15s}: {rng(lambda r: views / r[name])} views/s "

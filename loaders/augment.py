@@ -1,21 +1,23 @@
 """Seeded colour jitter on images only (geometry, masks and conditioning are never touched).
 
 Brightness, contrast (around the mean luminance), saturation (towards the per-pixel luminance) and hue
-(a rotation of the YIQ chroma plane) are all affine in RGB, so one jitter is a 3x4 matrix applied in a
-single pass (``cv2.transform`` on float32 HWC), then clipped to [0, 1] while transposed to CHW.
+(a rotation of the YIQ chroma plane) are all affine in RGB, so one jitter is a 3x4 matrix: the CPU draws
+the four numbers, ``loaders.expand`` builds the matrix (:func:`jitter_matrices`, its contrast centre the
+mean luminance of the resized view), applies it to the image on the device and clips to [0, 1].
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
+import torch
 
 from .config import AugmentConfig
 
 _LUMA = np.array([0.299, 0.587, 0.114])
+#: Luminance weights of R, G, B (the contrast centre and the saturation target).
+LUMA = tuple(_LUMA.tolist())
 _RGB_TO_YIQ = np.array([[0.299, 0.587, 0.114], [0.595716, -0.274453, -0.321263], [0.211456, -0.522591, 0.311135]])
 _YIQ_TO_RGB = np.linalg.inv(_RGB_TO_YIQ)
-_INV255 = np.float32(1.0 / 255.0)
 
 
 def draw_jitter(cfg: AugmentConfig, rng: np.random.Generator) -> tuple[float, float, float, float] | None:
@@ -40,22 +42,21 @@ def jitter_matrix(params: tuple[float, float, float, float] | None, mean_luma: f
     return np.concatenate([M * (c * b), offset[:, None]], 1)
 
 
-def rgb_to_chw(rgb: np.ndarray, out: np.ndarray, params: tuple[float, float, float, float] | None,
-               scratch: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-    """(H, W, 3) uint8 RGB -> ``out`` (3, H, W) float32 in [0, 1], jittered with ``params``.
-
-    Without jitter: x * float32(1/255), one pass. With jitter: the 3x4 map (scaled by 1/255) is applied in
-    one ``cv2.transform`` pass over float32 HWC, then clipped to [0, 1] while transposing into ``out``.
-    ``scratch`` = two (H, W, 3) float32 arrays reused between calls (allocated here if None)."""
-    if params is None:
-        np.multiply(rgb.transpose(2, 0, 1), _INV255, out=out)
-        return
-    mean_luma = float(np.dot(cv2.mean(rgb)[:3], _LUMA)) / 255.0
-    A = jitter_matrix(params, mean_luma)
-    M = np.concatenate([A[:, :3] / 255.0, A[:, 3:]], 1)
-    if scratch is None or scratch[0].shape != rgb.shape:
-        scratch = (np.empty(rgb.shape, np.float32), np.empty(rgb.shape, np.float32))
-    src, dst = scratch
-    np.copyto(src, rgb)
-    cv2.transform(src, M, dst)
-    np.clip(dst.transpose(2, 0, 1), 0.0, 1.0, out=out)
+def jitter_matrices(params: torch.Tensor, mean_luma: torch.Tensor) -> torch.Tensor:
+    """:func:`jitter_matrix` batched in torch: params (..., 4) (brightness, contrast, saturation, hue
+    turns), mean_luma (...,) in [0, 1] -> (..., 3, 4), in the dtype and on the device of ``params``."""
+    b, c, s, h = params.unbind(-1)
+    dt, dev = params.dtype, params.device
+    luma = torch.as_tensor(_LUMA, dtype=dt, device=dev)
+    eye = torch.eye(3, dtype=dt, device=dev)
+    sat = s[..., None, None] * eye + (1 - s)[..., None, None] * luma.expand(3, 3)
+    a = 2 * torch.pi * h
+    cos, sin = torch.cos(a), torch.sin(a)
+    rot = torch.zeros(params.shape[:-1] + (3, 3), dtype=dt, device=dev)
+    rot[..., 0, 0] = 1.0
+    rot[..., 1, 1], rot[..., 1, 2], rot[..., 2, 1], rot[..., 2, 2] = cos, -sin, sin, cos
+    to_yiq = torch.as_tensor(_RGB_TO_YIQ, dtype=dt, device=dev)
+    from_yiq = torch.as_tensor(_YIQ_TO_RGB, dtype=dt, device=dev)
+    M = from_yiq @ rot @ to_yiq @ sat
+    offset = ((1 - c) * b * mean_luma)[..., None].expand(params.shape[:-1] + (3,))
+    return torch.cat([M * (c * b)[..., None, None], offset[..., None]], -1)

@@ -1,4 +1,5 @@
-"""Modality dropout of the conditioning inputs and sparse-depth simulation.
+"""Modality dropout of the conditioning inputs and the sparse-depth draw (the removal pattern itself is
+made on the device: ``loaders.expand.uniform_hash``).
 
 A sample receives conditioning with probability ``any_probability``; given that, each modality is kept
 with its own probability; a kept modality is then dropped per view with ``view_dropout``. A modality
@@ -53,10 +54,3 @@ def draw_dropout(cfg: ConditioningConfig, available: np.ndarray, num_views: int,
         & (u_view >= cfg.view_dropout) & np.asarray(available, bool)[None]
     return DropoutDraw(has=has, sparse_depth=bool(u_sparse < cfg.sparse_depth_probability) and bool(has[:, 1].any()),
                        removal=removal)
-
-
-def sparsify(depth: np.ndarray, removal: float, rng: np.random.Generator) -> np.ndarray:
-    """Copy of ``depth`` (H, W) with a ``removal`` fraction of its valid (> 0) pixels set to 0."""
-    out = depth.copy()
-    out[(rng.random(depth.shape) < removal) & (depth > 0)] = 0.0
-    return out

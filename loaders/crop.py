@@ -1,28 +1,29 @@
-"""Aspect-matching crop and resize of one view, with K carried through ``geometry.crop_K``/``resize_K``.
+"""Aspect-matching crop of one view, with K carried through ``geometry.crop_K``/``resize_K``.
 
 A view of W0 x H0 pixels becomes W x H: the largest box of aspect W/H inside the image is scaled by a
 random factor (``crop_scale``), placed at random (or centred), cut out at integer pixels (x0, y0,
 cw, ch) and resized by (sx, sy) = (W / cw, H / ch). The pixel-centre convention of the format makes
 the map u' = (u - x0 + 0.5) sx - 0.5, exactly what ``resize_K(crop_K(K, x0, y0), sx, sy)`` does to
-the principal point. RGB is resized with area averaging when shrinking (linear otherwise); depth,
-masks, ids and Doppler with centre-aligned nearest neighbour: output pixel u' takes source pixel
-x0 + floor((u' + 0.5) cw / W), computed in integers (a tie -- the output centre exactly on a source
-pixel boundary -- takes the right/lower pixel). OpenCV's INTER_NEAREST is offset by half a pixel and
-INTER_NEAREST_EXACT breaks such ties by its fixed-point rounding, so neither is used.
+the principal point. The box is drawn here, on the CPU; the resampling runs batched on the device
+(``loaders.expand.resample_views``): RGB bilinear with the same pixel-centre alignment (anti-aliased
+when shrinking in both axes, ``rgb_interpolation`` 'auto'); depth, masks, ids and Doppler with
+centre-aligned nearest neighbour: output pixel u' takes source pixel x0 + floor((u' + 0.5) cw / W),
+computed in integers (a tie -- the output centre exactly on a source pixel boundary -- takes the
+right/lower pixel; OpenCV's INTER_NEAREST is offset by half a pixel and INTER_NEAREST_EXACT breaks such
+ties by fixed-point rounding). :func:`resize_nearest` is the same pick in numpy (for references and
+inspection).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from datagen import geometry
 
 from .config import ResolutionConfig
 
-_RGB_INTERP = {"area": cv2.INTER_AREA, "linear": cv2.INTER_LINEAR}
 
 
 @dataclass(frozen=True)
@@ -71,20 +72,6 @@ def crop_box(src_w: int, src_h: int, width: int, height: int, cfg: ResolutionCon
     else:
         x0, y0 = (src_w - cw) // 2, (src_h - ch) // 2
     return CropBox(x0, y0, cw, ch, width, height)
-
-
-def _resize(img: np.ndarray, box: CropBox, interp: int) -> np.ndarray:
-    patch = img[box.y0:box.y0 + box.ch, box.x0:box.x0 + box.cw]
-    if (box.cw, box.ch) == (box.width, box.height):
-        return np.ascontiguousarray(patch)
-    return cv2.resize(patch, (box.width, box.height), interpolation=interp)
-
-
-def resize_rgb(rgb: np.ndarray, box: CropBox, mode: str = "auto") -> np.ndarray:
-    """(H0, W0, 3) uint8 -> (H, W, 3) uint8."""
-    if mode == "auto":
-        mode = "area" if box.sx < 1.0 and box.sy < 1.0 else "linear"
-    return _resize(rgb, box, _RGB_INTERP[mode])
 
 
 def nearest_indices(box: CropBox) -> tuple[np.ndarray, np.ndarray]:

@@ -29,8 +29,9 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 from datagen.format import FormatError
 
 from . import seeding
-from .batch import BatchBuffers
+from .batch import BatchBuffers, from_arena, to_arena
 from .config import LoaderConfig
+from .expand import expand_batch
 from .errors import CORRUPT_MEMBER_ERRORS, LoaderError, SkipCounter
 from .sample import fill_sample
 from .streams import ClipStream, resolve_shards
@@ -73,6 +74,7 @@ class WorkerLoop:
         self.cfg, self.epoch, self.rank, self.worker, self.nw = cfg, epoch, rank, worker, num_workers
         self.counter = SkipCounter(cfg.errors, f"rank {rank} worker {worker} epoch {epoch}")
         self.failures = {tuple(f) for f in failures}
+        self.in_worker = get_worker_info() is not None
         self.new_failures: list[list[int]] = []
         self.sources = [
             TupleSource(ClipStream(d.name, urls[k], k, cfg.seed, epoch, rank, worker, num_workers, world_size,
@@ -109,7 +111,7 @@ class WorkerLoop:
 
     def _skip(self, src: TupleSource, tup, err: BaseException) -> None:
         clip = src.clip if tup is None else tup.clip
-        what = f"{clip.shard}: {tup.keys if tup is not None else clip.keys}"
+        what = "?" if clip is None else f"{clip.shard}: {tup.keys if tup is not None else clip.keys}"
         if not isinstance(err, FormatError):
             err = LoaderError(f"{what}: {type(err).__name__}: {err}")
         src.abandon()
@@ -130,6 +132,8 @@ class WorkerLoop:
             for slot in range(len(plan.datasets)):
                 self._sample(plan, slot, buf)
             out = buf.to_torch()
+            if self.in_worker:  # one shared-memory segment per batch instead of one per plane
+                out = to_arena(out)
             out["_progress"] = {"worker": self.worker, "index": j, "failures": self.new_failures,
                                 **self.counter.stats()}
             self.new_failures = []
@@ -171,10 +175,17 @@ class MixtureDataset(IterableDataset):
 
 class Loader:
     """The training loader of one rank: iterate for the epoch's batches; ``state_dict`` /
-    ``load_state_dict`` resume exactly after the batches consumed so far."""
+    ``load_state_dict`` resume exactly after the batches consumed so far.
 
-    def __init__(self, cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0):
+    Workers make packed batches (``loaders.batch``); each is expanded to the batch contract on
+    ``device`` (``loaders.expand``: the GPU in training, where the ~20 float32 planes per view cost
+    little and never cross the host) unless ``packed`` is True, which yields the packed batches as made
+    (pin and move them yourself, then call ``expand_batch``)."""
+
+    def __init__(self, cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0,
+                 device: torch.device | str | None = None, packed: bool = False):
         self.cfg, self.rank, self.world_size = cfg, rank, world_size
+        self.device, self.packed = device, packed
         self.num_workers = max(1, cfg.num_workers)
         self.urls = [resolve_shards(d, cfg.data_root) for d in cfg.datasets]
         self._start_epoch(epoch)
@@ -211,7 +222,7 @@ class Loader:
             w["failures"].extend(p["failures"])
             w.update(attempts=p["attempts"], skips=p["skips"], last=p["last"])
             self.batches += 1
-            yield batch
+            yield from_arena(batch) if self.packed else expand_batch(batch, self.device, non_blocking=True)
 
     def stats(self) -> dict:
         """Skip counts per logical worker (this epoch)."""
@@ -236,6 +247,8 @@ class Loader:
         self.epoch, self.batches, self.workers = state["epoch"], state["batches"], workers
 
 
-def build_loader(cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0) -> Loader:
-    """The loader of ``rank`` among ``world_size`` ranks, at the start of ``epoch``."""
-    return Loader(cfg, rank, world_size, epoch)
+def build_loader(cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0,
+                 device: torch.device | str | None = None, packed: bool = False) -> Loader:
+    """The loader of ``rank`` among ``world_size`` ranks, at the start of ``epoch``; batches expanded on
+    ``device`` (default CPU), or packed (see :class:`Loader`)."""
+    return Loader(cfg, rank, world_size, epoch, device, packed)

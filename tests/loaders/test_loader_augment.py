@@ -1,17 +1,17 @@
-"""Colour jitter: identity without jitter, grey stays grey under saturation/hue, seeded, in [0, 1]."""
+"""Colour jitter: no draw without probability, grey stays grey under saturation/hue, seeded, and the
+batched torch matrices (what loaders.expand applies) equal the numpy reference."""
 
 import numpy as np
+import pytest
+import torch
 
-from loaders.augment import draw_jitter, jitter_matrix, rgb_to_chw
+from loaders.augment import draw_jitter, jitter_matrices, jitter_matrix
 from loaders.config import AugmentConfig
 
 
-def test_no_jitter_is_a_plain_conversion():
-    rgb = np.random.default_rng(0).integers(0, 256, (6, 7, 3), dtype=np.uint8)
-    out = np.empty((3, 6, 7), np.float32)
-    rgb_to_chw(rgb, out, None)
-    np.testing.assert_allclose(out, rgb.transpose(2, 0, 1) / 255.0, atol=1e-6)
+def test_no_jitter_draws_none():
     assert draw_jitter(AugmentConfig(probability=0.0), np.random.default_rng(0)) is None
+    assert np.allclose(jitter_matrix(None, 0.3), np.concatenate([np.eye(3), np.zeros((3, 1))], 1))
 
 
 def test_jitter_is_seeded_bounded_and_keeps_grey():
@@ -22,7 +22,18 @@ def test_jitter_is_seeded_bounded_and_keeps_grey():
     assert 0.7 <= b <= 1.3 and 0.7 <= c <= 1.3 and 0.5 <= s <= 1.5 and -0.2 <= h <= 0.2
     A = jitter_matrix((1.0, 1.0, s, h), 0.5)  # saturation and hue alone never colour a grey pixel
     np.testing.assert_allclose(A[:, :3] @ np.full(3, 0.4) + A[:, 3], np.full(3, 0.4), atol=1e-9)
-    rgb = np.random.default_rng(1).integers(0, 256, (20, 30, 3), dtype=np.uint8)
-    out = np.empty((3, 20, 30), np.float32)
-    rgb_to_chw(rgb, out, (1.3, 1.3, 1.5, 0.2))
-    assert out.min() >= 0 and out.max() <= 1 and not np.allclose(out, rgb.transpose(2, 0, 1) / 255.0, atol=1e-2)
+    A = jitter_matrix((1.0, c, 1.0, 0.0), 0.25)  # contrast pivots on the mean luminance
+    np.testing.assert_allclose(A[:, :3] @ np.full(3, 0.25) + A[:, 3], np.full(3, 0.25), atol=1e-9)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_batched_torch_matrices_equal_the_numpy_reference(dtype):
+    rng = np.random.default_rng(3)
+    params = np.stack([rng.uniform(0.7, 1.3, 7), rng.uniform(0.7, 1.3, 7), rng.uniform(0.5, 1.5, 7),
+                       rng.uniform(-0.2, 0.2, 7)], -1)
+    luma = rng.uniform(0, 1, 7)
+    got = jitter_matrices(torch.tensor(params, dtype=dtype).view(7, 1, 4), torch.tensor(luma, dtype=dtype).view(7, 1))
+    assert got.shape == (7, 1, 3, 4) and got.dtype == dtype
+    for i in range(7):
+        np.testing.assert_allclose(got[i, 0].numpy(), jitter_matrix(tuple(params[i]), luma[i]),
+                                   atol=1e-12 if dtype == torch.float64 else 1e-6)

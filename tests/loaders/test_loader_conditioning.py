@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from datagen.format import Coverage
-from loaders.conditioning import available_modalities, draw_dropout, sparsify
+from loaders.conditioning import available_modalities, draw_dropout
+from loaders.expand import uniform_hash
 from loaders.config import MODALITIES, ConditioningConfig
 
 
@@ -39,12 +40,27 @@ def test_absent_modalities_are_never_given():
         assert not h[:, 2:].any()
 
 
-def test_sparsify_removes_the_drawn_fraction_of_valid_pixels():
-    depth = np.random.default_rng(0).uniform(1, 2, (100, 100)).astype(np.float32)
-    depth[:10] = 0
-    out = sparsify(depth, 0.7, np.random.default_rng(1))
-    kept = (out > 0).sum()
-    assert within(int(kept), 9000, 0.3) and np.all(out[out > 0] == depth[out > 0]) and np.all(out[:10] == 0)
+def test_sparse_depth_pattern_is_uniform_deterministic_and_seeded():
+    """The removal pattern of loaders.expand: a counter-based hash, uniform in [0, 1), the same for the
+    same seed, different (and uncorrelated) for another seed and between neighbouring pixels."""
+    import torch
+
+    seeds = torch.tensor([[0, 1], [2**32 - 1, 123456789]], dtype=torch.int64)
+    u = uniform_hash(seeds, 100_000)
+    assert u.shape == (2, 2, 100_000) and u.dtype == torch.float32 and float(u.min()) >= 0 and float(u.max()) < 1
+    assert torch.equal(u, uniform_hash(seeds, 100_000))
+    for row in u.reshape(4, -1):
+        for p in (0.3, 0.7, 0.99):
+            assert within(int((row < p).sum()), 100_000, p)
+        x = row.double() - 0.5
+        assert abs(float((x[1:] * x[:-1]).mean())) < 4 * (1 / 12) / np.sqrt(100_000)  # neighbours uncorrelated
+    a, b = u[0, 0].double() - 0.5, u[0, 1].double() - 0.5
+    assert abs(float((a * b).mean())) < 4 * (1 / 12) / np.sqrt(100_000)  # seeds uncorrelated
+    # hand-computed: seed 0, pixel 0 -> hash of (0 ^ mix32(0)) = mix32(0) = 0 -> u = 0
+    assert float(uniform_hash(torch.tensor([0]), 1)[0, 0]) == 0.0
+
+
+def test_sparse_depth_draw():
     cfg = ConditioningConfig(sparse_depth_probability=1.0, sparse_depth_removal=(0.2, 0.4), any_probability=1.0,
                              keep_depth_along_ray=1.0)
     d = draw_dropout(cfg, np.ones(5, bool), 2, np.random.default_rng(3))

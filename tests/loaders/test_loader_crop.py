@@ -5,7 +5,7 @@ import pytest
 
 from datagen import geometry
 from loaders.config import ResolutionConfig
-from loaders.crop import crop_box, resize_nearest, resize_rgb
+from loaders.crop import crop_box, resize_nearest
 
 
 @pytest.mark.parametrize("src, out, seed", [((64, 48), (56, 42), 0), ((64, 48), (42, 56), 1), ((160, 120), (28, 28), 2),
@@ -39,12 +39,6 @@ def test_resize_keeps_dtypes_and_never_mixes_ids():
     box = crop_box(64, 48, 42, 56, ResolutionConfig(sizes=((42, 56),)), np.random.default_rng(0))
     out = resize_nearest(ids, box)
     assert out.dtype == np.uint16 and out.shape == (56, 42) and set(np.unique(out)) <= {0, 7, 65535}
-    rgb = np.random.default_rng(1).integers(0, 256, (48, 64, 3), dtype=np.uint8)
-    for mode in ("auto", "area", "linear"):
-        r = resize_rgb(rgb, box, mode)
-        assert r.dtype == np.uint8 and r.shape == (56, 42, 3)
-    with pytest.raises(KeyError):
-        resize_rgb(rgb, box, "cubic")
 
 
 def test_centred_crop_without_jitter_is_the_largest_box():

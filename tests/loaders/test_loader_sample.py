@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from loader_testlib import small_config
 
 from datagen import geometry
 from datagen.format import iter_clips
 from loaders.batch import BatchBuffers
+from loaders.expand import expand_batch
 from loaders.sample import fill_sample
 from loaders.streams import resolve_shards
 from loaders.views import TupleSource, ViewTuple
@@ -36,7 +38,12 @@ def run_sample(data_root, clip, frames, size, seed, **over):
     src = TupleSource(None, cfg.views)
     src.clip = clip
     info = fill_sample(buf, 0, ViewTuple(clip, frames, 0, 0), src, cfg.datasets[0], cfg, (seed, 0, 0, 0, 0, 0, 0))
-    return buf.arrays, info
+    return expanded(buf), info
+
+
+def expanded(buf):
+    """The contract batch of a filled packed buffer, expanded on the CPU, as numpy arrays."""
+    return {k: v.numpy() if isinstance(v, torch.Tensor) else v for k, v in expand_batch(buf.to_torch()).items()}
 
 
 def nearest(img, box):
@@ -153,7 +160,7 @@ def test_static_multiview_gives_static_zero_and_no_doppler(data_root):
     src.clip = clip
     fill_sample(buf, 0, ViewTuple(clip, [0, 1, 2], 0, 0), src, DatasetConfig("static", path="static", weight=1.0), cfg,
                 (0,) * 7)
-    a = buf.arrays
+    a = expanded(buf)
     assert np.all(a["gt_scene_flow"] == 0)
     np.testing.assert_array_equal(a["gt_flow_valid"][0], np.broadcast_to(a["gt_valid"][0, 0], (3, 42, 56)))
     assert a["gt_valid"][0, 0].any()

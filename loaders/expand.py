@@ -1,0 +1,210 @@
+"""The packed batch -> the batch contract, in torch on any device, batched over all B x V views.
+
+Workers send packed batches (``loaders.batch``: the decoded frames of every view at their own size,
+crop boxes and small per-view tables); this module makes the contract's planes from them where the
+batch is going (the GPU in training), in float32:
+
+- crop and resize: RGB bilinear with pixel-centre alignment (anti-aliased where the view shrinks in both
+  axes: ``rgb_area``), mask bits, depth, Doppler and instance ids with the exact centre-aligned nearest
+  pick of ``loaders.crop.nearest_indices`` (integer arithmetic: the same pixels on every device);
+- images = clip(J (rgb / 255), 0, 1) with J the affine colour jitter of ``loaders.augment`` (its contrast
+  centre is the mean luminance of the resized view);
+- rays r = K^-1 (u, v, 1) through pixel centres (affine in u and v: a row plus a column, so any K with
+  last row 0 0 1, skew included), |r|, unit rays r/|r|, depth along the ray depth_z |r|
+  (``geometry.depth_z_to_ray``), points in the reference frame R (r depth_z) + t
+  (``geometry.unproject_depth_z`` then ref_from_view), all 0 where ``gt_valid`` is False;
+- conditioning = the targets where the has_* flag is set (depth also thinned by the sparse-depth
+  pattern), Doppler v_r times the unit ray (NaN = unknown -> 0);
+- flow = (M - I) X for the motion row of each reference pixel (``loaders.flow``), then the track splats.
+
+Everything is a deterministic function of the packed batch (the sparse-depth pattern is a counter-based
+hash of (seed, pixel), not a device RNG), so CPU and GPU give the same masks and the same values up to
+float32 rounding of the arithmetic.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from datagen.format import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_VALID
+
+from .augment import LUMA, jitter_matrices
+from .batch import COVERAGE_CODES, PASSTHROUGH, STRING_KEYS, from_arena
+
+_M32 = 0xFFFFFFFF
+
+
+def _mix32(x: torch.Tensor) -> torch.Tensor:
+    """A 32-bit integer hash (xorshift-multiply; multipliers below 2^31 keep int64 products exact)."""
+    x = x ^ (x >> 16)
+    x = (x * 0x21F0AAAD) & _M32
+    x = x ^ (x >> 15)
+    x = (x * 0x735A2D97) & _M32
+    return x ^ (x >> 15)
+
+
+def uniform_hash(seed: torch.Tensor, n: int) -> torch.Tensor:
+    """(...,) int64 seeds -> (..., n) float32 uniforms in [0, 1), one per (seed, index), identical on
+    every device (integer arithmetic only; 24-bit resolution)."""
+    idx = torch.arange(n, device=seed.device, dtype=torch.int64)
+    key = _mix32(seed.to(torch.int64) & _M32)[..., None]
+    h = _mix32(((idx * 0x9E3779B1) & _M32) ^ key)
+    return (h >> 8).to(torch.float32) * (1.0 / (1 << 24))
+
+
+def _rays(K: torch.Tensor, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """x and y (z = 1) of the rays through pixel centres, (B, V, H, W) float32, from K (B, V, 3, 3) float64."""
+    Kinv = torch.linalg.inv(K)
+    u = torch.arange(W, device=K.device, dtype=torch.float64)
+    v = torch.arange(H, device=K.device, dtype=torch.float64)
+
+    def comp(k: int) -> torch.Tensor:  # Kinv[k, 0] u + (Kinv[k, 1] v + Kinv[k, 2]): row + column
+        row = (Kinv[..., k, 0, None] * u).to(torch.float32)  # (B, V, W)
+        col = (Kinv[..., k, 1, None] * v + Kinv[..., k, 2, None]).to(torch.float32)  # (B, V, H)
+        return row[..., None, :] + col[..., :, None]
+
+    return comp(0), comp(1)
+
+
+def _nearest_picks(box: list[int], H: int, W: int, dev) -> tuple[torch.Tensor, torch.Tensor]:
+    x0, y0, cw, ch = box
+    rows = (2 * torch.arange(H, device=dev) + 1) * ch // (2 * H) + y0
+    cols = (2 * torch.arange(W, device=dev) + 1) * cw // (2 * W) + x0
+    return rows, cols
+
+
+def resample_views(p: dict, dev: torch.device) -> dict:
+    """Crop and resize every view's source planes to the batch's (H, W): rgb (B, V, 3, H, W) float32 in
+    0..255, mask (B, V, H, W) uint8, depth_z and doppler_vr (B, V, H, W) float32 (0 where absent),
+    ref_inst (B, H, W) int64 ids of the reference view (0 where absent)."""
+    B, V, H, W = p["shape"]
+    f32 = torch.float32
+    out = {"rgb": torch.empty((B, V, 3, H, W), dtype=f32, device=dev),
+           "mask": torch.zeros((B, V, H, W), dtype=torch.uint8, device=dev),
+           "depth_z": torch.zeros((B, V, H, W), dtype=f32, device=dev),
+           "doppler_vr": torch.zeros((B, V, H, W), dtype=f32, device=dev),
+           "ref_inst": torch.zeros((B, H, W), dtype=torch.int64, device=dev)}
+    crops = p["crop"].tolist()
+    area = p["rgb_area"].tolist()
+    for i in range(B * V):
+        b, v = divmod(i, V)
+        x0, y0, cw, ch = crops[b][v]
+        rgb = p["src_rgb"][i].to(dev, non_blocking=True)[y0:y0 + ch, x0:x0 + cw].permute(2, 0, 1)[None].to(f32)
+        if (cw, ch) != (W, H):
+            rgb = torch.nn.functional.interpolate(rgb, size=(H, W), mode="bilinear", align_corners=False,
+                                                  antialias=bool(area[b][v]))
+        out["rgb"][b, v] = rgb[0]
+        rows, cols = _nearest_picks(crops[b][v], H, W, dev)
+        for name, key in (("src_mask", "mask"), ("src_depth_z", "depth_z"), ("src_doppler_vr", "doppler_vr")):
+            src = p[name][i]
+            if src is not None:
+                out[key][b, v] = src.to(dev, non_blocking=True).index_select(0, rows).index_select(1, cols)
+        if v == 0 and p["src_inst"][i] is not None:
+            ids = p["src_inst"][i].to(dev, non_blocking=True).index_select(0, rows).index_select(1, cols)
+            out["ref_inst"][b] = ids.to(torch.int64) & 0xFFFF
+    return out
+
+
+def expand_batch(packed: dict, device: torch.device | str | None = None, non_blocking: bool = False) -> dict:
+    """The contract batch (``loaders.batch.DENSE_KEYS``, ``VIEW_KEYS``, ``SAMPLE_KEYS``, ``dataset``,
+    ``key``) from a packed batch (lists of source planes, or their arena), computed on ``device``
+    (default: the CPU)."""
+    packed = from_arena(packed)
+    dev = torch.device(device) if device is not None else torch.device("cpu")
+    p = {k: v.to(dev, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in packed.items()}
+    B, V, H, W = p["shape"]
+    f32 = torch.float32
+    out: dict = {k: p[k] for k in PASSTHROUGH}
+    for k in STRING_KEYS:
+        out[k] = p[k]
+    bc = lambda m: m.to(torch.bool)[:, :, None, None]  # noqa: E731  (B, V) flag -> (B, V, 1, 1)
+    r = resample_views(p, dev)
+
+    rgb = r["rgb"]
+    luma = torch.einsum("bvchw,c->bv", rgb.to(torch.float64), rgb.new_tensor(LUMA, dtype=torch.float64)) / (255.0 * H * W)
+    J = jitter_matrices(p["jitter"].to(torch.float64), luma).to(f32)  # (B, V, 3, 4) on [0, 1] RGB
+    J[..., :3] *= 1.0 / 255.0
+    ident = torch.zeros((3, 4), dtype=f32, device=dev)
+    ident[[0, 1, 2], [0, 1, 2]] = 1.0 / 255.0
+    J = torch.where(p["jitter_on"][..., None, None], J, ident)
+    img = torch.einsum("bvck,bvkhw->bvchw", J[..., :3], rgb) + J[..., 3, None, None]
+    out["images"] = img.clamp_(0.0, 1.0)
+
+    mask = r["mask"]
+    valid = (mask & (MASK_VALID | MASK_IMAGE_INVALID)) == MASK_VALID
+    out["gt_valid"] = valid
+    out["gt_dynamic"] = ((mask & MASK_DYNAMIC) != 0) & p["has_dynamic"][:, None, None, None]
+    validf = valid.to(f32)
+    dz = r["depth_z"] * validf
+    if not bool((p["K_pix"][..., 2, :] == p["K_pix"].new_tensor([0.0, 0.0, 1.0])).all()):
+        raise ValueError("K_pix must have last row 0 0 1")
+    x, y = _rays(p["K_pix"], H, W)
+    norm = torch.sqrt(x * x + y * y + 1.0)
+    unit = torch.stack([x / norm, y / norm, 1.0 / norm], 2)  # (B, V, 3, H, W)
+    out["gt_ray_dirs"] = unit
+    depth_ray = dz * norm
+    out["gt_depth_along_ray"] = depth_ray[:, :, None]
+    T = p["ref_from_view"].to(f32)
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    rays = torch.stack([x, y, torch.ones_like(x)], 2)
+    pts = torch.einsum("bvij,bvjhw->bvihw", R, rays) * dz[:, :, None] + t[..., None, None]
+    out["gt_pts3d"] = pts * validf[:, :, None] + 0.0  # + 0: no negative zeros
+
+    zero = torch.zeros((), device=dev, dtype=f32)
+    out["cond_ray_dirs"] = torch.where(bc(p["has_ray_dirs"])[:, :, None], unit, zero)
+    keep = torch.ones((B, V, H, W), dtype=torch.bool, device=dev)
+    removal = p["sparse_removal"]
+    if bool((removal > 0).any()):
+        u = uniform_hash(p["sparse_seed"], H * W).view(B, V, H, W)
+        keep = (u >= removal[:, None, None, None]) | (removal[:, None, None, None] <= 0)
+    out["cond_depth_along_ray"] = torch.where(bc(p["has_depth_along_ray"]) & keep, depth_ray, zero)[:, :, None]
+    vr = torch.nan_to_num(r["doppler_vr"], nan=0.0)
+    out["cond_doppler"] = torch.where(bc(p["has_doppler"])[:, :, None], unit * vr[:, :, None], zero) + 0.0
+
+    flow, flow_valid = _flow(p, valid[:, 0], r["ref_inst"], x[:, 0], y[:, 0], dz[:, 0], B, V, H, W)
+    out["gt_scene_flow"] = flow
+    out["gt_flow_valid"] = flow_valid
+    return out
+
+
+def motion_rows(p: dict, valid: torch.Tensor, inst: torch.Tensor) -> torch.Tensor:
+    """(B, HW) int64 motion row of each reference pixel (the rule of ``loaders.flow.motion_rows``) from its
+    geometry validity and instance ids (B, HW)."""
+    code = p["scene_flow_coverage"].to(torch.int64)[:, None]
+    ids = p["inst_ids"].to(torch.int64)  # (B, S - 2) ascending, padded with int32 max
+    if ids.shape[1]:
+        pos = torch.searchsorted(ids, inst)
+        found = torch.gather(ids, 1, pos.clamp(max=ids.shape[1] - 1)) == inst
+        rows = torch.where(inst == 0, 1, torch.where(found, pos + 2, 0))
+    else:
+        rows = (inst == 0).to(torch.int64)
+    moving = (code == COVERAGE_CODES["dense"]) | (code == COVERAGE_CODES["sparse"])
+    has_inst = torch.tensor([t is not None for t in p["src_inst"][::p["shape"][1]]], device=inst.device)
+    rows = torch.where(moving & has_inst[:, None], rows, 0)
+    rows = torch.where(code == COVERAGE_CODES["static_zero"], 1, rows)
+    return rows * valid
+
+
+def _flow(p: dict, valid: torch.Tensor, inst: torch.Tensor, x: torch.Tensor, y: torch.Tensor, dz: torch.Tensor,
+          B: int, V: int, H: int, W: int):
+    """gt_scene_flow (B, V, 3, H, W) and gt_flow_valid (B, V, H, W) from the motion rows and track splats;
+    valid, inst, x, y, dz (B, H, W) are the reference view's validity, ids, rays and masked z depth."""
+    HW = H * W
+    X = torch.stack([x * dz, y * dz, dz, torch.ones_like(dz)], -1).view(B, HW, 4)  # reference camera points
+    idx = motion_rows(p, valid.reshape(B, HW), inst.reshape(B, HW))  # (B, HW)
+    M = p["motion"]  # (B, V, S, 3, 4); rows 0 and 1 are zero: only instance pixels (row >= 2) move
+    mv = p["motion_valid"].permute(0, 2, 1)  # (B, S, V)
+    valid = mv[torch.arange(B, device=idx.device)[:, None], idx].permute(0, 2, 1).contiguous()  # (B, V, HW)
+    flow = torch.zeros((B, V, 3, HW), dtype=torch.float32, device=dz.device)
+    bi, pi = (idx >= 2).nonzero(as_tuple=True)
+    if bi.numel():
+        coef = M[bi, :, idx[bi, pi]]  # (N, V, 3, 4)
+        flow[bi, :, :, pi] = torch.einsum("nvij,nj->nvi", coef, X[bi, pi]) + 0.0  # + 0: no negative zeros
+    pix = p["track_pix"].to(torch.int64)  # (B, V, T)
+    if pix.numel():
+        ok = pix >= 0
+        bv = torch.arange(B * V, device=pix.device).view(B, V, 1).expand_as(pix)[ok]
+        px = pix[ok]
+        flow.view(B * V, 3, HW)[bv, :, px] = p["track_flow"][ok]
+        valid.reshape(B * V, HW)[bv, px] = True
+    return flow.view(B, V, 3, H, W), valid.view(B, V, H, W)
