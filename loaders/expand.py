@@ -109,8 +109,9 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     """The contract batch (``loaders.batch.DENSE_KEYS``, ``VIEW_KEYS``, ``SAMPLE_KEYS``, ``dataset``,
     ``key``) from a packed batch (lists of source planes, or their arena), computed on ``device``
     (default: the CPU)."""
-    packed = from_arena(packed)
     dev = torch.device(device) if device is not None else torch.device("cpu")
+    if "arena" in packed:  # one host-to-device copy for all the planes of the batch
+        packed = from_arena({**packed, "arena": packed["arena"].to(dev, non_blocking=non_blocking)})
     p = {k: v.to(dev, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in packed.items()}
     B, V, H, W = p["shape"]
     f32 = torch.float32
