@@ -183,6 +183,27 @@ def run_native(native: Path, keys: list, index: dict, cfg) -> tuple[float, list]
     return total, digests
 
 
+def worker_cpu(work: Path, over: dict, batches: int) -> float:
+    """CPU ms per view of one spawned DataLoader worker (children's CPU time after the loader shuts its
+    worker down): a run of 1 + ``batches`` batches minus a run of 1 batch, per view of the difference."""
+    import resource
+
+    from loaders import build_loader, load_mixture
+
+    def run(n: int) -> tuple[float, int]:
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        views = 0
+        for batch in build_loader(load_mixture("synthetic", work / "data", {**over, "num_workers": 1, "batches_per_epoch": n}),
+                                  packed=True):
+            views += batch["shape"][0] * batch["shape"][1]
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime), views
+
+    t1, v1 = run(1)
+    tn, vn = run(1 + batches)
+    return 1e3 * (tn - t1) / (vn - v1)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=24, help="frames of the synthetic scene (clips of 8)")
@@ -192,6 +213,7 @@ def main() -> None:
     p.add_argument("--native-frames", type=int, default=2000, help="frames of the realistic anno.npz (0: skip)")
     p.add_argument("--native-tracks", type=int, default=20000, help="tracks of the realistic anno.npz")
     p.add_argument("--work", type=Path, default=None, help="keep fixtures here (default: a temporary folder)")
+    p.add_argument("--worker", action="store_true", help="also measure the CPU time per view inside one DataLoader worker")
     p.add_argument("--exr-compression", default="zip", choices=["zip", "zstd"], help="EXR compression of the shards")
     args = p.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -298,6 +320,9 @@ def main() -> None:
         print(f"(c) native, {label:15s}: {rng(lambda r: views / r[name])} views/s "
               f"({rng(lambda r: 1e3 * r[name] / views)} ms/view)"
               f"   loader/baseline {rng(lambda r: r[name] / r['a'])}x   target >= 3x")
+    if args.worker:
+        print(f"(w) in a DataLoader worker : {worker_cpu(work, over, args.batches):.2f} ms/view of the worker's CPU time "
+              f"(packed batch plus its copy into the shared-memory arena; spawn start-up subtracted)")
     if tmp:
         tmp.cleanup()
 

@@ -1,4 +1,5 @@
-"""The batch contract as data: every key with its shape, dtype and meaning, and the batch buffers.
+"""The batch contract as data (every key with its shape, dtype and meaning), and the packed batch that
+workers make and ``loaders.expand`` turns into it.
 
 Shapes use B (samples), V (views; view 0 is the reference), H, W (one resolution per batch). Frames:
 "ref" is the reference camera (OpenCV axes), "own" each view's camera. Units: metres where the

@@ -135,7 +135,8 @@ class ResolutionConfig:
     random_position: bool = True
     """Place the crop uniformly at random (else centred)."""
     rgb_interpolation: str = "auto"
-    """One of RGB_INTERPOLATIONS; depth, masks, ids and Doppler always use centre-aligned nearest."""
+    """One of RGB_INTERPOLATIONS: 'area' = anti-aliased bilinear (for shrinking), 'linear' = bilinear, 'auto' =
+    'area' when the view shrinks in both axes; depth, masks, ids and Doppler always use centre-aligned nearest."""
 
     def __post_init__(self):
         _int(self.base_size, "resolution.base_size", 1)
