@@ -183,6 +183,28 @@ def run_native(native: Path, keys: list, index: dict, cfg) -> tuple[float, list]
     return total, digests
 
 
+def time_expand(batches: list, device: str) -> float:
+    """Seconds per view of ``expand_batch`` over ``batches``: CPU time on the CPU; on a GPU wall time
+    between synchronisations, after one warm-up expansion (host-to-device copies included)."""
+    import torch
+
+    from loaders.expand import expand_batch
+
+    views = sum(b["shape"][0] * b["shape"][1] for b in batches)
+    if device == "cpu":
+        t0 = time.process_time()
+        for b in batches:
+            expand_batch(b)
+        return (time.process_time() - t0) / views
+    expand_batch(batches[0], device)
+    torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    for b in batches:
+        expand_batch(b, device)
+    torch.cuda.synchronize()
+    return (time.perf_counter() - t0) / views
+
+
 def worker_cpu(work: Path, over: dict, batches: int) -> float:
     """CPU ms per view of one spawned DataLoader worker (children's CPU time after the loader shuts its
     worker down): a run of 1 + ``batches`` batches minus a run of 1 batch, per view of the difference."""
@@ -213,6 +235,7 @@ def main() -> None:
     p.add_argument("--native-frames", type=int, default=2000, help="frames of the realistic anno.npz (0: skip)")
     p.add_argument("--native-tracks", type=int, default=20000, help="tracks of the realistic anno.npz")
     p.add_argument("--work", type=Path, default=None, help="keep fixtures here (default: a temporary folder)")
+    p.add_argument("--expand-device", default="cpu", help="where to time the expansion (cpu, cuda, cuda:1, ...)")
     p.add_argument("--worker", action="store_true", help="also measure the CPU time per view inside one DataLoader worker")
     p.add_argument("--exr-compression", default="zip", choices=["zip", "zstd"], help="EXR compression of the shards")
     args = p.parse_args()
@@ -228,7 +251,6 @@ def main() -> None:
     from datagen.format.reader import Clip
     from datagen.synthetic import SceneConfig, generate_scene
     from loaders import build_loader, load_mixture
-    from loaders.expand import expand_batch
 
     tmp = tempfile.TemporaryDirectory() if args.work is None else None
     work = Path(tmp.name) if tmp else args.work
@@ -283,10 +305,7 @@ def main() -> None:
         for clip, i, fields in calls:
             clip.frame(i, fields)
         t_decode = time.process_time() - t0
-        t0 = time.process_time()
-        for batch in kept:
-            expand_batch(batch)
-        t_expand = (time.process_time() - t0) / sum(b["shape"][0] * b["shape"][1] for b in kept)
+        t_expand = time_expand(kept, args.expand_device)
         r = {"a": t_loader, "a_wall": w_loader, "b": t_decode, "e": t_expand}
         outs = {}
         for name, root in natives.items():
@@ -298,7 +317,7 @@ def main() -> None:
         line = (f"run {rep}: (a) {views / t_loader:6.1f} views/s {ms(t_loader):6.2f} ms/view (wall {ms(w_loader):6.2f}) | "
                 f"(b) {ms(t_decode):5.2f} ms/view, a/b {t_loader / t_decode:4.2f}x | (c small) {ms(r['small']):6.2f} ms/view, "
                 f"a vs c {r['small'] / t_loader:4.2f}x")
-        line += f" | expand (CPU) {1e3 * t_expand:5.2f} ms/view"
+        line += f" | expand ({args.expand_device}) {1e3 * t_expand:5.2f} ms/view"
         if "real" in r:
             line += f" | (c real) {ms(r['real']):6.2f} ms/view, a vs c {r['real'] / t_loader:4.2f}x"
         print(line, flush=True)
@@ -313,7 +332,8 @@ def main() -> None:
           f"   target >= 100 views/s")
     print(f"(b) decode, same fields    : {rng(lambda r: views / r['b'])} views/s ({rng(lambda r: 1e3 * r['b'] / views)} ms/view)"
           f"   loader/decode {rng(lambda r: r['a'] / r['b'])}x   target <= 1.3x")
-    print(f"    expansion to the contract: {rng(lambda r: 1e3 * r['e'])} ms/view on this CPU (1 thread); in training it runs "
+    where = "this CPU (1 thread, CPU time)" if args.expand_device == "cpu" else f"{args.expand_device} (wall, synchronised)"
+    print(f"    expansion to the contract: {rng(lambda r: 1e3 * r['e'])} ms/view on {where}; in training it runs "
           f"on the GPU (loaders.expand), not in the workers")
     for name in natives:
         label = "small anno" if name == "small" else f"anno {args.native_frames} fr x {args.native_tracks} tr"

@@ -73,7 +73,7 @@ def _nearest_picks(box: list[int], H: int, W: int, dev) -> tuple[torch.Tensor, t
     return rows, cols
 
 
-def resample_views(p: dict, dev: torch.device) -> dict:
+def resample_views(p: dict, dev: torch.device, crops: list | None = None, area: list | None = None) -> dict:
     """Crop and resize every view's source planes to the batch's (H, W): rgb (B, V, 3, H, W) float32 in
     0..255, mask (B, V, H, W) uint8, depth_z and doppler_vr (B, V, H, W) float32 (0 where absent),
     ref_inst (B, H, W) int64 ids of the reference view (0 where absent)."""
@@ -84,8 +84,8 @@ def resample_views(p: dict, dev: torch.device) -> dict:
            "depth_z": torch.zeros((B, V, H, W), dtype=f32, device=dev),
            "doppler_vr": torch.zeros((B, V, H, W), dtype=f32, device=dev),
            "ref_inst": torch.zeros((B, H, W), dtype=torch.int64, device=dev)}
-    crops = p["crop"].tolist()
-    area = p["rgb_area"].tolist()
+    crops = p["crop"].tolist() if crops is None else crops  # host lists: no device sync per view
+    area = p["rgb_area"].tolist() if area is None else area
     for i in range(B * V):
         b, v = divmod(i, V)
         x0, y0, cw, ch = crops[b][v]
@@ -112,6 +112,7 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     dev = torch.device(device) if device is not None else torch.device("cpu")
     if "arena" in packed:  # one host-to-device copy for all the planes of the batch
         packed = from_arena({**packed, "arena": packed["arena"].to(dev, non_blocking=non_blocking)})
+    crops, area = packed["crop"].tolist(), packed["rgb_area"].tolist()
     p = {k: v.to(dev, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in packed.items()}
     B, V, H, W = p["shape"]
     f32 = torch.float32
@@ -119,7 +120,7 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     for k in STRING_KEYS:
         out[k] = p[k]
     bc = lambda m: m.to(torch.bool)[:, :, None, None]  # noqa: E731  (B, V) flag -> (B, V, 1, 1)
-    r = resample_views(p, dev)
+    r = resample_views(p, dev, crops, area)
 
     rgb = r["rgb"]
     luma = torch.einsum("bvchw,c->bv", rgb.to(torch.float64), rgb.new_tensor(LUMA, dtype=torch.float64)) / (255.0 * H * W)
