@@ -37,7 +37,9 @@ from .sample import fill_sample
 from .streams import ClipStream, resolve_shards
 from .views import TupleSource
 
-STATE_VERSION = 1
+#: 2: batches made through packed batches and device expansion (version-1 states would resume the same
+#: positions but not the same pixels, so they are refused).
+STATE_VERSION = 2
 
 
 @dataclass(frozen=True)
