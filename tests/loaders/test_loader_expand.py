@@ -566,3 +566,26 @@ def test_grey_stays_grey_under_saturation_and_hue(seed):
     img = expand_batch(one_view_packed(colour, params))["images"][0, 0].numpy().transpose(1, 2, 0)
     assert np.abs(img - colour / 255.0).max() > 1e-2
     np.testing.assert_allclose(img, _jitter_reference(colour / 255.0, params), rtol=0, atol=1e-5)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (run on a GPU machine)")
+def test_cuda_expansion_equals_cpu(data_root):
+    """On a GPU: the contract made on the device equals the CPU one (masks and ids exactly, values to float32
+    rounding), from the list form and from a worker's arena (one host-to-device copy)."""
+    clip = moving_clip(data_root)
+    cond = {**ALL_COND, "sparse_depth_probability": 1.0}
+    buf = BatchBuffers(2, 3, 42, 56)
+    fill(data_root, clip, [1, 0, 3], (56, 42), 11, buf=buf, b=0, conditioning=cond, augment={"probability": 1.0})
+    fill(data_root, clip, [2, 3, 1], (56, 42), 12, buf=buf, b=1, conditioning=cond, augment={"probability": 1.0})
+    packed = buf.to_torch()
+    cpu = expand_batch(packed)
+    for form in (packed, to_arena(packed)):
+        gpu = expand_batch(form, "cuda")
+        for k, v in cpu.items():
+            if not torch.is_tensor(v):
+                assert gpu[k] == v, k
+            elif v.is_floating_point():
+                assert gpu[k].device.type == "cuda"
+                torch.testing.assert_close(gpu[k].cpu(), v, rtol=1e-5, atol=1e-5, msg=k)
+            else:
+                assert torch.equal(gpu[k].cpu(), v), k
