@@ -92,7 +92,8 @@ PACKED_RAGGED: dict[str, tuple[tuple[int, ...], type, str]] = {
                                    "ref_from_object(ref t)^-1, ref frame); flow = (M - I) X for reference camera "
                                    "points X; row 0 (no rigid flow known) and row 1 (static world) zero"),
     "motion_valid": ((), np.bool_, "flow known for the row (row 0 False, row 1 True, instances: pose at both times)"),
-    "track_pix": ((), np.int32, "flat reference-grid pixel a winning track splats to (-1: padding)"),
+    "track_pix": ((), np.int32, "flat reference-grid pixel of a winning track (-1: padding); splatted where no "
+                                "known rigid row covers it and the image is valid"),
     "track_flow": ((3,), np.float32, "flow of that pixel, ref frame (view 0: 0)"),
 }
 #: The contract's per-view and per-sample keys are computed on the CPU and pass through unchanged.

@@ -163,15 +163,16 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     vr = torch.nan_to_num(r["doppler_vr"], nan=0.0)
     out["cond_doppler"] = torch.where(bc(p["has_doppler"])[:, :, None], unit * vr[:, :, None], zero) + 0.0
 
-    flow, flow_valid = _flow(p, valid[:, 0], r["ref_inst"], x[:, 0], y[:, 0], dz[:, 0], B, V, H, W)
+    image_ok = (mask[:, 0] & MASK_IMAGE_INVALID) == 0
+    flow, flow_valid = _flow(p, valid[:, 0], image_ok, r["ref_inst"], x[:, 0], y[:, 0], dz[:, 0], B, V, H, W)
     out["gt_scene_flow"] = flow
     out["gt_flow_valid"] = flow_valid
     return out
 
 
 def motion_rows(p: dict, valid: torch.Tensor, inst: torch.Tensor) -> torch.Tensor:
-    """(B, HW) int64 motion row of each reference pixel (the rule of ``loaders.flow.motion_rows``) from its
-    geometry validity and instance ids (B, HW)."""
+    """(B, HW) int64 motion row of each reference pixel (the table of ``loaders.flow``) from its geometry
+    validity and instance ids (B, HW): 0 no rigid flow known, 1 static world, 2 + s instance inst_ids[s]."""
     code = p["scene_flow_coverage"].to(torch.int64)[:, None]
     ids = p["inst_ids"].to(torch.int64)  # (B, S - 2) ascending, padded with int32 max
     if ids.shape[1]:
@@ -187,10 +188,11 @@ def motion_rows(p: dict, valid: torch.Tensor, inst: torch.Tensor) -> torch.Tenso
     return rows * valid
 
 
-def _flow(p: dict, valid: torch.Tensor, inst: torch.Tensor, x: torch.Tensor, y: torch.Tensor, dz: torch.Tensor,
-          B: int, V: int, H: int, W: int):
+def _flow(p: dict, valid: torch.Tensor, image_ok: torch.Tensor, inst: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
+          dz: torch.Tensor, B: int, V: int, H: int, W: int):
     """gt_scene_flow (B, V, 3, H, W) and gt_flow_valid (B, V, H, W) from the motion rows and track splats;
-    valid, inst, x, y, dz (B, H, W) are the reference view's validity, ids, rays and masked z depth."""
+    valid, image_ok, inst, x, y, dz (B, H, W) are the reference view's geometry and image validity, ids,
+    rays and masked z depth. A track splats where no known rigid row covers its pixel and the image is valid."""
     HW = H * W
     X = torch.stack([x * dz, y * dz, dz, torch.ones_like(dz)], -1).view(B, HW, 4)  # reference camera points
     idx = motion_rows(p, valid.reshape(B, HW), inst.reshape(B, HW))  # (B, HW)
@@ -207,6 +209,9 @@ def _flow(p: dict, valid: torch.Tensor, inst: torch.Tensor, x: torch.Tensor, y: 
         ok = pix >= 0
         bv = torch.arange(B * V, device=pix.device).view(B, V, 1).expand_as(pix)[ok]
         px = pix[ok]
-        flow.view(B * V, 3, HW)[bv, :, px] = p["track_flow"][ok]
-        valid.reshape(B * V, HW)[bv, px] = True
+        flat_valid = valid.view(B * V, HW)
+        keep = ~flat_valid[bv, px] & image_ok.reshape(B, HW)[bv // V, px]
+        bv, px = bv[keep], px[keep]
+        flow.view(B * V, 3, HW)[bv, :, px] = p["track_flow"][ok][keep]
+        flat_valid[bv, px] = True
     return flow.view(B, V, 3, H, W), valid.view(B, V, H, W)

@@ -26,7 +26,7 @@ from .augment import draw_jitter
 from .batch import COVERAGE_CODES, BatchBuffers
 from .conditioning import available_modalities, draw_dropout
 from .config import DatasetConfig, LoaderConfig
-from .crop import CropBox, crop_box, nearest_indices
+from .crop import CropBox, crop_box
 from .flow import pack_reference, pack_views
 from .views import TupleSource, ViewTuple
 
@@ -103,8 +103,7 @@ def fill_sample(buf: BatchBuffers, b: int, tup: ViewTuple, source: TupleSource, 
         if v == 0:
             if "inst" in d:
                 buf.set_plane("src_inst", b, 0, d["inst"].view(np.int16))
-            ref = pack_reference(flow_kind, box, nearest_indices(box), d["mask"], d.get("inst"), m["instance_poses"],
-                                 ref_from_world, d.get("tracks"))
+            ref = pack_reference(flow_kind, box, "inst" in d, m["instance_poses"], ref_from_world, d.get("tracks"))
         tracks.append(d.get("tracks"))
         out.append((box, K))
     buf.ragged[b] = pack_views(ref, [m["instance_poses"] for m in metas], tracks)

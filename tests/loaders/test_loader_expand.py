@@ -17,7 +17,7 @@ from datagen.format import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_VALID
 from loaders.augment import draw_jitter
 from loaders.batch import COVERAGE_CODES, SOURCE_PLANES, BatchBuffers, from_arena, to_arena
 from loaders.config import AugmentConfig
-from loaders.crop import CropBox, nearest_indices, resize_nearest
+from loaders.crop import CropBox, resize_nearest
 from loaders.expand import expand_batch, resample_views
 from loaders.flow import pack_reference, pack_views
 from loaders.sample import fill_sample
@@ -349,8 +349,7 @@ def _flow_case(seed, kind, with_inst=True):
               for v in range(V)]
 
     box = CropBox(0, 0, W, H, W, H)
-    ref = pack_reference(kind, box, nearest_indices(box), mask, inst if with_inst else None, poses[0], ref_from_world,
-                         tracks[0])
+    ref = pack_reference(kind, box, with_inst, poses[0], ref_from_world, tracks[0])
     ragged = pack_views(ref, poses, tracks)
     buf = BatchBuffers(1, V, H, W)
     for v in range(V):
