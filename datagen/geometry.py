@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "nearest_indices",
     "OPENGL_FROM_OPENCV",
     "check_rigid",
     "invert_rigid",
@@ -196,6 +197,15 @@ def resize_K(K_pix: np.ndarray, sx: float, sy: float | None = None) -> np.ndarra
     K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
     K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     return K
+
+
+def nearest_indices(src: int, dst: int) -> np.ndarray:
+    """Source index (dst,) int64 of each output pixel when one axis of ``src`` pixels is resized to ``dst``
+    by nearest neighbour, consistent with :func:`resize_K` (c -> (c + 0.5) s - 0.5): the source pixel
+    under the output pixel centre, floor((i + 0.5) src / dst), in exact integer arithmetic (a centre on a
+    source pixel boundary takes the right/lower pixel). OpenCV's INTER_NEAREST takes floor(i src / dst)
+    instead (up to a pixel off the centre), and float arithmetic breaks exact ties either way."""
+    return (2 * np.arange(dst, dtype=np.int64) + 1) * src // (2 * dst)
 
 
 def crop_K(K_pix: np.ndarray, x0: float, y0: float) -> np.ndarray:

@@ -75,18 +75,13 @@ def crop_box(src_w: int, src_h: int, width: int, height: int, cfg: ResolutionCon
 
 
 def nearest_indices(box: CropBox) -> tuple[np.ndarray, np.ndarray]:
-    """Source rows (H,) and columns (W,) picked by :func:`resize_nearest`."""
-    rows = (2 * np.arange(box.height) + 1) * box.ch // (2 * box.height) + box.y0
-    cols = (2 * np.arange(box.width) + 1) * box.cw // (2 * box.width) + box.x0
-    return rows, cols
+    """Source rows (H,) and columns (W,) picked by :func:`resize_nearest` (``geometry.nearest_indices``
+    of the crop, offset by its corner)."""
+    return (geometry.nearest_indices(box.ch, box.height) + box.y0, geometry.nearest_indices(box.cw, box.width) + box.x0)
 
 
-def resize_nearest(img: np.ndarray, box: CropBox, rows: np.ndarray | None = None,
-                   cols: np.ndarray | None = None) -> np.ndarray:
-    """(H0, W0) any dtype -> (H, W), centre-aligned nearest neighbour (no value is ever mixed).
-    ``rows``, ``cols``: :func:`nearest_indices` of ``box``, when the caller already has them."""
-    if (box.cw, box.ch) == (box.width, box.height):
-        return np.ascontiguousarray(img[box.y0:box.y0 + box.ch, box.x0:box.x0 + box.cw])
-    if rows is None or cols is None:
-        rows, cols = nearest_indices(box)
-    return img.take(rows, axis=0).take(cols, axis=1)
+def resize_nearest(img: np.ndarray, box: CropBox) -> np.ndarray:
+    """(H0, W0) any dtype -> (H, W), centre-aligned nearest neighbour (no value is ever mixed): the numpy
+    form of what ``loaders.expand.resample_views`` does on the device."""
+    rows, cols = nearest_indices(box)
+    return img[rows[:, None], cols[None, :]]

@@ -40,22 +40,13 @@ def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(rgb, size, interpolation=interp)
 
 
-def nearest_indices(src: int, dst: int) -> np.ndarray:
-    """Source index (dst,) int64 of each output pixel under a resize of one axis from ``src`` to ``dst``
-    pixels: the source pixel nearest the output pixel centre, ``floor((i + 0.5) * src / dst)``, which is
-    consistent with ``c -> (c + 0.5) s - 0.5`` (geometry.resize_K). OpenCV's INTER_NEAREST takes
-    ``floor(i * src / dst)`` instead: up to one source pixel off the centre, a bias that shows as depth
-    disagreeing with K at depth gradients."""
-    return np.minimum(((np.arange(dst) + 0.5) * (src / dst)).astype(np.int64), src - 1)
-
-
 def resize_nearest(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """Nearest-neighbour resize (depth, masks, ids, Doppler) to size (w, h), centre-consistent with the
-    K mapping (:func:`nearest_indices`); dtype kept, values copied exactly."""
+    K mapping (``geometry.nearest_indices``); dtype kept, values copied exactly."""
     if (img.shape[1], img.shape[0]) == tuple(size):
         return img
-    rows = nearest_indices(img.shape[0], size[1])
-    cols = nearest_indices(img.shape[1], size[0])
+    rows = geometry.nearest_indices(img.shape[0], size[1])
+    cols = geometry.nearest_indices(img.shape[1], size[0])
     return img[rows[:, None], cols[None, :]]
 
 
