@@ -67,7 +67,6 @@ __all__ = [
     "doppler_vector",
     "doppler_from_flow",
     "covisibility_score",
-    "ray_directions_chw",
     "nearest_rotation",
 ]
 
@@ -603,34 +602,6 @@ def covisibility_score(
 # ----------------------------------------------------------------------------------------------------
 # Image-sized fast paths (loader)
 # ----------------------------------------------------------------------------------------------------
-
-
-def ray_directions_chw(K_pix: np.ndarray, height: int, width: int, dtype=np.float32) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame ray directions through pixel centres, channels first, for image-sized tensors.
-
-    Same rays as :func:`ray_directions` (``normalize=False``: z = 1), computed separably from K^-1 (the
-    row and column terms are broadcast instead of multiplying a (H, W, 3) grid by a matrix), in
-    ``dtype``. Returns (rays (3, H, W) with z = 1, norm (H, W) = |rays|): unit rays are ``rays / norm``,
-    distance along the ray is ``depth_z * norm`` and camera points are ``rays * depth_z``. The loader
-    uses it per view at training resolution, where :func:`ray_directions` in float64 costs ~10x more.
-    """
-    Kinv = np.linalg.inv(np.asarray(K_pix, dtype=np.float64))
-    u = np.arange(width, dtype=np.float64)
-    v = np.arange(height, dtype=np.float64)[:, None]
-    rays = np.empty((3, height, width), dtype=dtype)
-    if np.all(Kinv[2] == [0.0, 0.0, 1.0]):  # pinhole: the homogeneous z is 1; add 1-D terms directly
-        for k in range(2):
-            np.add((Kinv[k, 0] * u).astype(dtype), (Kinv[k, 1] * v + Kinv[k, 2]).astype(dtype), out=rays[k])
-    else:
-        h = [Kinv[k, 0] * u + (Kinv[k, 1] * v + Kinv[k, 2]) for k in range(3)]
-        rays[0] = h[0] / h[2]
-        rays[1] = h[1] / h[2]
-    rays[2] = 1.0
-    norm = np.square(rays[0])
-    norm += np.square(rays[1])
-    norm += 1.0
-    np.sqrt(norm, out=norm)
-    return rays, norm
 
 
 # ----------------------------------------------------------------------------------------------------

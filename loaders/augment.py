@@ -29,22 +29,11 @@ def draw_jitter(cfg: AugmentConfig, rng: np.random.Generator) -> tuple[float, fl
             1.0 + cfg.saturation * (2 * u[3] - 1), cfg.hue * (2 * u[4] - 1))
 
 
-def jitter_matrix(params: tuple[float, float, float, float] | None, mean_luma: float) -> np.ndarray:
-    """3x4 affine map of RGB in [0, 1] (``mean_luma`` of the input, for contrast)."""
-    if params is None:
-        return np.concatenate([np.eye(3), np.zeros((3, 1))], 1)
-    b, c, s, h = params
-    sat = s * np.eye(3) + (1 - s) * np.outer(np.ones(3), _LUMA)
-    a = 2 * np.pi * h
-    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    M = _YIQ_TO_RGB @ rot @ _RGB_TO_YIQ @ sat  # both keep grey (r = g = b) fixed
-    offset = (1 - c) * b * mean_luma * np.ones(3)
-    return np.concatenate([M * (c * b), offset[:, None]], 1)
-
-
 def jitter_matrices(params: torch.Tensor, mean_luma: torch.Tensor) -> torch.Tensor:
-    """:func:`jitter_matrix` batched in torch: params (..., 4) (brightness, contrast, saturation, hue
-    turns), mean_luma (...,) in [0, 1] -> (..., 3, 4), in the dtype and on the device of ``params``."""
+    """The 3x4 affine maps of RGB in [0, 1] for params (..., 4) (brightness, contrast, saturation, hue
+    turns) and the inputs' mean_luma (...,) (the contrast centre) -> (..., 3, 4), in the dtype and on the
+    device of ``params``: M = brightness * contrast * YIQ^-1 hue_rotation YIQ saturation, offset
+    (1 - contrast) brightness mean_luma; saturation and hue keep grey (r = g = b) fixed."""
     b, c, s, h = params.unbind(-1)
     dt, dev = params.dtype, params.device
     luma = torch.as_tensor(_LUMA, dtype=dt, device=dev)

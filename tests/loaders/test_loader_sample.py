@@ -174,18 +174,3 @@ def test_drop_supervision_forces_flags_off(data_root):
     a, _ = run_sample(data_root, clip, [0, 1], (28, 28), 0,
                       datasets=[{"name": "synthetic", "path": "synthetic", "weight": 1.0, "drop_supervision": ["scene_flow"]}])
     assert not a["sup_scene_flow"][0] and a["sup_depth"][0] and a["sup_pose"][0]
-
-
-def test_fast_rays_match_the_float64_reference():
-    K = geometry.make_K(40.0, 42.0, 27.3, 20.1)
-    K[0, 1] = 0.2
-    rays, norm = geometry.ray_directions_chw(K, 21, 28)
-    ref = geometry.ray_directions(K, 21, 28, normalize=False)
-    assert rays.dtype == np.float32 and rays.shape == (3, 21, 28) and norm.shape == (21, 28)
-    np.testing.assert_allclose(rays.transpose(1, 2, 0), ref, atol=1e-6)
-    np.testing.assert_allclose(norm, np.linalg.norm(ref, axis=-1), rtol=1e-6)
-    depth = np.random.default_rng(0).uniform(1, 5, (21, 28)).astype(np.float32)
-    np.testing.assert_allclose(depth * norm, geometry.depth_z_to_ray(depth, K), rtol=1e-6)
-    np.testing.assert_allclose((rays * depth).transpose(1, 2, 0), geometry.unproject_depth_z(depth, K), rtol=1e-6, atol=1e-6)
-    with pytest.raises(np.linalg.LinAlgError):
-        geometry.ray_directions_chw(np.zeros((3, 3)), 4, 4)
