@@ -369,7 +369,6 @@ class DynamicReplicaConverter(Converter):
         pixel-centre offset removed from traj_2d and the median traj_2d-vs-projection error."""
         import torch
 
-        T = len(cam.traj_files)
         xyz, uv_raw, vis, inst = [], [], [], None
         for t, p in enumerate(cam.traj_files):
             if p is None:

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import atexit
 import os
-from collections import OrderedDict
 from dataclasses import dataclass
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")

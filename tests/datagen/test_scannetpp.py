@@ -189,7 +189,7 @@ def test_undistorted_images_match_a_direct_pinhole_render(scene, conv):
     COLMAP convention (a 0.5 px error) ~30.1 dB, both checked below to be worse."""
     psnr = []
     for t, (c, i) in enumerate(_frames(conv["clips"])):
-        m, f = c.meta(i), c.frame(i, ["rgb", "mask"])
+        f = c.frame(i, ["rgb", "mask"])
         ok = (f["mask"] & MASK_IMAGE_INVALID) == 0
         truth = _truth(scene, t, W, H).rgb
         K1 = _true_K(W, H)

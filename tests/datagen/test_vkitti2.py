@@ -20,7 +20,6 @@ from PIL import Image
 
 from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
 from datagen import convert, geometry, validate
-from datagen.converters.base import ConversionError
 from datagen.converters.common import resize_nearest
 from datagen.converters.vkitti2 import VKITTI2Converter, VKITTI2Options, decode_optical_flow, decode_scene_flow, euler_yxz_to_rotmat
 from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, iter_clips
