@@ -67,6 +67,7 @@ def test_round_trip_lossless_fields_bit_exact(tmp_path):
 
 def test_scene_flow_from_shards_rigid_and_tracks(tmp_path):
     frames = [frame(t) for t in range(2)]
+    frames[0].tracks.uv[0] = (1.0, 0.0)  # track 0 sits on pixel (row 0, col 1), which has no depth
     shards = write(tmp_path, [ClipSample(0, frames)])
     clip = next(iter_clips(tmp_path / shards[0].path))
     flow, valid = clip.scene_flow(0, 1)
@@ -80,9 +81,13 @@ def test_scene_flow_from_shards_rigid_and_tracks(tmp_path):
     t0, t1 = f0.tracks, frames[1].tracks
     _, tv, tidx = g.track_scene_flow(t0.uv, t0.xyz, t1.xyz, t0.visible & t0.valid & t1.valid, 12, 16)
     assert tv.any()
+    checked = 0
     for r, c in zip(*np.nonzero(tv & ~(f0.depth_z > 0))):
         n = tidx[r, c]
         np.testing.assert_array_equal(flow[r, c], (t1.xyz[n].astype(np.float64) - t0.xyz[n]))
+        checked += 1
+    assert checked >= 1 and valid[0, 1]  # the depth-less pixel gets track 0's motion (hand value)
+    np.testing.assert_array_equal(flow[0, 1], t1.xyz[0].astype(np.float64) - t0.xyz[0])
 
 
 @pytest.mark.parametrize("mutate, field", [

@@ -76,24 +76,23 @@ def test_scene_flow_from_shards_equals_analytic(clips_png, truth):
     rigid_ids = set(truth.model.rigid_ids) | {0}
     checked_rigid = checked_tracks = 0
     for s, t in pairs:
-        flow, valid = clip.scene_flow(int(s), int(t))
+        flow, valid, tidx = clip.scene_flow(int(s), int(t), with_track_index=True)
         gt, gt_valid = truth.scene_flow(int(s), int(t))
         rigid_px = gt_valid & np.isin(truth.inst[s], list(rigid_ids))
         assert valid[rigid_px].all(), "every rigid/static valid pixel must have flow from the shards"
         err = np.abs(flow[rigid_px] - gt[rigid_px]).max()
         assert err <= 1e-4, f"rigid flow {s}->{t}: max error {err:.2e} m"
         checked_rigid += int(rigid_px.sum())
-        # non-rigid pixels: sparse flow at track pixels equals the tracks' own displacement
+        # non-rigid pixels: the flow is the displacement of the generator's track that defined the pixel
         ts = clip.frame(int(s), ["tracks"])["tracks"]
-        tt = clip.frame(int(t), ["tracks"])["tracks"]
-        _, tvalid, tidx = geometry.track_scene_flow(ts["uv"], ts["xyz"], tt["xyz"], ts["visible"] & ts["valid"] & tt["valid"],
-                                                    *flow.shape[:2])
-        nonrigid_px = tvalid & ~np.isin(truth.inst[s], list(rigid_ids))
+        gen_s = truth.tracks.xyz[clip.meta(int(s))["frame_index"]].astype(np.float32)
+        gen_t = truth.tracks.xyz[clip.meta(int(t))["frame_index"]].astype(np.float32)
+        nonrigid_px = valid & (tidx >= 0) & ~np.isin(truth.inst[s], list(rigid_ids))
         for r, c in zip(*np.nonzero(nonrigid_px)):
             n = tidx[r, c]
-            # the stored track is the generator's track (float32): find it by position at s
-            expect = tt["xyz"][n].astype(np.float64) - ts["xyz"][n]
-            np.testing.assert_array_equal(flow[r, c], expect)
+            row = int(np.argmin(np.abs(gen_s - ts["xyz"][n]).sum(1)))  # the generator row of stored track n
+            np.testing.assert_array_equal(gen_s[row], ts["xyz"][n])
+            np.testing.assert_array_equal(flow[r, c], gen_t[row].astype(np.float64) - gen_s[row])
             checked_tracks += 1
     assert checked_rigid > 1000 and checked_tracks > 0
 
@@ -106,7 +105,7 @@ def test_tracks_are_the_generators_tracks(clips_png, truth):
     rows = [int(np.argmin(np.abs(gen_xyz0 - x).sum(1))) for x in d0["xyz"][d0["valid"]]]
     for i in range(len(clip)):
         d = clip.frame(i, ["tracks"])["tracks"]
-        t = d["meta"]["frame_index"] if "meta" in d else i
+        t = clip.meta(i)["frame_index"]
         sel = d0["valid"]
         np.testing.assert_array_equal(d["xyz"][sel][d["valid"][sel]], truth.tracks.xyz[t][rows][d["valid"][sel]].astype(np.float32))
         np.testing.assert_array_equal(d["visible"][sel], truth.tracks.visible[t][rows])
