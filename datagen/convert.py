@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import multiprocessing as mp
+import re
 import sys
 import time
 import traceback
@@ -86,8 +87,10 @@ def _convert_one(scene: str) -> dict:
     t0 = time.perf_counter()
     rec = {"scene": scene, "scene_name": name, "dataset": conv.name}
     try:
+        own = re.compile(re.escape(f"{conv.name}-{name}-") + r"\d{5}\.tar(\.tmp)?")  # the writer's names, exactly
         for stale in (out / "shards").glob(f"{conv.name}-{name}-*.tar*"):
-            stale.unlink()
+            if own.fullmatch(stale.name):  # not scene "a-b"'s shards when redoing scene "a"
+                stale.unlink()
         with SceneWriter(out, conv.name, name, conv.fields(), conv.coverage(), _ARGS["max_shard_bytes"], conv.extra_meta(),
                          exr_compression=conv.options.exr_compression) as w:
             stats = conv.convert_scene(scene, w)

@@ -60,6 +60,24 @@ def test_resume_skips_done_scenes_and_redoes_failed(toy, tmp_path):
     assert {k: v for k, v in second.items() if k in first} == first and len(second) == 3
 
 
+def test_redoing_a_scene_keeps_the_shards_of_a_scene_whose_name_extends_it(toy, tmp_path):
+    """Scene 'scene-0' is redone on resume; the finished 'scene-0-b' (its name extends the first) keeps its shards."""
+    import shutil
+
+    shutil.copytree(toy / "scene.0", toy / "scene.0.b")
+    out = tmp_path / "out"
+    (toy / "scene.0" / "frame_001.npz").rename(tmp_path / "held.npz")
+    assert convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out), "--no-progress"]) == 1
+    kept = out / "shards" / "toy-scene-0-b-00000.tar"
+    assert kept.is_file()
+    (tmp_path / "held.npz").rename(toy / "scene.0" / "frame_001.npz")
+    assert convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out), "--resume", "--no-progress"]) == 0
+    assert kept.is_file()
+    idx = json.loads((out / "index.json").read_text())
+    assert all((out / s["path"]).is_file() for s in idx["shards"]) and len(idx["shards"]) == 4
+    assert validate.main([str(out)]) == 0
+
+
 def test_parts_compose_into_one_index(toy, tmp_path):
     out_a, out_b = tmp_path / "parts", tmp_path / "whole"
     for i in range(2):
