@@ -144,6 +144,11 @@ class SfMCamera:
         p = self.params
         return geometry.make_K(p[fx], p[fx] if fy is None else p[fy], p[cx], p[cy])
 
+    def distortion(self) -> list[float]:
+        """The parameters after the pinhole ones (what the undistorted MegaDepth images no longer need)."""
+        _, *idx = CAMERA_MODELS[self.model]
+        return self.params[max(i for i in idx if i is not None) + 1:].tolist()
+
 
 @dataclass
 class SfMImage:
@@ -324,7 +329,7 @@ class MegaDepthConverter(Converter):
                                depth_z=depth, mask=np.where(depth > 0, MASK_VALID, 0).astype(np.uint8),
                                source_files=[f"{name}/{p.relative_to(sd)}" for p in (jpg, h5)] + [f"{name}/{(model / 'images.txt').relative_to(sd)}"],
                                extra={"image_id": iid, "image_name": images[iid].name, "sfm_camera_model": cam.model,
-                                      "sfm_distortion_dropped": cam.params[3:].tolist() if cam.model != "PINHOLE" else []})
+                                      "sfm_distortion_dropped": cam.distortion()})
 
         cache = ViewCache(load, maxsize=4 * o.clip_length)
         clip_id, written = 0, set()
