@@ -551,9 +551,9 @@ def doppler_from_flow(
     ``v_r`` (m/s if ``dt`` is given, else metres per frame interval), NaN where depth or flow is unknown.
     """
     depth_z = np.asarray(depth_z)
-    X = unproject_depth_z(depth_z, K_pix, world_from_cam_t)
-    ego = egocentric_scene_flow(X, X + np.asarray(flow_world, dtype=np.float64), world_from_cam_t, world_from_cam_next)
-    p = unproject_depth_z(depth_z, K_pix)
+    p = unproject_depth_z(depth_z, K_pix)  # camera(t) points; egocentric flow = camera(t+1) point at t+1 - p
+    X = transform_points(world_from_cam_t, p)
+    ego = transform_points(invert_rigid(world_from_cam_next), X + np.asarray(flow_world, dtype=np.float64)) - p
     vr = doppler_radial_velocity(p, ego, dt)
     ok = (depth_z > 0) & np.asarray(flow_valid, dtype=bool)
     return np.where(ok, vr, np.nan).astype(np.float32)

@@ -57,7 +57,7 @@ import numpy as np
 import manifests
 
 from .. import geometry
-from ..format import MASK_DYNAMIC, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter, Tracks, sanitize_name
+from ..format import MASK_DYNAMIC, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter, Tracks
 from .base import ConversionError, Converter, ConvertOptions
 from .common import doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size, video_clips
 from .native_io import read_pil
@@ -200,9 +200,6 @@ class DynamicReplicaConverter(Converter):
 
     def scenes(self) -> list[str]:
         return sorted(f"{s}/{seq}" for s in self._splits() for seq in load_annotations(str(self._annotation_file(s))))
-
-    def scene_name(self, scene: str) -> str:
-        return sanitize_name(scene.replace("/", "-"))
 
     def fields(self) -> tuple[str, ...]:
         rgb = self.rgb_field()

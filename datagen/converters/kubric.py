@@ -542,6 +542,7 @@ class _CoTrackerScene:
         self.size = target_size(self.W, self.H, o.max_side)
         self.sx, self.sy = scale_factors((self.W, self.H), self.size)
         self.K = geometry.resize_K(self.K_native, self.sx, self.sy)
+        self.cos = geometry.ray_directions(self.K_native, self.H, self.W)[..., 2]  # ray depth -> z, per pixel
         coords = np.transpose(coords, (1, 0, 2)).astype(np.float64)
         occluded = np.transpose(occluded).astype(bool)
         cdepth = np.transpose(cdepth)
@@ -628,7 +629,7 @@ class _CoTrackerScene:
         valid, sky = depth_validity(src, dm, o.max_depth)
         z = dm.astype(np.float64)
         if self.depth_kind == "ray":
-            z = z * geometry.ray_directions(self.K_native, self.H, self.W)[..., 2]
+            z = z * self.cos
         z = np.where(valid, z, 0.0).astype(np.float32)
         size = self.size
         rgb = resize_rgb(rgb, size)

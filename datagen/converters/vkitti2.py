@@ -57,7 +57,7 @@ import numpy as np
 import manifests
 
 from .. import geometry
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter, sanitize_name
+from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
 from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_palette_indices, read_pil, read_png
@@ -499,9 +499,6 @@ class VKITTI2Converter(Converter):
             raise ValueError(f"no Virtual KITTI 2 scenes under {self.root} (expected SceneXX/<variation>/extrinsic.txt, "
                              "or vkitti_2.0.3_textgt/SceneXX/<variation>/extrinsic.txt)")
         return found
-
-    def scene_name(self, scene: str) -> str:
-        return sanitize_name(scene.replace("/", "-"))
 
     def fields(self) -> tuple[str, ...]:
         rgb = self.rgb_field()
