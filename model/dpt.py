@@ -17,7 +17,8 @@ from typing import Callable, Sequence
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.utils.checkpoint import checkpoint
+
+from model.vit import maybe_checkpoint
 
 # exp is clamped so an untrained or diverging head gives large finite values, not inf.
 _MAX_LOG = 30.0
@@ -117,8 +118,8 @@ class DPTHead(nn.Module):
     def forward(self, feats: Sequence[torch.Tensor], out_hw: tuple[int, int]) -> dict[str, torch.Tensor]:
         """feats: 4 maps (N, C_i, h, w) at the patch grid; out_hw (H, W) the image size."""
         ckpt = self.gradient_checkpointing and self.training
-        x = checkpoint(self._features, *feats, use_reentrant=False) if ckpt else self._features(*feats)
+        x = maybe_checkpoint(self._features, *feats, enabled=ckpt)
         x = F.interpolate(x, size=out_hw, mode="bilinear", align_corners=True)
-        x = checkpoint(self.conv2, x, use_reentrant=False) if ckpt else self.conv2(x)
+        x = maybe_checkpoint(self.conv2, x, enabled=ckpt)
         groups = torch.split(x, self.output_channels, dim=1)
         return {name: act(g) for name, act, g in zip(self.output_names, self.activations, groups)}

@@ -6,9 +6,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from model.dpt import ACTIVATIONS
 from model.rotation import canonical_quat
 
-_MAX_LOG_SCALE = 30.0
 
 
 class ResConvBlock(nn.Module):
@@ -54,4 +54,4 @@ class ScaleHead(nn.Module):
         )
 
     def forward(self, token: torch.Tensor) -> torch.Tensor:
-        return torch.exp(self.mlp(token).clamp(max=_MAX_LOG_SCALE))
+        return ACTIVATIONS["exp"](self.mlp(token))  # clamped exp: finite for an untrained head

@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torch.utils.checkpoint import checkpoint
 
 from model.config import TransformerConfig
-from model.vit import Block
+from model.vit import Block, maybe_checkpoint
 
 
 class MultiViewTransformer(nn.Module):
@@ -39,9 +38,7 @@ class MultiViewTransformer(nn.Module):
         nn.init.trunc_normal_(self.ref_view_embed, std=0.02)
 
     def _block(self, idx: int, x: torch.Tensor) -> torch.Tensor:
-        if self.gradient_checkpointing and self.training:
-            return checkpoint(self.blocks[idx], x, use_reentrant=False)
-        return self.blocks[idx](x)
+        return maybe_checkpoint(self.blocks[idx], x, enabled=self.gradient_checkpointing and self.training)
 
     def forward(self, features: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
         """features (B, V, D_enc, h, w) ->

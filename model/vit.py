@@ -89,11 +89,9 @@ class Block(nn.Module):
         return x + self.ls2(self.mlp(self.norm2(x)))
 
 
-def run_blocks(blocks: nn.ModuleList, x: torch.Tensor, use_checkpoint: bool) -> torch.Tensor:
-    """Apply ``blocks`` in order, recomputing each in backward when ``use_checkpoint``."""
-    for block in blocks:
-        x = checkpoint(block, x, use_reentrant=False) if use_checkpoint else block(x)
-    return x
+def maybe_checkpoint(fn, *args: torch.Tensor, enabled: bool):
+    """``fn(*args)``, recomputed in backward instead of keeping its activations when ``enabled``."""
+    return checkpoint(fn, *args, use_reentrant=False) if enabled else fn(*args)
 
 
 class PatchEmbed(nn.Module):
@@ -179,7 +177,8 @@ class DinoVisionTransformer(nn.Module):
         x = self.patch_embed(x)
         x = torch.cat((self.cls_token.expand(n, -1, -1).to(x.dtype), x), dim=1)
         x = x + self.interpolate_pos_encoding(x.shape[1], height, width, x.dtype)
-        x = run_blocks(self.blocks, x, self.gradient_checkpointing and self.training)
+        for block in self.blocks:
+            x = maybe_checkpoint(block, x, enabled=self.gradient_checkpointing and self.training)
         x = self.norm(x)[:, 1:]
         h, w = height // self.patch_size, width // self.patch_size
         return x.transpose(1, 2).reshape(n, self.embed_dim, h, w)

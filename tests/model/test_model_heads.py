@@ -37,6 +37,11 @@ def test_dpt_activation_table():
         get_activation("sigmoid")
     with pytest.raises(ValueError, match="unknown DPT output activation"):
         DPTHead((8, 8, 8, 8), (("x", 1, "tanh"),))
+    # the names the config accepts are exactly the table's (config validates without importing torch code)
+    from model.config import ACTIVATION_NAMES
+    from model.dpt import ACTIVATIONS
+
+    assert sorted(ACTIVATION_NAMES) == sorted(ACTIVATIONS)
 
 
 def test_dpt_channel_groups_come_from_one_conv():
