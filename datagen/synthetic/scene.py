@@ -286,6 +286,20 @@ class SceneModel:
             gl.set_mesh(k, k, [self._nonrigid_mesh[k]], vertices=[self.vertices(k, t)])
         return gl.render(world_from_cam, K_pix, int(width), int(height))
 
+    def render_video(self, world_from_cam: np.ndarray, K_pix: np.ndarray, width: int, height: int,
+                     frames=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Render one camera's video: world_from_cam (T, 4, 4), K_pix (3, 3) or (T, 3, 3), ``frames``
+        (T,) frame times (default 0..T-1). Returns (rgb (T, H, W, 3) uint8, depth_z (T, H, W) float32,
+        inst (T, H, W) uint16), each frame as :meth:`render` gives it."""
+        T = len(world_from_cam)
+        K = np.broadcast_to(np.asarray(K_pix, dtype=np.float64), (T, 3, 3))
+        frames = np.arange(T) if frames is None else np.asarray(frames)
+        if frames.shape != (T,):
+            raise ValueError(f"frames: expected shape ({T},), got {frames.shape}")
+        views = [self.render(float(frames[t]), world_from_cam[t], K[t], width, height) for t in range(T)]
+        return (np.stack([v.rgb for v in views]), np.stack([v.depth_z for v in views]),
+                np.stack([v.inst for v in views]))
+
     def scene_flow(self, src: float, tgt: float, depth_z_src: np.ndarray, inst_src: np.ndarray,
                    world_from_cam_src: np.ndarray, K_pix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Analytic dense allocentric scene flow from frame src to frame tgt for a rendering of frame src
@@ -413,10 +427,7 @@ def generate_scene(cfg: SceneConfig = SceneConfig(), name: str | None = None) ->
     T, W, H = cfg.num_frames, cfg.width, cfg.height
     world_from_cam = model.default_trajectory()
     K = np.broadcast_to(model.default_K(W, H), (T, 3, 3)).copy()
-    views = [model.render(t, world_from_cam[t], K[t], W, H) for t in range(T)]
-    rgb = np.stack([v.rgb for v in views])
-    depth = np.stack([v.depth_z for v in views])
-    inst = np.stack([v.inst for v in views])
+    rgb, depth, inst = model.render_video(world_from_cam, K, W, H)
     dynamic = np.stack([np.isin(inst[t], model.moving_ids(t)) & (depth[t] > 0) for t in range(T)])
     return SyntheticScene(
         name=f"synth{cfg.seed:04d}" if name is None else name,

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from datagen import geometry
+from datagen.synthetic.native import write_image
 
 __all__ = ["write_blendedmvs", "write_pfm", "format_cam_txt"]
 
@@ -77,8 +78,8 @@ def write_blendedmvs(scene, root: str | Path, pid: str = "5b7a3890fc8fcf6781e259
     for t in range(T):
         bgr = cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR)
         q = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
-        cv2.imwrite(str(d / "blended_images" / f"{t:08d}.jpg"), bgr, q)
-        cv2.imwrite(str(d / "blended_images" / f"{t:08d}_masked.jpg"), np.where((depth[t] > 0)[..., None], bgr, 0), q)
+        write_image(d / "blended_images" / f"{t:08d}.jpg", bgr, q)
+        write_image(d / "blended_images" / f"{t:08d}_masked.jpg", np.where((depth[t] > 0)[..., None], bgr, 0), q)
         z = depth[t][depth[t] > 0]
         dmin, dmax = (float(z.min()), float(z.max())) if z.size else (0.0, 0.0)
         (d / "cams" / f"{t:08d}_cam.txt").write_text(format_cam_txt(

@@ -37,24 +37,16 @@ import cv2
 import numpy as np
 
 from datagen import geometry
+from datagen.synthetic.native import CameraTruth, projected_motion, scene_camera, shifted_camera, write_image
 
 __all__ = ["CameraTruth", "WrittenSequence", "write_dynamic_replica", "float16_png", "annotation_path"]
 
 
 @dataclass
-class CameraTruth:
-    """What was written for one camera: world_from_cam (T, 4, 4) OpenCV camera-to-world, K_pix (3, 3),
-    rgb (T, H, W, 3) uint8, depth_z (T, H, W) float32 (before float16 encoding), inst (T, H, W) uint16."""
-
-    world_from_cam: np.ndarray
-    K_pix: np.ndarray
-    rgb: np.ndarray
-    depth_z: np.ndarray
-    inst: np.ndarray
-
-
-@dataclass
 class WrittenSequence:
+    """What was written for one sequence; ``cameras`` {"left", "right"}: :class:`CameraTruth` (depth_z
+    before the float16 encoding)."""
+
     name: str
     split_dir: Path
     cameras: dict[str, CameraTruth]
@@ -68,26 +60,6 @@ def annotation_path(root: str | Path, split: str) -> Path:
 def float16_png(values: np.ndarray) -> np.ndarray:
     """float array -> uint16 array holding the float16 bits (what DR's depth and flow PNGs store)."""
     return np.ascontiguousarray(np.asarray(values, dtype=np.float32).astype(np.float16)).view(np.uint16)
-
-
-def _write_png(path: Path, img: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    if not cv2.imwrite(str(path), img):
-        raise OSError(f"could not write {path}")
-
-
-def _optical_flow(model, t: int, t2: int, world_from_cam: np.ndarray, K: np.ndarray, depth: np.ndarray,
-                  inst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Projected surface motion (H, W, 2) pixels from frame t to frame t2 of one camera, and its validity."""
-    flow_w, valid = model.scene_flow(t, t2, depth[t], inst[t], world_from_cam[t], K)
-    X = geometry.unproject_depth_z(depth[t], K, world_from_cam[t])
-    uv2, z2 = geometry.project(geometry.transform_points(geometry.invert_rigid(world_from_cam[t2]), X + flow_w), K)
-    H, W = depth.shape[1:]
-    flow = uv2 - geometry.pixel_grid(H, W)
-    valid = valid & np.all(np.isfinite(flow), axis=-1) & (z2 > 0)
-    return np.where(valid[..., None], flow, 0.0), valid
 
 
 def _flow_png(flow: np.ndarray) -> np.ndarray:
@@ -113,18 +85,11 @@ def write_dynamic_replica(scene, root: str | Path, split: str = "valid", sequenc
     split_dir = root / split
     seq = sequence_name or scene.name
     T, H, W = scene.depth_z.shape
-    K = np.asarray(scene.K_pix[0], dtype=np.float64)
-    if not np.allclose(scene.K_pix, K):
-        raise ValueError("DR sequences have one intrinsics matrix per camera; the scene's K varies")
-    left = CameraTruth(np.asarray(scene.world_from_cam, np.float64), K, scene.rgb, scene.depth_z, scene.inst)
-    offset = np.eye(4)
-    offset[0, 3] = baseline
+    left = scene_camera(scene, "DR sequences have one intrinsics matrix per camera; the scene's K varies")
+    K = left.K_pix
     truths = {"left": left}
     if "right" in cameras:
-        right_wfc = left.world_from_cam @ offset
-        views = [scene.model.render(t, right_wfc[t], K, W, H) for t in range(T)]
-        truths["right"] = CameraTruth(right_wfc, K, np.stack([v.rgb for v in views]),
-                                      np.stack([v.depth_z for v in views]), np.stack([v.inst for v in views]))
+        truths["right"] = shifted_camera(scene.model, left, baseline)
     timestamps = np.asarray(scene.timestamps, dtype=np.float64)
     records = []
     for cam in cameras:
@@ -138,21 +103,22 @@ def write_dynamic_replica(scene, root: str | Path, split: str = "valid", sequenc
                 "mask": f"{d}/masks/{d}_{t:04d}.png",
                 "inst": f"{d}/instance_id_maps/{d}_{t:04d}.png",
             }
-            _write_png(split_dir / rel["image"], truth.rgb[t])
-            _write_png(split_dir / rel["depth"], float16_png(truth.depth_z[t]))
+            write_image(split_dir / rel["image"], cv2.cvtColor(truth.rgb[t], cv2.COLOR_RGB2BGR))
+            write_image(split_dir / rel["depth"], float16_png(truth.depth_z[t]))
             fg = (truth.inst[t] > 0) & (truth.depth_z[t] > 0)
-            _write_png(split_dir / rel["mask"], np.where(fg, 255, 0).astype(np.uint8))
-            _write_png(split_dir / rel["inst"], truth.inst[t].astype(np.uint16))
+            write_image(split_dir / rel["mask"], np.where(fg, 255, 0).astype(np.uint8))
+            write_image(split_dir / rel["inst"], truth.inst[t].astype(np.uint16))
             flows = {}
             for name, t2 in (("flow_forward", t + 1), ("flow_backward", t - 1)):
                 if not 0 <= t2 < T:
                     flows[name] = flows[name + "_mask"] = None
                     continue
-                flow, valid = _optical_flow(scene.model, t, t2, truth.world_from_cam, K, truth.depth_z, truth.inst)
+                m = projected_motion(scene.model, t, t2, truth.depth_z[t], truth.inst[t], truth.world_from_cam[t],
+                                     truth.world_from_cam[t2], K)
                 flows[name] = {"path": f"{d}/{name}/{d}_{t:04d}.png"}
                 flows[name + "_mask"] = {"path": f"{d}/{name}_mask/{d}_{t:04d}.png"}
-                _write_png(split_dir / flows[name]["path"], _flow_png(flow))
-                _write_png(split_dir / flows[name + "_mask"]["path"], np.where(valid, 255, 0).astype(np.uint8))
+                write_image(split_dir / flows[name]["path"], _flow_png(m.flow))
+                write_image(split_dir / flows[name + "_mask"]["path"], np.where(m.flow_valid, 255, 0).astype(np.uint8))
             traj = None
             if cam == "left":
                 traj = {"path": f"{d}/trajectories/{t:06d}.pth"}

@@ -48,6 +48,7 @@ import numpy as np
 from PIL import Image
 
 from datagen import geometry
+from datagen.synthetic.native import projected_motion, write_image
 
 __all__ = ["SENSOR_WIDTH_MM", "NO_SURFACE_DEPTH", "camera_metadata", "instances_metadata", "optical_flow",
            "encode_flow", "write_kubric_frames", "write_kubric", "write_gcd", "write_cotracker", "segment_ids"]
@@ -106,12 +107,9 @@ def segment_ids(model, inst: np.ndarray, depth_z: np.ndarray) -> np.ndarray:
 def optical_flow(model, t_src: float, t_tgt: float, depth_z: np.ndarray, inst: np.ndarray, world_from_cam_src: np.ndarray,
                  world_from_cam_tgt: np.ndarray, K_pix: np.ndarray) -> np.ndarray:
     """(H, W, 2) float64 Kubric optical flow [d-row, d-col] of frame t_src's pixels to t_tgt: the analytic
-    scene flow projected into the target camera (0 where there is no surface)."""
-    flow, valid = model.scene_flow(t_src, t_tgt, depth_z, inst, world_from_cam_src, K_pix)
-    X = geometry.unproject_depth_z(depth_z, K_pix, world_from_cam_src)
-    uv, z = geometry.project(geometry.transform_points(geometry.invert_rigid(world_from_cam_tgt), X + flow), K_pix)
-    grid = geometry.pixel_grid(*depth_z.shape)
-    d = np.where((valid & (z > 0))[..., None], uv - grid, 0.0)
+    scene flow projected into the target camera (:func:`~datagen.synthetic.native.projected_motion`; 0 where
+    it is not known, e.g. where there is no surface)."""
+    d = projected_motion(model, t_src, t_tgt, depth_z, inst, world_from_cam_src, world_from_cam_tgt, K_pix).flow
     return np.stack([d[..., 1], d[..., 0]], axis=-1)
 
 
@@ -128,7 +126,7 @@ def _write_png16_rgb(path: Path, img: np.ndarray) -> None:
     img = np.asarray(img, np.uint16)
     if img.shape[-1] == 2:
         img = np.concatenate([img, np.zeros_like(img[..., :1])], axis=-1)
-    cv2.imwrite(str(path), img[..., ::-1])  # OpenCV writes BGR: channel 0 of the file is the last here
+    write_image(path, img[..., ::-1])  # OpenCV writes BGR: channel 0 of the file is the last here
 
 
 def _write_palette(path: Path, ids: np.ndarray) -> None:
@@ -155,8 +153,7 @@ def write_kubric_frames(model, out_dir: str | Path, world_from_cam: np.ndarray, 
     T = len(world_from_cam)
     frames = np.arange(T) if frames is None else np.asarray(frames)
     if views is None:
-        rendered = [model.render(float(frames[t]), world_from_cam[t], K_pix, width, height) for t in range(T)]
-        views = (np.stack([v.rgb for v in rendered]), np.stack([v.depth_z for v in rendered]), np.stack([v.inst for v in rendered]))
+        views = model.render_video(world_from_cam, K_pix, width, height, frames)
     rgb, depth_z, inst = views
     fwd = np.zeros((T, height, width, 2))
     bwd = np.zeros((T, height, width, 2))
@@ -170,7 +167,7 @@ def write_kubric_frames(model, out_dir: str | Path, world_from_cam: np.ndarray, 
     zeros3 = np.zeros((height, width, 3), np.uint16)
     for t in range(T):
         rgba = np.concatenate([rgb[t], np.full((height, width, 1), 255, np.uint8)], axis=-1)
-        cv2.imwrite(str(d / f"rgba_{t:05d}.png"), cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA))
+        write_image(d / f"rgba_{t:05d}.png", cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA))
         r = geometry.depth_z_to_ray(depth_z[t].astype(np.float64), K_pix)
         write_tiff(d / f"depth_{t:05d}.tiff", np.where(depth_z[t] > 0, r, NO_SURFACE_DEPTH).astype(np.float32))
         _write_palette(d / f"segmentation_{t:05d}.png", segment_ids(model, inst[t], depth_z[t]))
@@ -239,7 +236,7 @@ def write_cotracker(scene, root: str | Path, name: str | None = None, depth_kind
     K = scene.K_pix[0]
     depth = []
     for t in range(T):
-        cv2.imwrite(str(d / "frames" / f"{t:03d}.png"), cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR))
+        write_image(d / "frames" / f"{t:03d}.png", cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR))
         z = scene.depth_z[t].astype(np.float64)
         dm = geometry.depth_z_to_ray(z, K) if depth_kind == "ray" else z
         depth.append(np.where(z > 0, dm, NO_SURFACE_DEPTH).astype(np.float32))

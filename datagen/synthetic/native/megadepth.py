@@ -35,6 +35,7 @@ import h5py
 import numpy as np
 
 from datagen import geometry
+from datagen.synthetic.native import write_image
 
 __all__ = ["write_megadepth", "CAMERAS_HEADER", "IMAGES_HEADER", "POINTS_HEADER"]
 
@@ -124,7 +125,7 @@ def write_megadepth(scene, root: str | Path, name: str = "0015", dense: int = 0,
         img_lines.append(f"{image_ids[t]} " + " ".join(_g(v) for v in (*q, *tr)) + f" {t + 1} {image_name(t)}\n")
         img_lines.append(" ".join(items) + "\n")
         bgr = cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(dd / "imgs" / image_name(t)), bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        write_image(dd / "imgs" / image_name(t), bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
         dm = depth[t]
         if ordinal_view == t:  # a few integer levels (near / middle / far), 0 where no surface
             q3 = np.quantile(dm[dm > 0], [1 / 3, 2 / 3]) if np.any(dm > 0) else [0, 0]

@@ -44,6 +44,7 @@ import numpy as np
 from PIL import Image
 
 from datagen import geometry
+from datagen.synthetic.native import write_image
 
 __all__ = ["DEPTH_MAX_M", "DEPTH_SCALE", "write_pointodyssey", "encode_depth", "mask_ids", "palette"]
 
@@ -108,15 +109,15 @@ def write_pointodyssey(scene, root: str | Path, split: str = "train", name: str 
     assets = ["background"] + [f"object_{k:03d}" for k in range(1, n_assets)]
     pal = palette(len(assets))
     for t in range(T):
-        cv2.imwrite(str(d / "rgbs" / f"rgb_{t:05d}.jpg"), cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR),
+        write_image(d / "rgbs" / f"rgb_{t:05d}.jpg", cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR),
                     [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-        cv2.imwrite(str(d / "depths" / f"depth_{t:05d}.png"), encode_depth(scene.depth_z[t]))
+        write_image(d / "depths" / f"depth_{t:05d}.png", encode_depth(scene.depth_z[t]))
         m = Image.fromarray(mask_ids(scene.inst[t], scene.depth_z[t]), mode="P")
         m.putpalette(pal)
         m.save(d / "masks" / f"mask_{t:05d}.png")
         if write_normals:
             n8 = np.clip(np.rint((_normals_cam(scene.depth_z[t], scene.K_pix[t]) + 1.0) * 127.5), 0, 255).astype(np.uint8)
-            cv2.imwrite(str(d / "normals" / f"normal_{t:05d}.jpg"), cv2.cvtColor(n8, cv2.COLOR_RGB2BGR))
+            write_image(d / "normals" / f"normal_{t:05d}.jpg", cv2.cvtColor(n8, cv2.COLOR_RGB2BGR))
 
     tr = scene.tracks
     uv_raster = np.asarray(tr.uv, np.float64) + 0.5

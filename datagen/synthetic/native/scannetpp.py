@@ -48,13 +48,13 @@ import numpy as np
 from PIL import Image
 
 from datagen import geometry
+from datagen.synthetic.native.megadepth import CAMERAS_HEADER, IMAGES_HEADER
 
 __all__ = ["NS_WORLD_PERMUTATION", "DEFAULT_FISHEYE", "DEFAULT_MESH_FROM_WORLD", "write_scannetpp",
            "transform_matrix_from_c2w", "fisheye_K"]
 
 #: transforms.json world = P mesh world (a rotation by 180 degrees about (1, 1, 0) / sqrt(2); its own inverse).
 NS_WORLD_PERMUTATION = np.array([[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-_GL_FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
 
 #: (focal / width, k1, k2, k3, k4, principal point offset from the centre in px): a strong fisheye like
 #: the DSLR's (focal 0.5 W here, horizontal field of view ~100 degrees).
@@ -72,7 +72,7 @@ DEFAULT_MESH_FROM_WORLD[:3, 3] = [2.5, -1.25, 0.8]
 
 def transform_matrix_from_c2w(world_from_cam_mesh: np.ndarray) -> np.ndarray:
     """OpenCV camera-to-world in the mesh frame (..., 4, 4) -> ScanNet++ transforms.json matrix."""
-    return NS_WORLD_PERMUTATION @ np.asarray(world_from_cam_mesh, np.float64) @ _GL_FLIP
+    return NS_WORLD_PERMUTATION @ np.asarray(world_from_cam_mesh, np.float64) @ geometry.OPENGL_FROM_OPENCV
 
 
 def fisheye_K(width: int, height: int, fisheye: dict = DEFAULT_FISHEYE) -> tuple[np.ndarray, np.ndarray]:
@@ -109,16 +109,13 @@ def _write_colmap(d: Path, K_colmap: np.ndarray, D: np.ndarray, width: int, heig
     d.mkdir(parents=True, exist_ok=True)
     fx, fy, cx, cy = K_colmap[0, 0], K_colmap[1, 1], K_colmap[0, 2], K_colmap[1, 2]
     params = " ".join(repr(float(p)) for p in (fx, fy, cx, cy, *D))
-    (d / "cameras.txt").write_text("# Camera list with one line of data per camera:\n"
-                                   "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n# Number of cameras: 1\n"
-                                   f"1 OPENCV_FISHEYE {width} {height} {params}\n")
-    lines = ["# Image list with two lines of data per image:", "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
-             "#   POINTS2D[] as (X, Y, POINT3D_ID)", f"# Number of images: {len(names)}, mean observations per image: 0"]
+    (d / "cameras.txt").write_text(CAMERAS_HEADER.format(n=1) + f"1 OPENCV_FISHEYE {width} {height} {params}\n")
+    lines = []
     for i, (name, T) in enumerate(zip(names, cam_from_world_mesh)):
         q = geometry.rotmat_to_quat(T[:3, :3], order="wxyz")
         vals = " ".join(repr(float(x)) for x in (*q, *T[:3, 3]))
-        lines += [f"{i + 1} {vals} 1 {name}", ""]
-    (d / "images.txt").write_text("\n".join(lines) + "\n")
+        lines.append(f"{i + 1} {vals} 1 {name}\n\n")  # an empty POINTS2D line
+    (d / "images.txt").write_text(IMAGES_HEADER.format(n=len(names), m=0) + "".join(lines))
     pl = ["# 3D point list with one line of data per point:",
           "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)", f"# Number of points: {len(points)}"]
     pl += [f"{i + 1} {p[0]!r} {p[1]!r} {p[2]!r} 128 128 128 0.5" for i, p in enumerate(points.astype(float))]
@@ -155,8 +152,7 @@ def write_scannetpp(scene, root: str | Path, scene_id: str, width: int = 120, he
         Image.fromarray(fish).save(dslr / "resized_images" / f"{name}.JPG", quality=95)
         Image.fromarray(_anon_mask(rng, width, height, anon_blobs)).save(dslr / "resized_anon_masks" / f"{name}.png")
 
-    K_colmap = K.copy()
-    K_colmap[:2, 2] += 0.5  # COLMAP: the top-left pixel's centre is at (0.5, 0.5)
+    K_colmap = geometry.opencv_to_raster_K(K)  # COLMAP: the top-left pixel's centre is at (0.5, 0.5)
     frames = [{"file_path": f"{n}.JPG", "mask_path": f"{n}.png", "is_bad": False,
                "transform_matrix": transform_matrix_from_c2w(c2w_mesh[t]).tolist()} for t, n in enumerate(names)]
     n_test = min(test_frames, max(0, T - 1))

@@ -44,6 +44,7 @@ import numpy as np
 from PIL import Image
 
 from datagen import geometry
+from datagen.synthetic.native import CameraTruth, projected_motion, scene_camera, shifted_camera, write_image
 
 __all__ = ["BASELINE_M", "CameraTruth", "WrittenVariation", "write_vkitti2", "rotmat_to_euler_yxz",
            "encode_optical_flow", "encode_scene_flow", "CLASS_COLOURS"]
@@ -62,20 +63,10 @@ BBOX_HEADER = "frame cameraID trackID left right top bottom number_pixels trunca
 
 
 @dataclass
-class CameraTruth:
-    """What was written for one camera: world_from_cam (T, 4, 4) OpenCV camera-to-world, K_pix (3, 3),
-    rgb (T, H, W, 3) uint8, depth_z (T, H, W) float32 (before centimetre encoding), inst (T, H, W) uint16
-    synthetic ids (= palette index = trackID + 1)."""
-
-    world_from_cam: np.ndarray
-    K_pix: np.ndarray
-    rgb: np.ndarray
-    depth_z: np.ndarray
-    inst: np.ndarray
-
-
-@dataclass
 class WrittenVariation:
+    """What was written for one variation; ``cameras`` [Camera_0, Camera_1]: :class:`CameraTruth` (depth_z
+    before the centimetre encoding, inst = synthetic id = palette index = trackID + 1)."""
+
     dir: Path
     cameras: list[CameraTruth]
     instance_poses: dict[int, np.ndarray]  # synthetic id -> (T, 4, 4) world_from_object
@@ -111,12 +102,6 @@ def encode_scene_flow(sf: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(v[..., ::-1])
 
 
-def _write(path: Path, img: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 95] if path.suffix == ".jpg" else []):
-        raise OSError(f"could not write {path}")
-
-
 def _palette_png(path: Path, idx: np.ndarray) -> None:
     if idx.max(initial=0) > 255:
         raise ValueError("instanceSegmentation palette PNGs hold at most 255 tracks")
@@ -134,19 +119,6 @@ def _depth_png(depth_z: np.ndarray) -> np.ndarray:
     return np.where(depth_z > 0, np.clip(cm, 1, 65534), 65535).astype(np.uint16)
 
 
-def _motion(model, cam: CameraTruth, t: int, t2: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Egocentric scene flow (H, W, 3), optical flow (H, W, 2) and their validity from frame t to t2."""
-    flow_w, valid = model.scene_flow(t, t2, cam.depth_z[t], cam.inst[t], cam.world_from_cam[t], cam.K_pix)
-    X = geometry.unproject_depth_z(cam.depth_z[t], cam.K_pix, cam.world_from_cam[t])
-    ego = geometry.egocentric_scene_flow(X, X + flow_w, cam.world_from_cam[t], cam.world_from_cam[t2])
-    p2 = geometry.transform_points(geometry.invert_rigid(cam.world_from_cam[t2]), X + flow_w)
-    uv2, z2 = geometry.project(p2, cam.K_pix)
-    H, W = valid.shape
-    of = uv2 - geometry.pixel_grid(H, W)
-    of_valid = valid & (z2 > 0) & np.all(np.isfinite(of), axis=-1)
-    return np.where(valid[..., None], ego, 0.0), valid, np.where(of_valid[..., None], of, 0.0), of_valid
-
-
 def write_vkitti2(scene, root: str | Path, scene_id: str = "Scene01", variation: str = "clone",
                   baseline: float = BASELINE_M) -> WrittenVariation:
     """Write one synthetic video (rigid objects only) as ``root/scene_id/variation`` with both cameras.
@@ -157,18 +129,10 @@ def write_vkitti2(scene, root: str | Path, scene_id: str = "Scene01", variation:
     if model.nonrigid_ids:
         raise ValueError("VKITTI2 fixtures hold rigid objects only (num_nonrigid=0)")
     d = Path(root) / scene_id / variation
-    T, H, W = scene.depth_z.shape
-    K = np.asarray(scene.K_pix[0], np.float64)
-    if not np.allclose(scene.K_pix, K):
-        raise ValueError("the fixture writes one K per camera; the scene's K varies")
-    cam0 = CameraTruth(np.asarray(scene.world_from_cam, np.float64), K, scene.rgb, scene.depth_z, scene.inst)
-    offset = np.eye(4)
-    offset[0, 3] = baseline
-    wfc1 = cam0.world_from_cam @ offset
-    views = [model.render(t, wfc1[t], K, W, H) for t in range(T)]
-    cam1 = CameraTruth(wfc1, K, np.stack([v.rgb for v in views]), np.stack([v.depth_z for v in views]),
-                       np.stack([v.inst for v in views]))
-    cams = [cam0, cam1]
+    T = scene.depth_z.shape[0]
+    cam0 = scene_camera(scene, "the fixture writes one K per camera; the scene's K varies")
+    K = cam0.K_pix
+    cams = [cam0, shifted_camera(model, cam0, baseline)]
     poses = {k: np.stack([model.instance_pose(k, t) for t in range(T)]) for k in model.rigid_ids}
     dims = {k: np.ptp(model.vertices(k, 0) @ poses[k][0][:3, :3], axis=0) for k in model.rigid_ids}  # object-frame extents
 
@@ -207,18 +171,21 @@ def write_vkitti2(scene, root: str | Path, scene_id: str = "Scene01", variation:
 def _write_frame(d: Path, model, cam: CameraTruth, c: int, t: int, T: int) -> None:
     f = d / "frames"
     cdir = f"Camera_{c}"
-    _write(f / "rgb" / cdir / f"rgb_{t:05d}.jpg", cv2.cvtColor(cam.rgb[t], cv2.COLOR_RGB2BGR))
-    _write(f / "depth" / cdir / f"depth_{t:05d}.png", _depth_png(cam.depth_z[t]))
+    write_image(f / "rgb" / cdir / f"rgb_{t:05d}.jpg", cv2.cvtColor(cam.rgb[t], cv2.COLOR_RGB2BGR),
+                [cv2.IMWRITE_JPEG_QUALITY, 95])
+    write_image(f / "depth" / cdir / f"depth_{t:05d}.png", _depth_png(cam.depth_z[t]))
     cls = np.zeros(cam.depth_z[t].shape + (3,), np.uint8)
     cls[:] = CLASS_COLOURS["Terrain"]
     cls[cam.inst[t] > 0] = CLASS_COLOURS["Car"]
     cls[cam.depth_z[t] <= 0] = CLASS_COLOURS["Sky"]
-    _write(f / "classSegmentation" / cdir / f"classgt_{t:05d}.png", cv2.cvtColor(cls, cv2.COLOR_RGB2BGR))
+    write_image(f / "classSegmentation" / cdir / f"classgt_{t:05d}.png", cv2.cvtColor(cls, cv2.COLOR_RGB2BGR))
     _palette_png(f / "instanceSegmentation" / cdir / f"instancegt_{t:05d}.png", np.where(cam.depth_z[t] > 0, cam.inst[t], 0))
     for t2, of_dir, of_name, sf_dir, sf_name in ((t + 1, "forwardFlow", "flow", "forwardSceneFlow", "sceneFlow"),
                                                  (t - 1, "backwardFlow", "backwardFlow", "backwardSceneFlow", "backwardSceneFlow")):
         if not 0 <= t2 < T:
             continue
-        ego, valid, of, of_valid = _motion(model, cam, t, t2)
-        _write(f / of_dir / cdir / f"{of_name}_{t:05d}.png", encode_optical_flow(of, of_valid))
-        _write(f / sf_dir / cdir / f"{sf_name}_{t:05d}.png", encode_scene_flow(ego, valid))
+        m = projected_motion(model, t, t2, cam.depth_z[t], cam.inst[t], cam.world_from_cam[t], cam.world_from_cam[t2],
+                             cam.K_pix)
+        ego = np.where(m.valid[..., None], m.egocentric_scene_flow(), 0.0)
+        write_image(f / of_dir / cdir / f"{of_name}_{t:05d}.png", encode_optical_flow(m.flow, m.flow_valid))
+        write_image(f / sf_dir / cdir / f"{sf_name}_{t:05d}.png", encode_scene_flow(ego, m.valid))
