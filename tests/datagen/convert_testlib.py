@@ -1,4 +1,5 @@
-"""Test helpers shared by the converter tests: run the CLI, kill it mid-way, compare shard hashes."""
+"""Test helpers shared by the converter tests: run the converter (in-process or as the CLI), read its clips back,
+kill it mid-way, compare shard hashes, truncate a native file."""
 
 import json
 import os
@@ -8,11 +9,44 @@ import sys
 import time
 from pathlib import Path
 
+from datagen import convert
+from datagen.format import iter_clips
+from datagen.format.index import read_index
+
 
 def shard_hashes(out: Path) -> dict:
     """{shard path: sha256} of a converted dataset's index.json."""
     idx = json.loads((Path(out) / "index.json").read_text())
     return {s["path"]: s["sha256"] for s in idx["shards"]}
+
+
+def run_convert(dataset: str, root, out, *extra: str, clip_length: int | None = None) -> int:
+    """Run the converter in-process (``datagen.convert.run``) on ``root`` -> ``out``; returns its exit code."""
+    length = [] if clip_length is None else ["--clip-length", str(clip_length)]
+    return convert.run(["--dataset", dataset, "--root", str(root), "--out", str(out), "--no-progress", *length, *extra])
+
+
+def read_clips(out) -> list:
+    """Every clip of a converted dataset, in index.json's shard order."""
+    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
+
+
+def iter_frames(clips, fields=None):
+    """Yield ``(clip, i)`` for every frame of ``clips``; with ``fields`` (a tuple, possibly empty), yield
+    ``(clip, i, clip.frame(i, fields))``."""
+    for c in clips:
+        for i in range(len(c)):
+            if fields is None:
+                yield c, i
+            else:
+                yield c, i, c.frame(i, fields)
+
+
+def truncate(p: Path) -> Path:
+    """Cut the file ``p`` to its first half (integer division of its size); returns ``p``."""
+    data = Path(p).read_bytes()
+    Path(p).write_bytes(data[: len(data) // 2])
+    return p
 
 
 def convert_cmd(dataset: str, out: Path, *extra: str) -> list[str]:

@@ -14,36 +14,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import convert, geometry, validate
+from datagen import geometry, validate
 from datagen.converters.blendedmvs import BlendedMVSOptions, load_manifest, read_cam_txt, read_pair_txt, read_pfm
 from datagen.converters.common import resize_nearest
 from datagen.converters.base import ConversionError
-from datagen.format import MASK_VALID, iter_clips
-from datagen.format.index import read_index
+from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.blendedmvs import write_blendedmvs, write_pfm
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+                             run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=2, width=128, height=96, num_frames=6, num_rigid=0, num_nonrigid=0)
 SCALE = 0.37  # arbitrary world scale: BlendedMVS is not metric
 PID = "5b7a3890fc8fcf6781e2593a"  # a validation-list PID
 PID_TRAIN = "5c1f33f1d33e1f2e4aa6dda4"
 L = 4
-
-
-def _run(root, out, *extra) -> int:
-    return convert.run(["--dataset", "blendedmvs", "--root", str(root), "--out", str(out), "--no-progress",
-                        "--clip-length", str(L), *extra])
-
-
-def _clips(out):
-    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
-
-
-def _frames(clips):
-    for c in clips:
-        for i in range(len(c)):
-            yield c, i
 
 
 @pytest.fixture(scope="module")
@@ -63,11 +48,11 @@ def conv(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("bmvs")
     d = write_blendedmvs(scene, base / "root", PID, scale=SCALE)
     write_blendedmvs(scene, base / "exact", PID, scale=SCALE, fmt="%.17g")
-    assert _run(base / "root", base / "native", "--max-side", "0") == 0
-    assert _run(base / "root", base / "small", "--max-side", "96") == 0
-    assert _run(base / "exact", base / "exact_out", "--max-side", "96") == 0
-    return {"root": base / "root", "dir": d, "native": _clips(base / "native"), "small": _clips(base / "small"),
-            "exact": _clips(base / "exact_out"), "out_native": base / "native", "out_small": base / "small", "base": base}
+    assert run_convert("blendedmvs", base / "root", base / "native", "--max-side", "0", clip_length=L) == 0
+    assert run_convert("blendedmvs", base / "root", base / "small", "--max-side", "96", clip_length=L) == 0
+    assert run_convert("blendedmvs", base / "exact", base / "exact_out", "--max-side", "96", clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "native": read_clips(base / "native"), "small": read_clips(base / "small"),
+            "exact": read_clips(base / "exact_out"), "out_native": base / "native", "out_small": base / "small", "base": base}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -133,7 +118,7 @@ def test_poses_against_truth(conv, truth):
     errs = {}
     for name, tol in (("native", 1e-4), ("exact", 1e-9)):
         errs[name] = []
-        for c, i in _frames(conv[name]):
+        for c, i in iter_frames(conv[name]):
             m = c.meta(i)
             G = truth["world_from_cam"][m["frame_index"]]
             err = np.abs(m["cam2world"] - G).max()
@@ -145,7 +130,7 @@ def test_poses_against_truth(conv, truth):
 
 def test_intrinsics_after_resize(conv, truth):
     for clips, exact in ((conv["native"], False), (conv["small"], False), (conv["exact"], True)):
-        for c, i in _frames(clips):
+        for c, i in iter_frames(clips):
             m = c.meta(i)
             t = m["frame_index"]
             sx, sy = m["width"] / CFG.width, m["height"] / CFG.height
@@ -162,7 +147,7 @@ def test_intrinsics_after_resize(conv, truth):
 
 def test_depth_exact_and_resized_nearest(conv, truth):
     for clips in (conv["native"], conv["small"]):
-        for c, i in _frames(clips):
+        for c, i in iter_frames(clips):
             d = c.frame(i, ["depth", "mask"])
             t, w, h = d["meta"]["frame_index"], d["meta"]["width"], d["meta"]["height"]
             want = resize_nearest(truth["depth"][t], (w, h))
@@ -217,12 +202,13 @@ def test_clips_follow_pair_txt_and_store_scores(conv, truth):
 
 
 def test_pair_covisibility_option_and_one_clip_per_view(conv, tmp_path):
-    assert _run(conv["root"], tmp_path / "o", "--covisibility", "pair", "--no-cover") == 0
-    clips = _clips(tmp_path / "o")
+    assert run_convert("blendedmvs", conv["root"], tmp_path / "o", "--covisibility", "pair", "--no-cover",
+                       clip_length=L) == 0
+    clips = read_clips(tmp_path / "o")
     pairs = read_pair_txt(conv["dir"] / "cams" / "pair.txt")
     top = max(s for v in pairs.values() for _, s in v)
     assert [c.meta(0)["frame_index"] for c in clips] == list(range(CFG.num_frames))
-    for c, i in _frames(clips):
+    for c, i in iter_frames(clips):
         ids = [c.meta(k)["frame_index"] for k in range(len(c))]
         raw = dict(pairs[ids[i]])
         assert c.meta(i)["covisibility"] == {k: pytest.approx(raw[v] / top) for k, v in enumerate(ids) if v in raw}
@@ -241,12 +227,12 @@ def test_split_and_manifest(scene, conv, tmp_path):
     shutil.copytree(conv["dir"], root / PID)
     shutil.copytree(conv["dir"], root / PID_TRAIN)
     (root / "not_a_pid").mkdir()
-    assert _run(root, tmp_path / "val", "--split", "val") == 0
+    assert run_convert("blendedmvs", root, tmp_path / "val", "--split", "val", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == [PID]
-    assert _run(root, tmp_path / "train", "--split", "train") == 0
+    assert run_convert("blendedmvs", root, tmp_path / "train", "--split", "train", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == [PID_TRAIN]
     with pytest.raises(SystemExit):
-        _run(root, tmp_path / "x", "--split", "nonexistent")
+        run_convert("blendedmvs", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
     man = load_manifest()
     assert man["source"]["licence"].startswith("CC BY 4.0")
     assert len(man["splits"]["val"]["scenes"]) == 7 and len(man["splits"]["train"]["scenes"]) == 106
@@ -263,8 +249,9 @@ def test_options_are_validated():
 
 
 def test_raster_pixel_center_option_shifts_K(conv, tmp_path):
-    assert _run(conv["root"], tmp_path / "o", "--max-side", "0", "--pixel-center", "raster") == 0
-    for (a, i), (b, _) in zip(_frames(_clips(tmp_path / "o")), _frames(conv["native"])):
+    assert run_convert("blendedmvs", conv["root"], tmp_path / "o", "--max-side", "0", "--pixel-center", "raster",
+                       clip_length=L) == 0
+    for (a, i), (b, _) in zip(iter_frames(read_clips(tmp_path / "o")), iter_frames(conv["native"])):
         np.testing.assert_allclose(a.meta(i)["K"][:2, 2], b.meta(i)["K"][:2, 2] - 0.5, atol=1e-12)
 
 
@@ -288,10 +275,6 @@ def _negate_first_row(text):
     return "\n".join(lines)
 
 
-def _truncate(p: Path):
-    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
-
-
 FAILURES = {
     "malformed_cam": (lambda d: _edit(d / "cams" / "00000003_cam.txt", _drop_extrinsic_row), "cams/00000003_cam.txt",
                       "'extrinsic' must be 4 rows of 4"),
@@ -299,11 +282,13 @@ FAILURES = {
                        "cams/00000001_cam.txt", "non-numeric 'intrinsic'"),
     "reflected_cam": (lambda d: _edit(d / "cams" / "00000002_cam.txt", _negate_first_row),
                       "cams/00000002_cam.txt", "not a rotation"),
-    "truncated_pfm": (lambda d: _truncate(d / "rendered_depth_maps" / "00000004.pfm"), "rendered_depth_maps/00000004.pfm",
+    "truncated_pfm": (lambda d: truncate(d / "rendered_depth_maps" / "00000004.pfm"),
+                      "rendered_depth_maps/00000004.pfm",
                       "truncated PFM"),
     "missing_depth": (lambda d: (d / "rendered_depth_maps" / "00000005.pfm").unlink(), "rendered_depth_maps/00000005.pfm",
                       "missing depth file of view 5"),
-    "truncated_jpg": (lambda d: _truncate(d / "blended_images" / "00000001.jpg"), "blended_images/00000001.jpg", "truncated"),
+    "truncated_jpg": (lambda d: truncate(d / "blended_images" / "00000001.jpg"), "blended_images/00000001.jpg",
+                      "truncated"),
     "bad_pair": (lambda d: _edit(d / "cams" / "pair.txt", lambda t: t.replace("6\n", "7\n", 1)), "cams/pair.txt",
                  "header says 7 views"),
 }
@@ -318,7 +303,7 @@ def failures(conv, tmp_path_factory):
     for name, (breaker, _, _) in FAILURES.items():
         shutil.copytree(conv["dir"], root / _FAIL_PIDS[name])
         breaker(root / _FAIL_PIDS[name])
-    rc = _run(root, base / "out", "--max-side", "96")
+    rc = run_convert("blendedmvs", root, base / "out", "--max-side", "96", clip_length=L)
     return rc, json.loads((base / "out" / "report.json").read_text()), base
 
 

@@ -16,7 +16,7 @@ import pytest
 import torch
 from PIL import Image
 
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes, truncate
 from datagen import convert, geometry, validate
 from datagen.converters.base import ConversionError
 from datagen.converters.common import resize_nearest
@@ -317,10 +317,6 @@ def test_options_and_splits_are_validated(native, tmp_path):
     assert set(n_clips) == {"left"}
 
 
-def _truncate(p: Path):
-    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
-
-
 def _drop_record(cam, frame):
     def f(recs):
         return [r for r in recs if not (r["sequence_name"] == SEQ_B and r["camera_name"] == cam and r["frame_number"] == frame)]
@@ -339,7 +335,7 @@ def _edit_record(cam, frame, fn):
 # case: (what to damage: "files" (a function of the root) or "records" (a function of the record list),
 #        the file the report must name (relative to the root), a phrase of the reason)
 FAILURES = {
-    "truncated_image": ("files", lambda root: _truncate(root / _left(SEQ_B, 3, "images", "{d}-{t:04d}.png")),
+    "truncated_image": ("files", lambda root: truncate(root / _left(SEQ_B, 3, "images", "{d}-{t:04d}.png")),
                         _left(SEQ_B, 3, "images", "{d}-{t:04d}.png"), "truncated"),
     "corrupt_depth": ("files", lambda root: (root / _left(SEQ_B, 1, "depths", "{d}_{t:04d}.geometric.png")).write_bytes(b"\x89PNG garbage"),
                       _left(SEQ_B, 1, "depths", "{d}_{t:04d}.geometric.png"), "unreadable"),
@@ -409,7 +405,7 @@ def test_resume_redoes_only_the_failed_scene(native, tmp_path):
     root = _copy(native, tmp_path)
     img = root / _left(SEQ_B, 3, "images", "{d}-{t:04d}.png")
     good = img.read_bytes()
-    _truncate(img)
+    truncate(img)
     out = tmp_path / "out"
     args = ["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", "32", "--no-progress"]
     assert convert.run(args) == 1

@@ -14,36 +14,22 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from datagen import convert, geometry, validate
+from datagen import geometry, validate
 from datagen.clips import select_tracks
 from datagen.converters.base import ConversionError
 from datagen.converters.kubric import KubricConverter, KubricOptions, load_manifest, load_restricted_npy
 from datagen.converters.common import resize_nearest, resize_uv
-from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, iter_clips
+from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.kubric import segment_ids, write_cotracker, write_gcd, write_kubric
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+                             run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=2, width=64, height=48, num_frames=6, fps=10.0, num_rigid=2, num_nonrigid=0)
 L = 3  # clip length: two clips per video
 V = 3  # GCD fixture cameras
 GCD_W, GCD_H = 96, 72  # wide-baseline views: at 64x48 silhouette rounding alone gives ~6% free-space "violations" in validate
-
-
-def _run(root, out, *extra) -> int:
-    return convert.run(["--dataset", "kubric", "--root", str(root), "--out", str(out), "--no-progress",
-                        "--clip-length", str(L), *extra])
-
-
-def _clips(out):
-    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
-
-
-def _frames(clips, fields=("depth", "mask", "inst", "doppler")):
-    for c in clips:
-        for i in range(len(c)):
-            yield c, i, c.frame(i, fields)
 
 
 @pytest.fixture(scope="module")
@@ -55,25 +41,28 @@ def scene():
 def raw(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("raw")
     d = write_kubric(scene, base / "root")
-    assert _run(base / "root", base / "out", "--max-side", "0") == 0
-    assert _run(base / "root", base / "small", "--max-side", "40") == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": _clips(base / "out"), "small": _clips(base / "small")}
+    assert run_convert("kubric", base / "root", base / "out", "--max-side", "0", clip_length=L) == 0
+    assert run_convert("kubric", base / "root", base / "small", "--max-side", "40", clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
+            "small": read_clips(base / "small")}
 
 
 @pytest.fixture(scope="module")
 def gcd(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("gcd")
     d, truth = write_gcd(scene.model, base / "root", 3, V, GCD_W, GCD_H, CFG.num_frames)
-    assert _run(base / "root", base / "out", "--max-side", "0", "--gcd-multiview-stride", "3") == 0
-    return {"root": base / "root", "dir": d, "truth": truth, "out": base / "out", "clips": _clips(base / "out")}
+    assert run_convert("kubric", base / "root", base / "out", "--max-side", "0", "--gcd-multiview-stride", "3",
+                       clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "truth": truth, "out": base / "out", "clips": read_clips(base / "out")}
 
 
 @pytest.fixture(scope="module")
 def cot(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("cot")
     d = write_cotracker(scene, base / "root")
-    assert _run(base / "root", base / "out", "--max-side", "0", "--track-cap", "0", "--cotracker-fps", str(CFG.fps)) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": _clips(base / "out")}
+    assert run_convert("kubric", base / "root", base / "out", "--max-side", "0", "--track-cap", "0", "--cotracker-fps",
+                       str(CFG.fps), clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out")}
 
 
 def _world_from_object(model, kubric_id, t):
@@ -117,7 +106,7 @@ def test_native_layout_raw(scene, raw):
 
 
 def test_poses_and_instance_poses_raw(scene, raw):
-    for c, i, _ in _frames(raw["clips"], ()):
+    for c, i, _ in iter_frames(raw["clips"], ()):
         m = c.meta(i)
         t = m["frame_index"]
         assert np.abs(np.asarray(m["cam2world"]) - scene.world_from_cam[t]).max() <= 1e-4
@@ -130,7 +119,7 @@ def test_poses_and_instance_poses_raw(scene, raw):
 
 def test_intrinsics_exact_after_resize(scene, raw):
     for clips in (raw["clips"], raw["small"]):
-        for c, i, _ in _frames(clips, ()):
+        for c, i, _ in iter_frames(clips, ()):
             m = c.meta(i)
             sx, sy = m["width"] / CFG.width, m["height"] / CFG.height
             np.testing.assert_allclose(m["K"], geometry.resize_K(scene.K_pix[0], sx, sy), rtol=0, atol=1e-9)
@@ -139,7 +128,7 @@ def test_intrinsics_exact_after_resize(scene, raw):
 
 def test_depth_ray_to_z_and_masks(scene, raw):
     for clips in (raw["clips"], raw["small"]):
-        for c, i, d in _frames(clips, ("depth", "mask", "inst")):
+        for c, i, d in iter_frames(clips, ("depth", "mask", "inst")):
             m = d["meta"]
             t, size = m["frame_index"], (m["width"], m["height"])
             z = resize_nearest(scene.depth_z[t], size)
@@ -231,7 +220,7 @@ def _doppler_truth(model, depth_z, K, world_from_cam, world_from_cam_next, inst,
 
 
 def test_doppler_vs_independent_computation(scene, raw):
-    for c, i, d in _frames(raw["clips"], ("depth", "inst", "doppler")):
+    for c, i, d in iter_frames(raw["clips"], ("depth", "inst", "doppler")):
         m = d["meta"]
         t = m["frame_index"]
         if t + 1 == CFG.num_frames:
@@ -297,10 +286,11 @@ def test_gcd_split_filter(scene, gcd, tmp_path):
     for p in (root / "data" / "scn02850").glob("scn00003_*"):
         p.rename(p.with_name(p.name.replace("scn00003", "scn02850")))
     shutil.copytree(gcd["root"] / "data" / "scn00003", root / "data" / "scn00003")
-    assert _run(root, tmp_path / "val", "--split", "val", "--gcd-multiview-stride", "0") == 0
+    assert run_convert("kubric", root, tmp_path / "val", "--split", "val", "--gcd-multiview-stride", "0",
+                       clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["data/scn02850"]
     with pytest.raises(SystemExit):
-        _run(root, tmp_path / "x", "--split", "nonexistent")
+        run_convert("kubric", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
     man = load_manifest()
     assert man["variants"]["gcd"]["splits"]["test"]["scene_index"] == [2900, 2999]
     assert "Apache 2.0" in man["source"]["licence"]
@@ -332,7 +322,7 @@ def test_cotracker_tracks_match_truth(scene, cot):
 
 
 def test_cotracker_depth_scene_flow_and_doppler(scene, cot):
-    for c, i, d in _frames(cot["clips"], ("depth", "mask", "inst", "doppler")):
+    for c, i, d in iter_frames(cot["clips"], ("depth", "mask", "inst", "doppler")):
         t = d["meta"]["frame_index"]
         z = scene.depth_z[t]
         np.testing.assert_allclose(d["depth"][z > 0], z[z > 0], rtol=1e-5)
@@ -369,9 +359,10 @@ def test_cotracker_depth_scene_flow_and_doppler(scene, cot):
 
 
 def test_cotracker_resized(scene, cot, tmp_path):
-    assert _run(cot["root"], tmp_path / "o", "--max-side", "40", "--track-cap", "0", "--cotracker-fps", str(CFG.fps)) == 0
+    assert run_convert("kubric", cot["root"], tmp_path / "o", "--max-side", "40", "--track-cap", "0", "--cotracker-fps",
+                       str(CFG.fps), clip_length=L) == 0
     tr = scene.tracks
-    for c in _clips(tmp_path / "o"):
+    for c in read_clips(tmp_path / "o"):
         frames = [c.meta(i)["frame_index"] for i in range(len(c))]
         rows = select_tracks(tr.xyz[frames], tr.visible[frames], tr.valid[frames], None, 0)
         for i, t in enumerate(frames):
@@ -389,10 +380,11 @@ def test_cotracker_resized(scene, cot, tmp_path):
 
 def test_cotracker_detects_z_depth_and_opencv_pixels(scene, tmp_path):
     write_cotracker(scene, tmp_path / "root", "zseq", depth_kind="z", pixel_offset=0.0, depth_files=False)
-    assert _run(tmp_path / "root", tmp_path / "o", "--max-side", "0", "--track-cap", "0") == 0
+    assert run_convert("kubric", tmp_path / "root", tmp_path / "o", "--max-side", "0", "--track-cap", "0",
+                       clip_length=L) == 0
     stats = json.loads((tmp_path / "o" / "scenes" / "zseq.json").read_text())["stats"]
     assert (stats["depth_kind"], stats["pixel_offset"]) == ("z", 0.0)
-    c = _clips(tmp_path / "o")[0]
+    c = read_clips(tmp_path / "o")[0]
     d = c.frame(1, ["depth", "tracks"])
     z = scene.depth_z[1]
     np.testing.assert_allclose(d["depth"][z > 0], z[z > 0], rtol=1e-5)
@@ -418,7 +410,7 @@ def test_malicious_pickle_is_refused_and_does_not_run(scene, tmp_path):
         pickle.dump({"coords": _Payload(marker_a)}, f)
     np.save(root / "npyfmt" / "npyfmt.npy", np.array({"coords": _Payload(marker_b)}, dtype=object), allow_pickle=True)
     write_cotracker(scene, root, "good")
-    assert _run(root, tmp_path / "o") == 1
+    assert run_convert("kubric", root, tmp_path / "o", clip_length=L) == 1
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     assert [r["scene"] for r in report["converted"]] == ["good"]
     for rec in report["failed"]:
@@ -434,10 +426,6 @@ def test_malicious_pickle_is_refused_and_does_not_run(scene, tmp_path):
 # ----------------------------------------------------------------------------------------------------
 # failures: each broken scene fails alone, named with its file and reason; the others convert
 # ----------------------------------------------------------------------------------------------------
-
-
-def _truncate(p: Path):
-    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
 
 
 def _edit_meta(d: Path, fn):
@@ -480,15 +468,15 @@ def _swap_flow_channels(d: Path):
 
 
 RAW_FAILURES = {
-    "truncated_rgba": (lambda d: _truncate(d / "rgba_00003.png"), "rgba_00003.png", "truncated"),
+    "truncated_rgba": (lambda d: truncate(d / "rgba_00003.png"), "rgba_00003.png", "truncated"),
     "missing_depth": (lambda d: (d / "depth_00004.tiff").unlink(), "depth_00004.tiff", "missing frame 4"),
     "extra_frame": (lambda d: shutil.copy(d / "rgba_00000.png", d / "rgba_00006.png"), "extra_frame", "mismatched counts"),
-    "corrupt_depth": (lambda d: _truncate(d / "depth_00002.tiff"), "depth_00002.tiff", "corrupt TIFF"),
+    "corrupt_depth": (lambda d: truncate(d / "depth_00002.tiff"), "depth_00002.tiff", "corrupt TIFF"),
     "uint8_depth": (_uint8_depth, "depth_00000.tiff", "float32"),
     "nan_depth": (_nan_depth, "depth_00001.tiff", "NaN or negative"),
     "rgb_segmentation": (_rgb_seg, "segmentation_00002.png", "palette"),
     "unknown_segment": (_big_seg, "segmentation_00002.png", "segment id 9"),
-    "corrupt_metadata": (lambda d: _truncate(d / "metadata.json"), "metadata.json", "corrupt JSON"),
+    "corrupt_metadata": (lambda d: truncate(d / "metadata.json"), "metadata.json", "corrupt JSON"),
     "no_instances_key": (lambda d: _edit_meta(d, lambda m: m.pop("instances")), "metadata.json", "missing key 'instances'"),
     "short_camera": (lambda d: _edit_meta(d, lambda m: m["camera"].update(positions=m["camera"]["positions"][:-1])),
                      "metadata.json", "camera has 5 positions"),
@@ -509,7 +497,7 @@ def raw_failures(scene, tmp_path_factory):
     for name, (breaker, _, _) in RAW_FAILURES.items():
         shutil.copytree(root / "good", root / name)
         breaker(root / name)
-    rc = _run(root, base / "out")
+    rc = run_convert("kubric", root, base / "out", clip_length=L)
     return rc, json.loads((base / "out" / "report.json").read_text()), base
 
 
@@ -537,7 +525,7 @@ def test_gcd_and_cotracker_failures(scene, gcd, tmp_path):
     meta = json.loads(p.read_text())
     meta["instances"][0]["positions"][1][0] += 0.5  # view 2 disagrees about an object
     p.write_text(json.dumps(meta))
-    assert _run(groot, tmp_path / "go") == 1
+    assert run_convert("kubric", groot, tmp_path / "go", clip_length=L) == 1
     rec = json.loads((tmp_path / "go" / "report.json").read_text())["failed"][0]
     assert rec["file"].endswith("scn00003_p0_v2.json") and "share one world" in rec["error"]
 
@@ -548,15 +536,16 @@ def test_gcd_and_cotracker_failures(scene, gcd, tmp_path):
     a = np.load(croot / "no_coords" / "no_coords.npy", allow_pickle=True).item()
     a.pop("coords_depth")
     np.save(croot / "no_coords" / "no_coords.npy", np.array(a, dtype=object), allow_pickle=True)
-    assert _run(croot, tmp_path / "co") == 1
+    assert run_convert("kubric", croot, tmp_path / "co", clip_length=L) == 1
     failed = {r["scene"]: r for r in json.loads((tmp_path / "co" / "report.json").read_text())["failed"]}
     assert failed["short_frames"]["file"].endswith("short_frames/frames") and "mismatched counts" in failed["short_frames"]["error"]
     assert failed["no_coords"]["file"].endswith("no_coords.npy") and "coords_depth" in failed["no_coords"]["error"]
 
 
 def test_moving_threshold_is_effective(raw, tmp_path):
-    assert _run(raw["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "100") == 0
-    assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in _frames(_clips(tmp_path / "o"), ("mask",)))
+    assert run_convert("kubric", raw["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "100",
+                       clip_length=L) == 0
+    assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in iter_frames(read_clips(tmp_path / "o"), ("mask",)))
 
 
 def test_options_and_detection(tmp_path):

@@ -10,16 +10,16 @@ import h5py
 import numpy as np
 import pytest
 
-from datagen import convert, geometry, validate
+from datagen import geometry, validate
 from datagen.converters.base import ConversionError
 from datagen.converters.common import resize_nearest
 from datagen.converters.megadepth import MegaDepthOptions, load_manifest, ordinal_reason, read_images
 from datagen.converters.multiview import covisible_groups, neighbours_from_scores, shared_point_covisibility
-from datagen.format import MASK_VALID, iter_clips
-from datagen.format.index import read_index
+from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.megadepth import image_name, write_megadepth
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+                             run_convert, shard_hashes)
 
 CFG = SceneConfig(seed=3, width=128, height=96, num_frames=7, num_rigid=0, num_nonrigid=0)
 SCALE = 2.5  # SfM units
@@ -27,21 +27,6 @@ SFM = 1.5  # SfM camera size = 1.5 x the dense image size (192 x 144)
 ORDINAL = 4  # view whose .h5 is an ordinal map
 L = 4
 SCENE = "0015/dense0"
-
-
-def _run(root, out, *extra) -> int:
-    return convert.run(["--dataset", "megadepth", "--root", str(root), "--out", str(out), "--no-progress",
-                        "--clip-length", str(L), *extra])
-
-
-def _clips(out):
-    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
-
-
-def _frames(clips):
-    for c in clips:
-        for i in range(len(c)):
-            yield c, i
 
 
 def _view(m) -> int:
@@ -65,10 +50,10 @@ def truth(scene):
 def conv(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("mega")
     d = write_megadepth(scene, base / "root", "0015", scale=SCALE, sfm_factor=SFM, ordinal_view=ORDINAL)
-    assert _run(base / "root", base / "native", "--max-side", "0") == 0
-    assert _run(base / "root", base / "small", "--max-side", "112") == 0
+    assert run_convert("megadepth", base / "root", base / "native", "--max-side", "0", clip_length=L) == 0
+    assert run_convert("megadepth", base / "root", base / "small", "--max-side", "112", clip_length=L) == 0
     stats = json.loads((base / "native" / "scenes" / "0015-dense0.json").read_text())["stats"]
-    return {"root": base / "root", "dir": d, "native": _clips(base / "native"), "small": _clips(base / "small"),
+    return {"root": base / "root", "dir": d, "native": read_clips(base / "native"), "small": read_clips(base / "small"),
             "out_native": base / "native", "out_small": base / "small", "stats": stats}
 
 
@@ -100,7 +85,7 @@ def test_native_layout(conv):
 
 def test_poses_against_truth(conv, truth):
     n = 0
-    for c, i in _frames(conv["native"]):
+    for c, i in iter_frames(conv["native"]):
         m = c.meta(i)
         assert np.abs(m["cam2world"] - truth["world_from_cam"][_view(m)]).max() <= 1e-4
         n += 1
@@ -110,7 +95,7 @@ def test_poses_against_truth(conv, truth):
 def test_intrinsics_from_sfm_camera_after_resize(conv, truth):
     widths = set()
     for clips in (conv["native"], conv["small"]):
-        for c, i in _frames(clips):
+        for c, i in iter_frames(clips):
             m = c.meta(i)
             sx, sy = m["width"] / CFG.width, m["height"] / CFG.height
             np.testing.assert_allclose(m["K"], geometry.resize_K(truth["K"][_view(m)], sx, sy), rtol=0, atol=1e-9)
@@ -121,7 +106,7 @@ def test_intrinsics_from_sfm_camera_after_resize(conv, truth):
 
 def test_depth_exact(conv, truth):
     for clips in (conv["native"], conv["small"]):
-        for c, i in _frames(clips):
+        for c, i in iter_frames(clips):
             d = c.frame(i, ["depth", "mask"])
             m = d["meta"]
             want = resize_nearest(truth["depth"][_view(m)], (m["width"], m["height"]))
@@ -133,9 +118,9 @@ def test_ordinal_map_is_rejected_with_a_clear_message(conv, tmp_path):
     skipped = conv["stats"]["ordinal_maps_skipped"]
     h5 = f"0015/dense0/depths/{Path(image_name(ORDINAL)).stem}.h5"
     assert list(skipped) == [h5] and "ordinal/semantic map, not depth: only 3 integer levels" in skipped[h5]
-    assert all(_view(c.meta(i)) != ORDINAL for c, i in _frames(conv["native"]))
+    assert all(_view(c.meta(i)) != ORDINAL for c, i in iter_frames(conv["native"]))
     # --ordinal-maps fail: the scene fails, naming the file
-    assert _run(conv["root"], tmp_path / "o", "--ordinal-maps", "fail") == 1
+    assert run_convert("megadepth", conv["root"], tmp_path / "o", "--ordinal-maps", "fail", clip_length=L) == 1
     rec = json.loads((tmp_path / "o" / "report.json").read_text())["failed"][0]
     assert rec["file"].endswith(h5) and "ordinal/semantic map" in rec["error"]
 
@@ -166,7 +151,7 @@ def _points_by_image(model: Path) -> dict[int, set[int]]:
 def test_covisibility_is_shared_point_fraction(conv):
     pts = _points_by_image(conv["dir"] / "sparse" / "manhattan" / "0")
     n_pairs = 0
-    for c, i in _frames(conv["native"]):
+    for c, i in iter_frames(conv["native"]):
         ids = [c.meta(k)["frame_index"] for k in range(len(c))]
         cov = c.meta(i)["covisibility"]
         for k, s in cov.items():
@@ -220,9 +205,10 @@ def test_split_and_manifest(conv, tmp_path):
     root = tmp_path / "root"
     shutil.copytree(conv["dir"], root / "0015")
     shutil.copytree(conv["dir"], root / "0100")
-    assert _run(root, tmp_path / "val", "--split", "val") == 0  # the ordinal view is skipped, not a failure
+    assert run_convert("megadepth", root, tmp_path / "val", "--split", "val",
+                       clip_length=L) == 0  # the ordinal view is skipped, not a failure
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["0015/dense0"]
-    assert _run(root, tmp_path / "train", "--split", "train") == 0
+    assert run_convert("megadepth", root, tmp_path / "train", "--split", "train", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == ["0100/dense0"]
     man = load_manifest()
     assert man["splits"]["val"]["scenes"] == ["0015", "0022"] and man["source"]["metric"] is False
@@ -279,7 +265,7 @@ def failures(conv, tmp_path_factory):
     for name, (breaker, _, _) in FAILURES.items():
         shutil.copytree(conv["dir"], root / name)
         breaker(root / name)
-    rc = _run(root, base / "out", "--max-side", "112")
+    rc = run_convert("megadepth", root, base / "out", "--max-side", "112", clip_length=L)
     return rc, json.loads((base / "out" / "report.json").read_text()), base
 
 
@@ -328,3 +314,16 @@ def test_kill_then_resume_gives_the_same_shards(conv, tmp_path):
     run_cli(convert_cmd("megadepth", clean, *args))
     kill_after_first_scene_then_resume(convert_cmd("megadepth", killed, *args), killed)
     assert shard_hashes(killed) == shard_hashes(clean) and len(shard_hashes(clean)) == 24
+
+
+@pytest.mark.parametrize("model, params, dropped", [
+    ("SIMPLE_PINHOLE", [500.0, 320.0, 240.0], []),
+    ("PINHOLE", [500.0, 510.0, 320.0, 240.0], []),
+    ("SIMPLE_RADIAL", [500.0, 320.0, 240.0, 1e-3], [1e-3]),
+    ("RADIAL", [500.0, 320.0, 240.0, 1e-3, -2e-4], [1e-3, -2e-4]),
+    ("OPENCV", [500.0, 510.0, 320.0, 240.0, 0.1, -0.02, 1e-3, 2e-3], [0.1, -0.02, 1e-3, 2e-3]),  # k1 k2 p1 p2
+])
+def test_dropped_distortion_is_what_follows_the_pinhole_parameters(model, params, dropped):
+    from datagen.converters.megadepth import SfMCamera
+
+    assert SfMCamera(model, 640, 480, np.array(params)).distortion() == dropped

@@ -15,6 +15,7 @@ from PIL import Image
 from datagen.converters.base import ConversionError
 from datagen.converters.native_io import (UnexpectedLayout, check_png, decode_jpg, read_bytes, read_jpg, read_json,
                                           read_palette_indices, read_pil, read_png, read_png_rgb)
+from convert_testlib import truncate
 
 H, W = 12, 16
 
@@ -34,12 +35,6 @@ def _raises(path: Path, *words: str, cls=ConversionError):
     assert str(path) in str(e)
     for w in words:
         assert w in e.reason, (w, e.reason)
-
-
-def _truncate(p: Path) -> Path:
-    data = p.read_bytes()
-    p.write_bytes(data[: len(data) // 2])
-    return p
 
 
 def _corrupt(p: Path, head: int, tail: int) -> Path:
@@ -88,7 +83,7 @@ def test_read_json(tmp_path):
     assert read_json(p) == {"a": [1, 2]}
     with _raises(tmp_path / "none.json", "missing metadata"):
         read_json(tmp_path / "none.json", "metadata")
-    _truncate(p)
+    truncate(p)
     with _raises(p, "corrupt JSON"):
         read_json(p)
     p.write_bytes(b"\xff\xfe\x00garbage\x80")
@@ -121,7 +116,7 @@ def test_read_jpg_failures(jpg, tmp_path):
     with _raises(jpg, "JPEG is 16x12, expected 16x10", cls=UnexpectedLayout):
         read_jpg(jpg, shape=(10, W))
     good = jpg.read_bytes()
-    _truncate(jpg)  # libjpeg alone would decode this with grey rows
+    truncate(jpg)  # libjpeg alone would decode this with grey rows
     with _raises(jpg, "truncated or not a JPEG", "no SOI/EOI"):
         read_jpg(jpg)
     jpg.write_bytes(good)
@@ -176,7 +171,7 @@ def test_read_png_failures(tmp_path):
     good = p.read_bytes()
     with _raises(tmp_path / "none.png", "missing depth"):
         read_png(tmp_path / "none.png", what="depth")
-    _truncate(p)
+    truncate(p)
     with _raises(p, "truncated or not a PNG", "IEND"):
         read_png(p)
     p.write_bytes(good[:-12])  # pixels complete, IEND chunk gone
@@ -252,7 +247,7 @@ def test_read_pil(tmp_path, jpg):
         read_pil(jpg, "anonymisation mask", modes=("L", "P"), convert="L", expect="a single-channel PNG")
     with _raises(tmp_path / "none.png", "missing image"):
         read_pil(tmp_path / "none.png")
-    _truncate(jpg)
+    truncate(jpg)
     with _raises(jpg, "unreadable, truncated or corrupt rgb"):
         read_pil(jpg, "rgb")
     junk = tmp_path / "junk.png"

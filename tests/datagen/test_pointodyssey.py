@@ -18,15 +18,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from datagen import convert, geometry, validate
+from datagen import geometry, validate
 from datagen.clips import select_tracks, stable_seed
 from datagen.converters.common import doppler_from_tracks, resize_nearest, resize_uv
 from datagen.converters.pointodyssey import DEPTH_STEP_M, PointOdysseyOptions, load_manifest
-from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, iter_clips
+from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.pointodyssey import encode_depth, mask_ids, write_pointodyssey
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+                             run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=1, width=160, height=90, num_frames=10, fps=30.0)
 FPS = 30.0
@@ -39,15 +40,6 @@ def ulp16(x):
     return (np.nextafter(x, np.float16(np.inf)) - x).astype(np.float64)
 
 
-def _run(root, out, *extra) -> int:
-    return convert.run(["--dataset", "pointodyssey", "--root", str(root), "--out", str(out), "--no-progress",
-                        "--clip-length", str(L), *extra])
-
-
-def _clips(out):
-    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
-
-
 @pytest.fixture(scope="module")
 def scene():
     return generate_scene(CFG, "scene_a")
@@ -58,8 +50,9 @@ def f16(scene, tmp_path_factory):
     """Native layout (float16 annotations, as released) and its conversion at native size, no track cap."""
     base = tmp_path_factory.mktemp("f16")
     d = write_pointodyssey(scene, base / "root", "train")
-    assert _run(base / "root", base / "out", "--max-side", "0", "--track-cap", "0") == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": _clips(base / "out"),
+    assert run_convert("pointodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
+                       clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
             "anno": dict(np.load(d / "anno.npz"))}
 
 
@@ -67,23 +60,19 @@ def f16(scene, tmp_path_factory):
 def f32(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("f32")
     d = write_pointodyssey(scene, base / "root", "train", anno_dtype=np.float32)
-    assert _run(base / "root", base / "out", "--max-side", "0", "--track-cap", "0") == 0
-    assert _run(base / "root", base / "small", "--max-side", "100", "--track-cap", "0") == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": _clips(base / "out"),
-            "small": _clips(base / "small"), "anno": dict(np.load(d / "anno.npz"))}
+    assert run_convert("pointodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
+                       clip_length=L) == 0
+    assert run_convert("pointodyssey", base / "root", base / "small", "--max-side", "100", "--track-cap", "0",
+                       clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
+            "small": read_clips(base / "small"), "anno": dict(np.load(d / "anno.npz"))}
 
 
 @pytest.fixture(scope="module")
 def f16_small(f16, tmp_path_factory):
     out = tmp_path_factory.mktemp("f16_small")
-    assert _run(f16["root"], out, "--max-side", "100", "--track-cap", "0") == 0
-    return _clips(out)
-
-
-def _frames(clips, fields=("depth", "mask", "tracks", "doppler")):
-    for c in clips:
-        for i in range(len(c)):
-            yield c, i, c.frame(i, fields)
+    assert run_convert("pointodyssey", f16["root"], out, "--max-side", "100", "--track-cap", "0", clip_length=L) == 0
+    return read_clips(out)
 
 
 def _rows(scene, frames):
@@ -143,7 +132,7 @@ def test_depth_encoding_has_no_uint16_overflow_and_truncates():
 def test_poses_through_float16_measured_and_bounded(scene, f16):
     anno = f16["anno"]
     rot_err, pos_err = [], []
-    for c, i, _ in _frames(f16["clips"], ()):
+    for c, i, _ in iter_frames(f16["clips"], ()):
         m = c.meta(i)
         t = m["frame_index"]
         # exactly what the float16 numbers say: nearest rotation of R16, then inverted
@@ -165,7 +154,7 @@ def test_poses_through_float16_measured_and_bounded(scene, f16):
 
 
 def test_poses_exact_with_float32_annotations(scene, f32):
-    for c, i, _ in _frames(f32["clips"], ()):
+    for c, i, _ in iter_frames(f32["clips"], ()):
         m = c.meta(i)
         G = scene.world_from_cam[m["frame_index"]]
         assert np.abs(m["cam2world"][:3, :3] - G[:3, :3]).max() <= 1e-4
@@ -175,7 +164,7 @@ def test_poses_exact_with_float32_annotations(scene, f32):
 def test_intrinsics_after_resize(scene, f16, f16_small, f32):
     for clips, anno, sw, tol in ((f16["clips"], f16["anno"], 1.0, None), (f16_small, f16["anno"], 100 / 160, None),
                                  (f32["clips"], f32["anno"], 1.0, 1e-4), (f32["small"], f32["anno"], 100 / 160, 1e-4)):
-        for c, i, _ in _frames(clips, ()):
+        for c, i, _ in iter_frames(clips, ()):
             m = c.meta(i)
             t, w, h = m["frame_index"], m["width"], m["height"]
             sx, sy = w / CFG.width, h / CFG.height
@@ -193,7 +182,7 @@ def test_intrinsics_after_resize(scene, f16, f16_small, f32):
 
 
 def test_depth_within_native_quantisation(scene, f16):
-    for c, i, d in _frames(f16["clips"], ("depth", "mask")):
+    for c, i, d in iter_frames(f16["clips"], ("depth", "mask")):
         t = d["meta"]["frame_index"]
         z = scene.depth_z[t]
         has = z > 0
@@ -205,7 +194,7 @@ def test_depth_within_native_quantisation(scene, f16):
 
 
 def test_depth_resized_is_nearest_of_native(scene, f16, f16_small):
-    for c, i, d in _frames(f16_small, ("depth", "mask")):
+    for c, i, d in iter_frames(f16_small, ("depth", "mask")):
         t, w, h = d["meta"]["frame_index"], d["meta"]["width"], d["meta"]["height"]
         raw = cv2.imread(str(f16["dir"] / "depths" / f"depth_{t:05d}.png"), cv2.IMREAD_UNCHANGED)
         small = resize_nearest(raw, (w, h))
@@ -219,7 +208,7 @@ def test_depth_resized_is_nearest_of_native(scene, f16, f16_small):
 
 def test_dynamic_mask_matches_truth(scene, f16):
     agree = []
-    for c, i, d in _frames(f16["clips"], ("mask",)):
+    for c, i, d in iter_frames(f16["clips"], ("mask",)):
         t = d["meta"]["frame_index"]
         has = scene.depth_z[t] > 0
         dyn = (d["mask"] & MASK_DYNAMIC) > 0
@@ -230,8 +219,9 @@ def test_dynamic_mask_matches_truth(scene, f16):
 
 
 def test_dynamic_threshold_is_effective(f16, tmp_path):
-    assert _run(f16["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "5.0") == 0
-    assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in _frames(_clips(tmp_path / "o"), ("mask",)))
+    assert run_convert("pointodyssey", f16["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "5.0",
+                       clip_length=L) == 0
+    assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in iter_frames(read_clips(tmp_path / "o"), ("mask",)))
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -262,8 +252,9 @@ def test_tracks_equal_the_written_ones(scene, f16, f16_small):
 
 
 def test_track_cap_keeps_a_seeded_moving_biased_subset(scene, f16, tmp_path):
-    assert _run(f16["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "60") == 0
-    for c in _clips(tmp_path / "o"):
+    assert run_convert("pointodyssey", f16["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "60",
+                       clip_length=L) == 0
+    for c in read_clips(tmp_path / "o"):
         frames = [c.meta(i)["frame_index"] for i in range(len(c))]
         tr = scene.tracks
         xyz16 = f16["anno"]["trajs_3d"][frames]
@@ -283,8 +274,8 @@ def test_valids_and_visibs_flags_are_honoured(scene, tmp_path):
     anno["valids"][2, n_invalid] = 0  # valid -> not valid (hence not visible either)
     anno["visibs"][3, n_hidden] = 0  # visible -> occluded, still valid
     np.savez(d / "anno.npz", **anno)
-    assert _run(root, tmp_path / "o", "--max-side", "0", "--track-cap", "0") == 0
-    c = _clips(tmp_path / "o")[0]
+    assert run_convert("pointodyssey", root, tmp_path / "o", "--max-side", "0", "--track-cap", "0", clip_length=L) == 0
+    c = read_clips(tmp_path / "o")[0]
     vis, val = anno["visibs"][:L] == 1, anno["valids"][:L] > 0.5
     rows = select_tracks(anno["trajs_3d"][:L], vis & val, val, None, 0)
     r_inv, r_hid = np.searchsorted(rows, n_invalid), np.searchsorted(rows, n_hidden)
@@ -343,7 +334,7 @@ def test_doppler_matches_analytic_at_track_pixels(scene, f16, f32, which):
     anno, tr = fx["anno"], scene.tracks
     errs = []
     T = CFG.num_frames
-    for c, i, d in _frames(fx["clips"], ("doppler",)):
+    for c, i, d in iter_frames(fx["clips"], ("doppler",)):
         t = d["meta"]["frame_index"]
         if t + 1 == T:
             assert np.all(np.isnan(d["doppler"])) and d["meta"]["doppler_next_frame_index"] is None
@@ -424,14 +415,14 @@ def test_split_option_filters_by_folder_and_manifest(scene, tmp_path):
     root = tmp_path / "root"
     write_pointodyssey(scene, root, "train", "scene_a", write_normals=False)
     write_pointodyssey(scene, root, "val", "scene_b", write_normals=False)
-    assert _run(root, tmp_path / "val", "--split", "val") == 0
+    assert run_convert("pointodyssey", root, tmp_path / "val", "--split", "val", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["val/scene_b"]
-    assert _run(root, tmp_path / "all") == 0
+    assert run_convert("pointodyssey", root, tmp_path / "all", clip_length=L) == 0
     assert read_index(tmp_path / "all")["num_scenes"] == 2
     with pytest.raises(SystemExit):
-        _run(root, tmp_path / "x", "--split", "nonexistent")
+        run_convert("pointodyssey", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
     with pytest.raises(SystemExit):  # a named subset whose scenes are not under the root
-        _run(root, tmp_path / "x", "--split", "cut3r_train")
+        run_convert("pointodyssey", root, tmp_path / "x", "--split", "cut3r_train", clip_length=L)
     man = load_manifest()
     assert man["source"]["version"] == "v1.2" and "CC BY-NC-SA" in man["source"]["licence"]
     assert {"train", "val", "test"} <= set(man["splits"]) and man["evaluation"]["any4d"] == "unknown"
@@ -449,10 +440,6 @@ def test_options_are_validated():
 # ----------------------------------------------------------------------------------------------------
 # failures: each broken scene fails alone, named with its file and reason; the others convert
 # ----------------------------------------------------------------------------------------------------
-
-
-def _truncate(p: Path):
-    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
 
 
 def _corrupt_png(p: Path):
@@ -485,9 +472,9 @@ def _v10_layout(d: Path):
 
 FAILURES = {
     # scene: (break it, expected file suffix, expected words in the reason)
-    "truncated_rgb": (lambda d: _truncate(d / "rgbs" / "rgb_00003.jpg"), "rgbs/rgb_00003.jpg", "truncated"),
+    "truncated_rgb": (lambda d: truncate(d / "rgbs" / "rgb_00003.jpg"), "rgbs/rgb_00003.jpg", "truncated"),
     "corrupt_depth": (lambda d: _corrupt_png(d / "depths" / "depth_00002.png"), "depths/depth_00002.png", "corrupt"),
-    "truncated_depth": (lambda d: _truncate(d / "depths" / "depth_00006.png"), "depths/depth_00006.png", "truncated"),
+    "truncated_depth": (lambda d: truncate(d / "depths" / "depth_00006.png"), "depths/depth_00006.png", "truncated"),
     "missing_frame": (lambda d: (d / "depths" / "depth_00004.png").unlink(), "depths/depth_00004.png", "missing frame 4"),
     "extra_frame": (lambda d: shutil.copy(d / "rgbs" / "rgb_00000.jpg", d / "rgbs" / "rgb_00010.jpg"), "rgbs", "mismatched counts"),
     "nan_trajectories": (lambda d: _edit_anno(d, _nan_track), "anno.npz", "non-finite trajectories"),
@@ -499,7 +486,7 @@ FAILURES = {
     "v10_layout": (_v10_layout, "annotations.npz", "v1.0 layout"),
     "reflected_extrinsics": (lambda d: _edit_anno(d, lambda a: a["extrinsics"][:, :, 0].__imul__(-1)), "anno.npz", "not a rotation"),
     "rgb_colour_mask": (_rgb_mask, "masks/mask_00001.png", "palette"),
-    "truncated_anno": (lambda d: _truncate(d / "anno.npz"), "anno.npz", "unreadable npz"),
+    "truncated_anno": (lambda d: truncate(d / "anno.npz"), "anno.npz", "unreadable npz"),
 }
 
 
@@ -510,7 +497,7 @@ def failures(scene, tmp_path_factory):
     write_pointodyssey(scene, root, "train", "good", write_normals=False)
     for name, (breaker, _, _) in FAILURES.items():
         breaker(write_pointodyssey(scene, root, "train", name, write_normals=False))
-    rc = _run(root, base / "out")
+    rc = run_convert("pointodyssey", root, base / "out", clip_length=L)
     report = json.loads((base / "out" / "report.json").read_text())
     return rc, report, base
 
@@ -537,7 +524,7 @@ def test_nonfinite_tracks_can_be_dropped(scene, tmp_path):
     root = tmp_path / "root"
     d = write_pointodyssey(scene, root, "train", "nan", write_normals=False)
     _edit_anno(d, _nan_track)
-    assert _run(root, tmp_path / "o", "--nonfinite-tracks", "drop") == 0
+    assert run_convert("pointodyssey", root, tmp_path / "o", "--nonfinite-tracks", "drop", clip_length=L) == 0
     assert json.loads((tmp_path / "o" / "scenes" / "train-nan.json").read_text())["stats"]["tracks_nonfinite_dropped"] == 1
     assert validate.main([str(tmp_path / "o")]) == 0
 

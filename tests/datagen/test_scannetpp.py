@@ -10,34 +10,21 @@ import cv2
 import numpy as np
 import pytest
 
-from datagen import convert, geometry, validate
+from datagen import geometry, validate
 from datagen.converters.scannetpp import (MeshDepthRenderer, ScanNetppOptions, load_manifest,
                                           transforms_to_world_from_cam)
-from datagen.format import MASK_IMAGE_INVALID, MASK_VALID, iter_clips
+from datagen.format import MASK_IMAGE_INVALID, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.scannetpp import (DEFAULT_MESH_FROM_WORLD, NS_WORLD_PERMUTATION, fisheye_K,
                                                 transform_matrix_from_c2w, write_scannetpp)
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+                             run_convert, shard_hashes, truncate)
 
 W, H = 120, 80  # native fisheye size (the release's 1752 x 1168 is 3:2 as well)
 T = 6
 L = 3  # views per clip: two clips per scene
 SMALL = 64  # --max-side of the resized run
-
-
-def _run(root, out, *extra) -> int:
-    return convert.run(["--dataset", "scannetpp", "--root", str(root), "--out", str(out), "--no-progress",
-                        "--clip-length", str(L), *extra])
-
-
-def _clips(out):
-    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
-
-
-def _frames(clips):
-    """[(clip, i)] in source frame order (clips are consecutive windows of the sorted DSLR frames)."""
-    return [(c, i) for c in clips for i in range(len(c))]
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +36,10 @@ def scene():
 def conv(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("snpp")
     d = write_scannetpp(scene, base / "root", "0a1b2c3d4e", W, H)
-    assert _run(base / "root", base / "out", "--max-side", "0") == 0
-    assert _run(base / "root", base / "small", "--max-side", str(SMALL)) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": _clips(base / "out"),
-            "small": _clips(base / "small")}
+    assert run_convert("scannetpp", base / "root", base / "out", "--max-side", "0", clip_length=L) == 0
+    assert run_convert("scannetpp", base / "root", base / "small", "--max-side", str(SMALL), clip_length=L) == 0
+    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
+            "small": read_clips(base / "small")}
 
 
 def _true_K(w, h):
@@ -137,7 +124,7 @@ def test_mesh_renderer_is_exact_and_double_sided():
 
 @pytest.mark.parametrize("which", ["clips", "small"])
 def test_poses_in_mesh_frame_match_truth(scene, conv, which):
-    frames = _frames(conv[which])
+    frames = list(iter_frames(conv[which]))
     assert len(frames) == T
     for t, (c, i) in enumerate(frames):
         want = DEFAULT_MESH_FROM_WORLD @ scene.world_from_cam[t]
@@ -146,7 +133,7 @@ def test_poses_in_mesh_frame_match_truth(scene, conv, which):
 
 @pytest.mark.parametrize("which", ["clips", "small"])
 def test_intrinsics_exact_after_resize(conv, which):
-    for c, i in _frames(conv[which]):
+    for c, i in iter_frames(conv[which]):
         m = c.meta(i)
         assert (m["width"], m["height"]) == ((W, H) if which == "clips" else (SMALL, round(H * SMALL / W)))
         np.testing.assert_allclose(m["K"], _true_K(m["width"], m["height"]), rtol=0, atol=1e-9)
@@ -168,7 +155,7 @@ def _interior(depth: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("which", ["clips", "small"])
 def test_rendered_depth_matches_truth(scene, conv, which):
-    for t, (c, i) in enumerate(_frames(conv[which])):
+    for t, (c, i) in enumerate(iter_frames(conv[which])):
         m, f = c.meta(i), c.frame(i, ["depth", "mask"])
         truth = _truth(scene, t, m["width"], m["height"]).depth_z
         image_ok = (f["mask"] & MASK_IMAGE_INVALID) == 0
@@ -188,7 +175,7 @@ def test_undistorted_images_match_a_direct_pinhole_render(scene, conv):
     comparison against a render whose principal point is off by 1 px gives ~26.6 dB, and the unshifted
     COLMAP convention (a 0.5 px error) ~30.1 dB, both checked below to be worse."""
     psnr = []
-    for t, (c, i) in enumerate(_frames(conv["clips"])):
+    for t, (c, i) in enumerate(iter_frames(conv["clips"])):
         f = c.frame(i, ["rgb", "mask"])
         ok = (f["mask"] & MASK_IMAGE_INVALID) == 0
         truth = _truth(scene, t, W, H).rgb
@@ -211,7 +198,7 @@ def test_masks_honoured(conv):
     K, D = fisheye_K(W, H)
     tr = json.loads((conv["dir"] / "dslr/nerfstudio/transforms.json").read_text())
     entries = sorted(tr["frames"] + tr["test_frames"], key=lambda e: e["file_path"])
-    for (c, i), e in zip(_frames(conv["clips"]), entries):
+    for (c, i), e in zip(iter_frames(conv["clips"]), entries):
         m, f = c.meta(i), c.frame(i, ["depth", "mask"])
         assert m["image_name"] == e["file_path"]
         fish = cv2.imread(str(conv["dir"] / "dslr/resized_anon_masks" / e["mask_path"]), cv2.IMREAD_UNCHANGED)
@@ -250,8 +237,8 @@ def test_scene_flow_is_static_zero(scene, conv):
 def test_clips_are_covisible_multiview_sets(conv):
     clips = conv["clips"]
     assert [len(c) for c in clips] == [L, L] and all(c.meta(0)["clip_kind"] == "multiview" for c in clips)
-    names = [c.meta(i)["image_name"] for c, i in _frames(clips)]
-    assert names == sorted(names) and [c.meta(i)["nvs_split"] for c, i in _frames(clips)][-2:] == ["test", "test"]
+    names = [c.meta(i)["image_name"] for c, i in iter_frames(clips)]
+    assert names == sorted(names) and [c.meta(i)["nvs_split"] for c, i in iter_frames(clips)][-2:] == ["test", "test"]
     for c in clips:
         for i in range(len(c)):
             cov = c.meta(i)["covisibility"]
@@ -295,11 +282,11 @@ def test_split_option_and_manifest(scene, tmp_path):
     (root / "splits").mkdir()
     (root / "splits" / "nvs_sem_val.txt").write_text("bbbb000002\n")
     (root / "splits" / "nvs_sem_train.txt").write_text("aaaa000001\ncccc000003\n")
-    assert _run(root, tmp_path / "val", "--split", "nvs_sem_val") == 0
+    assert run_convert("scannetpp", root, tmp_path / "val", "--split", "nvs_sem_val", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["bbbb000002"]
     for bad in ("nvs_sem_train", "sem_test", "nonexistent"):  # missing scene / missing split file / unknown split
         with pytest.raises(SystemExit):
-            _run(root, tmp_path / "x", "--split", bad)
+            run_convert("scannetpp", root, tmp_path / "x", "--split", bad, clip_length=L)
     man = load_manifest()
     assert {"nvs_sem_train", "nvs_sem_val"} <= set(man["splits"]) and man["splits"]["nvs_sem_val"]["verified"] is True
     assert "non-commercial" in man["source"]["licence"]
@@ -314,10 +301,10 @@ def test_hidden_test_frames_and_bad_frames_are_skipped(scene, tmp_path):
         (d / "dslr/resized_images" / f["file_path"]).unlink()  # the hidden NVS test scenes withhold them
     tr["frames"][1]["is_bad"] = True
     tr_path.write_text(json.dumps(tr))
-    assert _run(root, tmp_path / "o") == 0
+    assert run_convert("scannetpp", root, tmp_path / "o", clip_length=L) == 0
     rec = json.loads((tmp_path / "o" / "scenes" / "hidden0001.json").read_text())
     assert rec["stats"]["frames"] == T - 3 and rec["stats"]["test_frames"] == 0
-    names = [c.meta(i)["image_name"] for c, i in _frames(_clips(tmp_path / "o"))]
+    names = [c.meta(i)["image_name"] for c, i in iter_frames(read_clips(tmp_path / "o"))]
     assert tr["frames"][1]["file_path"] not in names
 
 
@@ -343,10 +330,6 @@ def _unregistered(d: Path):
     p.write_text(p.read_text().replace("DSC00105.JPG", "DSC99999.JPG"))
 
 
-def _truncate(p: Path):
-    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
-
-
 TR = "dslr/nerfstudio/transforms.json"
 FAILURES = {
     # scene: (break it, expected file suffix, expected words in the reason)
@@ -354,7 +337,8 @@ FAILURES = {
     "unknown_camera_model": (lambda d: _edit_json(d / TR, lambda t: t.update(camera_model="OPENCV")), TR, "unknown camera_model 'OPENCV'"),
     "poses_disagree": (lambda d: _edit_json(d / TR, _no_permutation), TR, "transforms.json and colmap/images.txt disagree"),
     "missing_image": (lambda d: (d / "dslr/resized_images/DSC00103.JPG").unlink(), "dslr/resized_images/DSC00103.JPG", "missing image"),
-    "truncated_image": (lambda d: _truncate(d / "dslr/resized_images/DSC00105.JPG"), "dslr/resized_images/DSC00105.JPG", "truncated"),
+    "truncated_image": (lambda d: truncate(d / "dslr/resized_images/DSC00105.JPG"), "dslr/resized_images/DSC00105.JPG",
+                        "truncated"),
     "missing_mask": (lambda d: (d / "dslr/resized_anon_masks/DSC00101.png").unlink(), "dslr/resized_anon_masks/DSC00101.png",
                      "missing anonymisation mask"),
     "intrinsics_disagree": (lambda d: _edit_json(d / TR, lambda t: t.update(fl_x=t["fl_x"] * 1.01)), "dslr/colmap/cameras.txt",
@@ -373,7 +357,7 @@ def failures(scene, tmp_path_factory):
     write_scannetpp(scene, root, "good", 96, 64)  # large enough for validate's nearest-pixel reprojection
     for name, (breaker, _, _) in FAILURES.items():
         breaker(write_scannetpp(scene, root, name, 48, 32))
-    rc = _run(root, base / "out")
+    rc = run_convert("scannetpp", root, base / "out", clip_length=L)
     return rc, json.loads((base / "out" / "report.json").read_text()), base
 
 
@@ -404,8 +388,8 @@ def test_pose_tolerance_is_effective(scene, tmp_path):
         t["frames"][0]["transform_matrix"][0][3] += 0.002
 
     _edit_json(d / TR, nudge)
-    assert _run(root, tmp_path / "strict") == 1
-    assert _run(root, tmp_path / "loose", "--pose-tolerance-m", "0.005") == 0
+    assert run_convert("scannetpp", root, tmp_path / "strict", clip_length=L) == 1
+    assert run_convert("scannetpp", root, tmp_path / "loose", "--pose-tolerance-m", "0.005", clip_length=L) == 0
 
 
 # ----------------------------------------------------------------------------------------------------

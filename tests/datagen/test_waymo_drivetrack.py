@@ -14,29 +14,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import convert, geometry, validate
+from datagen import geometry, validate
 from datagen.clips import select_tracks
 from datagen.converters.waymo_drivetrack import DriveTrackOptions, load_manifest
-from datagen.format import MASK_DYNAMIC, MASK_VALID, iter_clips
+from datagen.format import MASK_DYNAMIC, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.waymo_drivetrack import drivetrack_filename, pack_jpegs, pick_vehicle, write_drivetrack
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+                             run_convert, shard_hashes)
 
 CFG = SceneConfig(seed=3, width=128, height=96, num_frames=8, fps=10.0, num_rigid=2, num_nonrigid=0)
 FPS = 10.0
 L = 4  # clip length: two clips per file
 FILE = drivetrack_filename()
 STEM = FILE[:-4]
-
-
-def _run(root, out, *extra) -> int:
-    return convert.run(["--dataset", "waymo_drivetrack", "--root", str(root), "--out", str(out), "--no-progress",
-                        "--clip-length", str(L), *extra])
-
-
-def _clips(out):
-    return [c for s in read_index(out)["shards"] for c in iter_clips(Path(out) / s["path"])]
 
 
 def _stats(out, stem=STEM):
@@ -82,17 +74,14 @@ def fx(scene, tmp_path_factory):
     """Native npz and its conversions: native size, max side 100, and without recentring; no track cap."""
     base = tmp_path_factory.mktemp("dt")
     path = write_drivetrack(scene, base / "root")
-    assert _run(base / "root", base / "out", "--max-side", "0", "--track-cap", "0") == 0
-    assert _run(base / "root", base / "small", "--max-side", "100", "--track-cap", "0") == 0
-    assert _run(base / "root", base / "src", "--max-side", "100", "--track-cap", "0", "--no-recentre") == 0
-    return {"root": base / "root", "path": path, "out": base / "out", "clips": _clips(base / "out"),
-            "small": _clips(base / "small"), "src": _clips(base / "src"), "small_out": base / "small"}
-
-
-def _frames(clips, fields=("depth", "mask", "inst", "tracks", "doppler")):
-    for c in clips:
-        for i in range(len(c)):
-            yield c, i, c.frame(i, fields)
+    assert run_convert("waymo_drivetrack", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
+                       clip_length=L) == 0
+    assert run_convert("waymo_drivetrack", base / "root", base / "small", "--max-side", "100", "--track-cap", "0",
+                       clip_length=L) == 0
+    assert run_convert("waymo_drivetrack", base / "root", base / "src", "--max-side", "100", "--track-cap", "0",
+                       "--no-recentre", clip_length=L) == 0
+    return {"root": base / "root", "path": path, "out": base / "out", "clips": read_clips(base / "out"),
+            "small": read_clips(base / "small"), "src": read_clips(base / "src"), "small_out": base / "small"}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -139,7 +128,7 @@ def test_pack_jpegs_is_fixed_width_bytes(scene):
 def test_poses_match_truth(scene, truth, fx):
     src_truth = Truth(scene, recentre=False)
     for clips, tr in ((fx["clips"], truth), (fx["small"], truth), (fx["src"], src_truth)):
-        for c, i, _ in _frames(clips, ()):
+        for c, i, _ in iter_frames(clips, ()):
             m = c.meta(i)
             G = tr.c2w[m["frame_index"]]
             assert np.abs(np.asarray(m["cam2world"]) - G).max() <= 1e-4
@@ -151,7 +140,7 @@ def test_poses_match_truth(scene, truth, fx):
 
 def test_intrinsics_exact_after_resize(truth, fx):
     for clips, want_w in ((fx["clips"], CFG.width), (fx["small"], 100)):
-        for c, i, _ in _frames(clips, ()):
+        for c, i, _ in iter_frames(clips, ()):
             m = c.meta(i)
             assert m["width"] == want_w
             np.testing.assert_allclose(m["K"], truth.K(m["width"], m["height"]), rtol=0, atol=1e-12)
@@ -165,7 +154,7 @@ def test_intrinsics_exact_after_resize(truth, fx):
 def test_sparse_depth_is_the_tracks_z(truth, fx):
     n_pix = 0
     for clips in (fx["clips"], fx["small"]):
-        for c, i, d in _frames(clips, ("depth", "mask", "inst")):
+        for c, i, d in iter_frames(clips, ("depth", "mask", "inst")):
             m = d["meta"]
             t, w, h = m["frame_index"], m["width"], m["height"]
             winners, pix = geometry.track_pixel_winners(truth.uv(t, w, h), truth.visible[t], h, w)
@@ -181,9 +170,10 @@ def test_sparse_depth_is_the_tracks_z(truth, fx):
 
 def test_dynamic_bit_matches_truth(scene, truth, fx, tmp_path):
     # a vanishing threshold: the vehicle is dynamic where the synthetic truth says it moves
-    assert _run(fx["root"], tmp_path / "lo", "--max-side", "0", "--moving-threshold", "1e-6") == 0
+    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "lo", "--max-side", "0", "--moving-threshold", "1e-6",
+                       clip_length=L) == 0
     seen = 0
-    for c, i, d in _frames(_clips(tmp_path / "lo"), ("depth", "mask")):
+    for c, i, d in iter_frames(read_clips(tmp_path / "lo"), ("depth", "mask")):
         t = d["meta"]["frame_index"]
         has = d["depth"] > 0
         want = truth.k in scene.model.moving_ids(t)
@@ -191,8 +181,9 @@ def test_dynamic_bit_matches_truth(scene, truth, fx, tmp_path):
         assert not np.any((d["mask"] & MASK_DYNAMIC) & ~has)
         seen += int(has.sum())
     assert seen > 100
-    assert _run(fx["root"], tmp_path / "hi", "--max-side", "0", "--moving-threshold", "5.0") == 0
-    assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in _frames(_clips(tmp_path / "hi"), ("mask",)))
+    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "hi", "--max-side", "0", "--moving-threshold", "5.0",
+                       clip_length=L) == 0
+    assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in iter_frames(read_clips(tmp_path / "hi"), ("mask",)))
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -218,7 +209,7 @@ def test_tracks_exact(truth, fx):
 
 
 def test_instance_poses_match_the_objects_true_motion(truth, fx):
-    for c, i, _ in _frames(fx["clips"], ()):
+    for c, i, _ in iter_frames(fx["clips"], ()):
         m = c.meta(i)
         t = m["frame_index"]
         P = np.asarray(m["instance_poses"]["1"] if "1" in m["instance_poses"] else m["instance_poses"][1])
@@ -265,9 +256,10 @@ def test_scene_flow_at_track_pixels_is_the_objects_rigid_motion(truth, fx):
 
 def test_scene_flow_falls_back_to_tracks_without_poses(truth, fx, tmp_path):
     """A rigidity tolerance no fit meets: no instance poses, flow comes from the tracks (sparse)."""
-    assert _run(fx["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "0", "--rigidity-tol", "1e-300") == 0
+    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "0",
+                       "--rigidity-tol", "1e-300", clip_length=L) == 0
     assert _stats(tmp_path / "o")["frames_without_pose"] == CFG.num_frames
-    for c in _clips(tmp_path / "o"):
+    for c in read_clips(tmp_path / "o"):
         assert all(not c.meta(i)["instance_poses"] for i in range(len(c)))
         frames = [c.meta(i)["frame_index"] for i in range(len(c))]
         rows = select_tracks(truth.xyz[frames], truth.visible[frames], np.ones((len(frames), len(truth.rows)), bool), None, 0)
@@ -282,7 +274,7 @@ def test_scene_flow_falls_back_to_tracks_without_poses(truth, fx, tmp_path):
 def test_doppler_matches_an_independent_computation(truth, fx):
     errs, T = [], CFG.num_frames
     for clips in (fx["clips"], fx["small"]):
-        for c, i, d in _frames(clips, ("depth", "doppler")):
+        for c, i, d in iter_frames(clips, ("depth", "doppler")):
             m = d["meta"]
             t, w, h = m["frame_index"], m["width"], m["height"]
             if t + 1 == T:
@@ -333,11 +325,13 @@ def test_output_validates_and_declares_coverage(fx):
 
 def test_min_motion_selection(fx, tmp_path):
     motion = _stats(fx["out"])["vehicle_motion_m"]
-    assert _run(fx["root"], tmp_path / "none", "--min-motion-m", str(motion * 2)) == 0
+    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "none", "--min-motion-m", str(motion * 2),
+                       clip_length=L) == 0
     s = _stats(tmp_path / "none")
     assert s["selected"] is False and s["frames"] == 0 and "min_motion_m" in s["reason"]
     assert read_index(tmp_path / "none")["num_frames"] == 0
-    assert _run(fx["root"], tmp_path / "all", "--min-motion-m", str(motion / 2)) == 0
+    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "all", "--min-motion-m", str(motion / 2),
+                       clip_length=L) == 0
     assert _stats(tmp_path / "all")["selected"] is True and read_index(tmp_path / "all")["num_frames"] == CFG.num_frames
 
 
@@ -349,10 +343,10 @@ def test_splits_and_manifest(fx, tmp_path):
     assert "Apache" in man["source"]["licence"] and "Waymo" in man["source"]["licence"]
     assert man["evaluation"]["any4d"] == "unknown"
     with pytest.raises(SystemExit):  # the minival files are not under this root
-        _run(fx["root"], tmp_path / "x", "--split", "minival")
+        run_convert("waymo_drivetrack", fx["root"], tmp_path / "x", "--split", "minival", clip_length=L)
     with pytest.raises(SystemExit):
-        _run(fx["root"], tmp_path / "x", "--split", "nonexistent")
-    assert _run(fx["root"], tmp_path / "full", "--split", "full_eval") == 0
+        run_convert("waymo_drivetrack", fx["root"], tmp_path / "x", "--split", "nonexistent", clip_length=L)
+    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "full", "--split", "full_eval", clip_length=L) == 0
 
 
 def test_options_are_validated():
@@ -438,7 +432,7 @@ def failures(scene, tmp_path_factory):
             _edit(p, breaker)
         names[case] = p
     (root / drivetrack_filename(_segment(98))).write_bytes(b"PK\x03\x04 truncated")
-    rc = _run(root, base / "out")
+    rc = run_convert("waymo_drivetrack", root, base / "out", clip_length=L)
     report = json.loads((base / "out" / "report.json").read_text())
     return rc, report, names, root
 
@@ -463,7 +457,8 @@ def test_failure_names_file_and_reason(failures, case):
 def test_nonfinite_tracks_can_be_dropped(scene, tmp_path):
     p = write_drivetrack(scene, tmp_path / "root")
     _edit(p, _nan_track)
-    assert _run(tmp_path / "root", tmp_path / "o", "--nonfinite-tracks", "drop") == 0
+    assert run_convert("waymo_drivetrack", tmp_path / "root", tmp_path / "o", "--nonfinite-tracks", "drop",
+                       clip_length=L) == 0
     assert _stats(tmp_path / "o")["tracks_nonfinite_dropped"] == 1
     assert validate.main([str(tmp_path / "o")]) == 0
 
