@@ -54,8 +54,14 @@ def convert_cmd(dataset: str, out: Path, *extra: str) -> list[str]:
 
 
 def run_cli(cmd: list[str], check: bool = True) -> subprocess.CompletedProcess:
+    """Run a CLI; with ``check``, a non-zero exit fails with its exit code and the tail of its output
+    (a bare CalledProcessError would hide why a run failed)."""
     env = dict(os.environ, PYOPENGL_PLATFORM="egl")
-    return subprocess.run(cmd, check=check, env=env, capture_output=True, text=True)
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if check and res.returncode != 0:
+        raise AssertionError(f"{' '.join(map(str, cmd))} exited {res.returncode}\n--- stdout (tail)\n{res.stdout[-3000:]}"
+                             f"\n--- stderr (tail)\n{res.stderr[-3000:]}")
+    return res
 
 
 def kill_after_first_scene_then_resume(cmd: list[str], out: Path, timeout: float = 120.0) -> None:
