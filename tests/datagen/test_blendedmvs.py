@@ -251,8 +251,10 @@ def test_options_are_validated():
 def test_raster_pixel_center_option_shifts_K(conv, tmp_path):
     assert run_convert("blendedmvs", conv["root"], tmp_path / "o", "--max-side", "0", "--pixel-center", "raster",
                        clip_length=L) == 0
-    for (a, i), (b, _) in zip(iter_frames(read_clips(tmp_path / "o")), iter_frames(conv["native"])):
-        np.testing.assert_allclose(a.meta(i)["K"][:2, 2], b.meta(i)["K"][:2, 2] - 0.5, atol=1e-12)
+    shifted, native = list(iter_frames(read_clips(tmp_path / "o"))), list(iter_frames(conv["native"]))
+    assert len(shifted) == len(native) > 0
+    for (a, i), (b, j) in zip(shifted, native):
+        np.testing.assert_allclose(a.meta(i)["K"][:2, 2], b.meta(j)["K"][:2, 2] - 0.5, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------------------------------

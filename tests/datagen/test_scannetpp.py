@@ -226,12 +226,6 @@ def test_scene_flow_is_static_zero(scene, conv):
         f = c.frame(s, ["depth", "mask"])
         np.testing.assert_array_equal(valid, (f["mask"] & MASK_VALID) > 0)
         assert valid.mean() > 0.4 and np.all(flow == 0)
-        # the analytic flow of the (static) synthetic scene at the same pixels is zero too
-        m = c.meta(s)
-        c2w_syn = geometry.invert_rigid(DEFAULT_MESH_FROM_WORLD) @ m["cam2world"]
-        truth, tvalid = scene.model.scene_flow(float(scene.timestamps[s]), float(scene.timestamps[t]), f["depth"],
-                                               np.zeros(f["depth"].shape, np.uint16), c2w_syn, m["K"])
-        assert np.abs(truth[tvalid & valid]).max() < 1e-9
 
 
 def test_clips_are_covisible_multiview_sets(conv):

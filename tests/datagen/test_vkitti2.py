@@ -293,10 +293,16 @@ def test_world_space_pose_source_and_split_archives_give_the_same_shards(native,
     assert convert.run(_args(root, a, *args)) == 0
     assert convert.run(_args(root, b, *args, "--object-pose-source", "world")) == 0
     ca, cb = ([c for s in sorted((o / "shards").glob("*.tar")) for c in iter_clips(s)] for o in (a, b))
+    assert len(ca) == len(cb) > 0
+    compared = 0
     for x, y in zip(ca, cb):
+        assert len(x) == len(y)
         for i in range(len(x)):
+            assert x.meta(i)["instance_poses"].keys() == y.meta(i)["instance_poses"].keys()
             for k, P in x.meta(i)["instance_poses"].items():
                 np.testing.assert_allclose(P, y.meta(i)["instance_poses"][k], atol=1e-9)
+                compared += 1
+    assert compared > 0
     split = tmp_path / "split_root"
     src = root / "Scene02/clone"
     for part in ("rgb", "depth", "instanceSegmentation", "forwardFlow", "forwardSceneFlow"):

@@ -209,14 +209,14 @@ def test_tracks_exact(truth, fx):
 
 
 def test_instance_poses_match_the_objects_true_motion(truth, fx):
+    ref = _stats(fx["out"])["reference_frame"]
+    got_ref = np.asarray(_pose_at(fx["clips"], ref))
     for c, i, _ in iter_frames(fx["clips"], ()):
         m = c.meta(i)
         t = m["frame_index"]
-        P = np.asarray(m["instance_poses"]["1"] if "1" in m["instance_poses"] else m["instance_poses"][1])
+        P = np.asarray(m["instance_poses"][1])  # the reader gives int ids
         # the object frame differs from the synthetic one by a fixed transform: compare relative motion
-        ref = _stats(fx["out"])["reference_frame"]
         want = truth.poses[t] @ geometry.invert_rigid(truth.poses[ref])
-        got_ref = np.asarray(_pose_at(fx["clips"], ref))
         np.testing.assert_allclose(P @ geometry.invert_rigid(got_ref), want, atol=1e-6)
     assert _stats(fx["out"])["rigidity_residual_max_m"] <= 1e-6 and _stats(fx["out"])["frames_without_pose"] == 0
 
@@ -226,8 +226,7 @@ def _pose_at(clips, t):
         for i in range(len(c)):
             m = c.meta(i)
             if m["frame_index"] == t:
-                ip = m["instance_poses"]
-                return ip["1"] if "1" in ip else ip[1]
+                return m["instance_poses"][1]
     raise KeyError(t)
 
 
@@ -423,13 +422,7 @@ def failures(scene, tmp_path_factory):
     write_drivetrack(scene, root, drivetrack_filename(_segment(99)))
     for i, (case, (breaker, _)) in enumerate(FAILURES.items()):
         p = write_drivetrack(scene, root, drivetrack_filename(_segment(i)))
-        if case == "pickled_object_array":
-            with np.load(p, allow_pickle=False) as z:
-                a = {k: z[k] for k in z.files}
-            breaker(a)
-            np.savez(p, **a)  # np.savez pickles object arrays
-        else:
-            _edit(p, breaker)
+        _edit(p, breaker)  # np.savez pickles object arrays (the pickled_object_array case)
         names[case] = p
     (root / drivetrack_filename(_segment(98))).write_bytes(b"PK\x03\x04 truncated")
     rc = run_convert("waymo_drivetrack", root, base / "out", clip_length=L)
