@@ -2,8 +2,9 @@
 
 Checks, in order: index.json (version, shards exist, byte sizes and sha256); every sample's key and its
 field set (the same for every sample of the dataset, equal to the index's); frame.json schema and
-conventions block, K, cam2world; every field decoded (shapes, dtypes, finiteness, mask bits, valid bit
-only where depth > 0, tracks clip-aligned); coverage the same as in index.json; and geometric
+conventions block, cam2world; every field decoded and held to the writer's own rules
+(:meth:`ClipSample.problems`: shapes, dtypes, finiteness, pinhole K, mask bits, valid bit only where
+depth > 0, tracks clip-aligned); coverage the same as in index.json; and geometric
 self-consistency: static pixels of one frame, reprojected into another frame of the clip, must not land
 in front of the surface that frame sees (free-space violations), and where they land on it their depth
 must agree. Exits 1 when any error was found.
@@ -19,8 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry
-from .format import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_SKY, MASK_VALID, FormatError, iter_clips
+from .format import MASK_DYNAMIC, MASK_VALID, ClipSample, FormatError, FrameSample, Tracks, iter_clips
 from .format.index import read_index
+from .format.reader import FIELD_MEMBERS
+from .format.spec import REQUIRED_FIELDS, RGB_FIELDS
 from .format.writer import sha256_file
 
 REQUIRED_META = {
@@ -54,39 +57,24 @@ def _check_meta(where: str, m: dict, index: dict, rep: ValidationReport) -> None
         rep.error(f"{where}: frame.json fields {m.get('fields')} differ from index.json {index['fields']}")
     if m["coverage"].to_json() != index["coverage"]:
         rep.error(f"{where}: coverage differs from index.json")
-    K = m["K"]
-    if not (K[0, 0] > 0 and K[1, 1] > 0 and np.all(K[2] == [0, 0, 1])):
-        rep.error(f"{where}: K is not a pinhole matrix: {K.tolist()}")
-    if m["timestamp"] is not None and not np.isfinite(m["timestamp"]):
-        rep.error(f"{where}: timestamp not finite")
 
 
-def _check_frame(where: str, d: dict, rep: ValidationReport) -> None:
-    H, W = d["meta"]["height"], d["meta"]["width"]
-    mask = d["mask"]
-    if np.any(mask & ~np.uint8(MASK_VALID | MASK_DYNAMIC | MASK_SKY | MASK_IMAGE_INVALID)):
-        rep.error(f"{where}: mask.png uses undefined bits")
-    if "depth" in d:
-        depth = d["depth"]
-        if np.any(depth < 0):
-            rep.error(f"{where}: depth.exr has negative values")
-        if np.any((mask & MASK_VALID).astype(bool) & (depth <= 0)):
-            rep.error(f"{where}: mask valid bit set where depth is 0")
-    elif np.any(mask & MASK_VALID):
-        rep.error(f"{where}: mask valid bit set but the dataset has no depth")
-    if "doppler" in d and np.any(np.isinf(d["doppler"])):
-        rep.error(f"{where}: doppler.exr has infinite values")
-    if "tracks" in d:
-        t = d["tracks"]
-        if np.any(t["visible"] & ~t["valid"]):
-            rep.error(f"{where}: tracks.npz: visible rows that are not valid")
-        if not np.all(np.isfinite(t["xyz"][t["valid"]])):
-            rep.error(f"{where}: tracks.npz: non-finite xyz at valid rows")
-        if not np.all(np.isfinite(t["uv"][t["visible"]])):
-            rep.error(f"{where}: tracks.npz: non-finite uv at visible rows")
-    for name in ("rgb", "inst", "doppler"):
-        if name in d and d[name].shape[:2] != (H, W):
-            rep.error(f"{where}: {name} shape {d[name].shape} vs {H}x{W}")
+#: Where each :class:`FrameSample` field is stored in a shard sample (``rgb``: the dataset's rgb member).
+_STORED_AS = {
+    "K_pix": "frame.json K", "world_from_cam": "frame.json cam2world", "timestamp": "frame.json timestamp",
+    "instance_poses": "frame.json instance_poses", "covisibility": "frame.json covisibility",
+    "depth_z": "depth.exr", "mask": "mask.png", "inst": "inst.png", "tracks": "tracks.npz", "doppler": "doppler.exr",
+}
+
+
+def _as_sample(d: dict) -> FrameSample:
+    """A decoded frame (``Clip.frame``) as the :class:`FrameSample` it was written from."""
+    m = d["meta"]
+    return FrameSample(
+        rgb=d["rgb"], K_pix=m["K"], world_from_cam=m["cam2world"], frame_index=m.get("frame_index"),
+        timestamp=m.get("timestamp"), depth_z=d.get("depth"), mask=d["mask"], inst=d.get("inst"),
+        instance_poses=m.get("instance_poses") or {}, tracks=Tracks(**d["tracks"]) if "tracks" in d else None,
+        doppler=d.get("doppler"), covisibility=m.get("covisibility"), source_files=m.get("source_files", []))
 
 
 def reprojection_check(a: dict, b: dict, rel_tol: float) -> dict:
@@ -173,33 +161,38 @@ def validate_dataset(root: str | Path, rel_tol: float = 0.02, max_violation: flo
 
 
 def _validate_clip(clip, index, rep: ValidationReport, rel_tol, max_violation, pairs_per_clip) -> None:
-    want = {"depth.exr": "depth", "inst.png": "inst", "tracks.npz": "tracks", "doppler.exr": "doppler"}
     members = clip.fields()
     if sorted(members) != sorted(index["fields"]):
         rep.error(f"{clip.shard}: {clip.keys[0]}: fields {sorted(members)} differ from index.json {index['fields']}")
         return
-    names = ["rgb", "mask"] + [v for k, v in want.items() if k in members]
+    rgb = [f for f in RGB_FIELDS if f in members]
+    if len(rgb) != 1 or any(f not in members for f in REQUIRED_FIELDS):
+        rep.error(f"{clip.shard}: {clip.keys[0]}: fields {sorted(members)} must hold {', '.join(REQUIRED_FIELDS)} and "
+                  f"exactly one of {', '.join(RGB_FIELDS)}")
+        return
+    names = [f for f in FIELD_MEMBERS if clip.has(f)]
+    stored_as = dict(_STORED_AS, rgb=rgb[0])
     decoded = []
-    n_tracks = None
+    broken = False
     for i in range(len(clip)):
         where = f"{clip.shard}: {clip.keys[i]}"
         try:
             d = clip.frame(i, names)
         except FormatError as e:
             rep.error(str(e))
-            return
+            broken = True
+            break
         m = d["meta"]
         _check_meta(where, m, index, rep)
         if m["clip_length"] != len(clip) or m["frame_in_clip"] != i or m["clip"] != clip.clip_id:
             rep.error(f"{where}: clip bookkeeping (clip, frame_in_clip, clip_length) inconsistent with the key")
-        _check_frame(where, d, rep)
-        if "tracks" in d:
-            n = d["tracks"]["xyz"].shape[0]
-            if n_tracks is not None and n != n_tracks:
-                rep.error(f"{where}: tracks.npz has {n} rows, frame 0 has {n_tracks} (not clip-aligned)")
-            n_tracks = n
         decoded.append(d)
-    if "depth" not in names or len(clip) < 2 or pairs_per_clip <= 0:
+    if decoded:  # the writer's array-level rules (ClipSample.problems) on what was read back
+        sample = ClipSample(clip.clip_id, [_as_sample(d) for d in decoded], kind=decoded[0]["meta"].get("clip_kind"))
+        for i, fieldname, msg in sample.problems():
+            where = f"{clip.shard}: {clip.keys[0 if i is None else i]}"
+            rep.error(f"{where}: {msg}" if fieldname is None else f"{where}: {stored_as.get(fieldname, fieldname)}: {msg}")
+    if broken or not clip.has("depth") or len(clip) < 2 or pairs_per_clip <= 0:
         return
     L = len(clip)
     pairs = [(i, j) for i in range(L) for j in range(L) if i != j]

@@ -3,6 +3,8 @@
 Converters build :class:`FrameSample` objects (already in the format's conventions: OpenCV K_pix,
 OpenCV camera-to-world, planar depth) and group them into :class:`ClipSample`. Validation lives here and
 is the only place a converter's output is checked before it reaches disk; every error names the field.
+``problems()`` lists every violation (``validate()`` raises on the first); ``datagen.validate`` holds
+what it reads back from shards to the same rules.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import geometry
-from .spec import CLIP_KINDS, MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_SKY, MASK_VALID
+from .spec import CLIP_KINDS, MASK_ALL, MASK_VALID
 
 
 class SampleError(ValueError):
@@ -71,42 +73,52 @@ class FrameSample:
     def width(self) -> int:
         return int(self.rgb.shape[1])
 
-    def validate(self, where: str = "frame") -> None:
-        """Raise :class:`SampleError` naming the offending field."""
+    def problems(self) -> list[tuple[str, str]]:
+        """Every violation of the format as (field, message), in check order; empty when the sample is
+        good. A malformed array (wrong shape or dtype) stops the checks that would read it."""
+        out: list[tuple[str, str]] = []
+
         def fail(fieldname, msg):
-            raise SampleError(f"{where}: field {fieldname!r}: {msg}")
+            out.append((fieldname, msg))
 
         if not (isinstance(self.rgb, np.ndarray) and self.rgb.dtype == np.uint8 and self.rgb.ndim == 3 and self.rgb.shape[2] == 3):
             fail("rgb", f"expected (H, W, 3) uint8, got {getattr(self.rgb, 'shape', None)} {getattr(self.rgb, 'dtype', None)}")
+            return out  # H and W are unknown
         H, W = self.height, self.width
         K = np.asarray(self.K_pix)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)):
             fail("K_pix", f"expected finite (3, 3), got {K.shape}")
-        if not (K[0, 0] > 0 and K[1, 1] > 0) or np.any(K[2] != [0, 0, 1]) or K[1, 0] != 0:
-            fail("K_pix", f"not a pinhole matrix (positive focal lengths, last row 0 0 1): {K.tolist()}")
+        elif not (K[0, 0] > 0 and K[1, 1] > 0) or np.any(K[2] != [0, 0, 1]) or K[1, 0] != 0:
+            fail("K_pix", f"not a pinhole matrix (positive focal lengths, K[1, 0] = 0, last row 0 0 1): {K.tolist()}")
         try:
             geometry.check_rigid(self.world_from_cam, "world_from_cam")
         except ValueError as e:
             fail("world_from_cam", str(e))
         if self.timestamp is not None and not np.isfinite(self.timestamp):
             fail("timestamp", f"not finite: {self.timestamp}")
+        depth_ok = False
         if self.depth_z is not None:
             d = self.depth_z
             if not (isinstance(d, np.ndarray) and d.dtype == np.float32 and d.shape == (H, W)):
                 fail("depth_z", f"expected ({H}, {W}) float32, got {getattr(d, 'shape', None)} {getattr(d, 'dtype', None)}")
-            if not np.all(np.isfinite(d)):
-                fail("depth_z", f"{int((~np.isfinite(d)).sum())} non-finite values (use 0 for invalid)")
-            if np.any(d < 0):
-                fail("depth_z", "negative depth (use 0 for invalid)")
+            else:
+                depth_ok = True
+                if not np.all(np.isfinite(d)):
+                    fail("depth_z", f"{int((~np.isfinite(d)).sum())} non-finite values (use 0 for invalid)")
+                if np.any(d < 0):
+                    fail("depth_z", "negative depth (use 0 for invalid)")
         if self.mask is not None:
             m = self.mask
             if not (isinstance(m, np.ndarray) and m.dtype == np.uint8 and m.shape == (H, W)):
                 fail("mask", f"expected ({H}, {W}) uint8, got {getattr(m, 'shape', None)} {getattr(m, 'dtype', None)}")
-            allowed = MASK_VALID | MASK_DYNAMIC | MASK_SKY | MASK_IMAGE_INVALID
-            if np.any(m & ~np.uint8(allowed)):
-                fail("mask", "uses undefined bits")
-            if self.depth_z is not None and np.any((m & MASK_VALID).astype(bool) & (self.depth_z <= 0)):
-                fail("mask", "valid bit set where depth is 0")
+            else:
+                if np.any(m & ~np.uint8(MASK_ALL)):
+                    fail("mask", "uses undefined bits")
+                if self.depth_z is None:
+                    if np.any(m & MASK_VALID):
+                        fail("mask", "valid bit set but the sample has no depth")
+                elif depth_ok and np.any((m & MASK_VALID).astype(bool) & (self.depth_z <= 0)):
+                    fail("mask", "valid bit set where depth is 0")
         if self.inst is not None:
             if not (isinstance(self.inst, np.ndarray) and self.inst.dtype == np.uint16 and self.inst.shape == (H, W)):
                 fail("inst", f"expected ({H}, {W}) uint16, got {getattr(self.inst, 'shape', None)} {getattr(self.inst, 'dtype', None)}")
@@ -121,26 +133,35 @@ class FrameSample:
             t = self.tracks
             n = np.asarray(t.xyz).shape[0] if np.asarray(t.xyz).ndim == 2 else -1
             specs = {"xyz": ((n, 3), np.float32), "uv": ((n, 2), np.float32), "visible": ((n,), np.bool_), "valid": ((n,), np.bool_)}
+            shapes_ok = True
             for name, (shape, dtype) in specs.items():
                 a = getattr(t, name)
                 if not (isinstance(a, np.ndarray) and a.shape == shape and a.dtype == dtype):
                     fail("tracks", f"{name}: expected {shape} {np.dtype(dtype)}, got {getattr(a, 'shape', None)} {getattr(a, 'dtype', None)}")
-            if np.any(t.visible & ~t.valid):
-                fail("tracks", "visible but not valid")
-            if not np.all(np.isfinite(t.xyz[t.valid])):
-                fail("tracks", "non-finite xyz at valid rows")
-            if not np.all(np.isfinite(t.uv[t.visible])):
-                fail("tracks", "non-finite uv at visible rows")
+                    shapes_ok = False
+            if shapes_ok:
+                if np.any(t.visible & ~t.valid):
+                    fail("tracks", "visible but not valid")
+                if not np.all(np.isfinite(t.xyz[t.valid])):
+                    fail("tracks", "non-finite xyz at valid rows")
+                if not np.all(np.isfinite(t.uv[t.visible])):
+                    fail("tracks", "non-finite uv at visible rows")
         if self.doppler is not None:
             dp = self.doppler
             if not (isinstance(dp, np.ndarray) and dp.dtype == np.float32 and dp.shape == (H, W)):
                 fail("doppler", f"expected ({H}, {W}) float32, got {getattr(dp, 'shape', None)} {getattr(dp, 'dtype', None)}")
-            if np.any(np.isinf(dp)):
+            elif np.any(np.isinf(dp)):
                 fail("doppler", "infinite values (NaN = unknown)")
         if self.covisibility is not None:
             for j, s in self.covisibility.items():
                 if not (0.0 <= float(s) <= 1.0):
                     fail("covisibility", f"score {s} for frame {j} outside [0, 1]")
+        return out
+
+    def validate(self, where: str = "frame") -> None:
+        """Raise :class:`SampleError` naming the offending field (the first of :meth:`problems`)."""
+        for fieldname, msg in self.problems():
+            raise SampleError(f"{where}: field {fieldname!r}: {msg}")
 
     def derived_mask(self) -> np.ndarray:
         """The mask to write: the given one, or bit 1 where depth > 0 (0 everywhere without depth)."""
@@ -161,17 +182,29 @@ class ClipSample:
     frames: list[FrameSample]
     kind: str = "video"
 
-    def validate(self, where: str = "clip") -> None:
+    def problems(self) -> list[tuple[int | None, str | None, str]]:
+        """Every violation as (frame position or None for the clip as a whole, field or None, message), in
+        check order: the clip kind, then each frame's :meth:`FrameSample.problems` followed by the
+        clip-aligned track count (every frame's tracks have as many rows as the first one's)."""
+        out: list[tuple[int | None, str | None, str]] = []
         if self.kind not in CLIP_KINDS:
-            raise SampleError(f"{where}: clip kind {self.kind!r} not in {CLIP_KINDS}")
+            out.append((None, None, f"clip kind {self.kind!r} not in {CLIP_KINDS}"))
         if not self.frames:
-            raise SampleError(f"{where}: empty clip")
+            out.append((None, None, "empty clip"))
         n_tracks = None
         for i, f in enumerate(self.frames):
-            f.validate(f"{where} frame {i}")
-            if f.tracks is not None:
+            found = f.problems()
+            out += [(i, fieldname, msg) for fieldname, msg in found]
+            if f.tracks is not None and isinstance(f.tracks.xyz, np.ndarray) and f.tracks.xyz.ndim == 2:
                 n = f.tracks.xyz.shape[0]
                 if n_tracks is None:
                     n_tracks = n
                 elif n != n_tracks:
-                    raise SampleError(f"{where} frame {i}: field 'tracks': {n} rows, frame 0 has {n_tracks} (tracks must be clip-aligned)")
+                    out.append((i, "tracks", f"{n} rows, frame 0 has {n_tracks} (tracks must be clip-aligned)"))
+        return out
+
+    def validate(self, where: str = "clip") -> None:
+        """Raise :class:`SampleError` on the first of :meth:`problems`, naming the frame and field."""
+        for i, fieldname, msg in self.problems():
+            at = where if i is None else f"{where} frame {i}"
+            raise SampleError(f"{at}: {msg}" if fieldname is None else f"{at}: field {fieldname!r}: {msg}")

@@ -8,6 +8,8 @@ last path component.
 
 from __future__ import annotations
 
+import functools
+import operator
 import re
 from dataclasses import dataclass, field
 
@@ -35,6 +37,7 @@ MASK_DYNAMIC = 2  # surface moving in the world
 MASK_SKY = 4  # sky / beyond the far range
 MASK_IMAGE_INVALID = 8  # image content invalid (anonymised, padding)
 MASK_BITS = {"valid": MASK_VALID, "dynamic": MASK_DYNAMIC, "sky": MASK_SKY, "image_invalid": MASK_IMAGE_INVALID}
+MASK_ALL = functools.reduce(operator.or_, MASK_BITS.values())  # every defined bit; samples using others are refused
 
 #: How the frames of a clip relate: one camera over time, or a covisible set of views.
 CLIP_KINDS = ("video", "multiview")

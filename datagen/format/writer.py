@@ -20,7 +20,8 @@ import numpy as np
 
 from . import codecs
 from .sample import ClipSample, FrameSample, SampleError
-from .spec import CONVENTIONS, FORMAT_VERSION, OPTIONAL_FIELDS, Coverage, make_key, sanitize_name
+from .spec import (CONVENTIONS, FIELDS, FORMAT_VERSION, OPTIONAL_FIELDS, REQUIRED_FIELDS, RGB_FIELDS, Coverage, make_key,
+                   sanitize_name)
 
 DEFAULT_MAX_SHARD_BYTES = 512 * 2**20
 
@@ -128,10 +129,10 @@ class SceneWriter:
             raise ValueError(f"dataset name {dataset!r} must match [A-Za-z0-9_-]+")
         self.scene = scene
         make_key(self.dataset, scene, 0, 0)  # validates the scene name
-        rgb = [f for f in fields if f.startswith("rgb.")]
-        if len(rgb) != 1 or "frame.json" not in fields or "mask.png" not in fields:
-            raise ValueError(f"field set {fields} must hold frame.json, mask.png and exactly one rgb field")
-        unknown = set(fields) - {"frame.json", "mask.png", "rgb.jpg", "rgb.png", *OPTIONAL_FIELDS}
+        rgb = [f for f in fields if f in RGB_FIELDS]
+        if len(rgb) != 1 or any(f not in fields for f in REQUIRED_FIELDS):
+            raise ValueError(f"field set {fields} must hold {', '.join(REQUIRED_FIELDS)} and exactly one of {', '.join(RGB_FIELDS)}")
+        unknown = set(fields) - set(FIELDS)
         if unknown:
             raise ValueError(f"unknown fields {sorted(unknown)}")
         self.fields = tuple(sorted(fields))

@@ -32,7 +32,7 @@ MIN_FLOW = 1e-9
 
 def clip_points(clip: Clip, max_points: int = 200_000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
     """(xyz (N, 3) float64 world, rgba (N, 4) uint8, number of valid pixels before subsampling)."""
-    if "depth.exr" not in clip.fields():
+    if not clip.has("depth"):
         return np.zeros((0, 3)), np.zeros((0, 4), np.uint8), 0
     frames = [clip.frame(i, ["rgb", "depth", "mask"]) for i in range(len(clip))]
     valids = [((f["mask"] & MASK_VALID) > 0) & (f["depth"] > 0) for f in frames]
@@ -62,23 +62,17 @@ def clip_points(clip: Clip, max_points: int = 200_000, seed: int = 0) -> tuple[n
 
 def flow_vectors(clip: Clip, src: int, tgt: int, max_vectors: int = 5000) -> tuple[np.ndarray, np.ndarray, int]:
     """(starts (M, 3), ends (M, 3) world, number of candidate pixels before subsampling) for src -> tgt."""
-    flow, fvalid = clip.scene_flow(src, tgt)
+    flow, fvalid, tidx = clip.scene_flow(src, tgt, with_track_index=True)
     H, W = fvalid.shape
     starts = np.full((H, W, 3), np.nan)
-    members = clip.fields()
-    if "depth.exr" in members:
+    if clip.has("depth"):
         f = clip.frame(src, ["depth", "mask"])
         geo = ((f["mask"] & MASK_VALID) > 0) & (f["depth"] > 0)
         X = geometry.unproject_depth_z(f["depth"], f["meta"]["K"], f["meta"]["cam2world"])
         starts[geo] = X[geo]
-    if "tracks.npz" in members:
-        missing = fvalid & ~np.isfinite(starts[..., 0])
-        if missing.any():
-            ts, tt = clip.frame(src, ["tracks"])["tracks"], clip.frame(tgt, ["tracks"])["tracks"]
-            usable = ts["visible"] & ts["valid"] & tt["valid"]
-            _, _, tidx = geometry.track_scene_flow(ts["uv"], ts["xyz"], tt["xyz"], usable, H, W)
-            fill = missing & (tidx >= 0)
-            starts[fill] = ts["xyz"][tidx[fill]].astype(np.float64)
+    fill = fvalid & ~np.isfinite(starts[..., 0]) & (tidx >= 0)  # flow from a track where depth is missing
+    if fill.any():
+        starts[fill] = clip.frame(src, ["tracks"])["tracks"]["xyz"][tidx[fill]].astype(np.float64)
     cand = np.flatnonzero(fvalid & (np.linalg.norm(flow, axis=-1) > MIN_FLOW) & np.isfinite(starts[..., 0]))
     k = max(1, -(-cand.size // max(1, max_vectors)))
     sel = cand[::k]

@@ -166,8 +166,7 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
     th, tw, scale = tile_size(H, W, tile_width)
     frames = choose_frames(n, max_frames, src)
     layout = Layout(tuple(frames), th, tw)
-    members = clip.fields()
-    has = {f: any(s in members for s in sfx) for f, sfx in FIELD_MEMBERS.items()}
+    has = {f: clip.has(f) for f in FIELD_MEMBERS}
     decoded = {i: clip.frame(i, [f for f in ("rgb", "depth", "mask", "inst", "tracks", "doppler") if has[f]])
                for i in frames}
     cov = m0["coverage"]

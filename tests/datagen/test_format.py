@@ -101,6 +101,8 @@ def test_scene_flow_from_shards_rigid_and_tracks(tmp_path):
     (lambda f: setattr(f, "inst", f.inst.astype(np.int32)), "inst"),
     (lambda f: setattr(f.tracks, "xyz", f.tracks.xyz.astype(np.float64)), "tracks"),
     (lambda f: setattr(f, "K_pix", np.eye(2)), "K_pix"),
+    (lambda f: f.K_pix.__setitem__((1, 0), 0.5), "K_pix"),
+    (lambda f: setattr(f, "mask", np.full(f.depth_z.shape, 16, np.uint8)), "mask"),
     (lambda f: setattr(f, "doppler", np.full(f.depth_z.shape, np.inf, np.float32)), "doppler"),
 ])
 def test_writer_refuses_bad_samples_naming_the_field(tmp_path, mutate, field):
@@ -109,6 +111,41 @@ def test_writer_refuses_bad_samples_naming_the_field(tmp_path, mutate, field):
     with pytest.raises(SampleError, match=f"field '{field}'"):
         write(tmp_path, [ClipSample(0, [f])])
     assert not list((tmp_path / "shards").glob("*.tar")), "no shard may look complete after a refused sample"
+
+
+def test_writer_refuses_a_depthless_frame_whose_mask_has_the_valid_bit(tmp_path):
+    fields = ("frame.json", "rgb.png", "mask.png")
+    f = frame()
+    f.depth_z = f.inst = f.tracks = f.doppler = None
+    f.instance_poses = {}
+    f.mask = np.zeros((12, 16), np.uint8)
+    f.mask[3, 4] = 1  # MASK_VALID without any depth
+    assert f.problems() == [("mask", "valid bit set but the sample has no depth")]
+    with pytest.raises(SampleError, match="field 'mask': valid bit set but the sample has no depth"):
+        write(tmp_path, [ClipSample(0, [f])], fields=fields)
+    assert not list((tmp_path / "shards").glob("*.tar"))
+    f.mask[3, 4] = 4  # other bits are fine without depth
+    assert write(tmp_path, [ClipSample(0, [f])], fields=fields)[0].frames == 1
+
+
+def test_problems_lists_every_violation_and_validate_raises_the_first():
+    f = frame()
+    f.depth_z[2, 2] = -1.0
+    f.doppler[0, 0] = np.inf
+    f.tracks.visible[4] = True  # row 4 is not valid
+    assert [name for name, _ in f.problems()] == ["depth_z", "tracks", "doppler"]
+    with pytest.raises(SampleError, match="field 'depth_z': negative depth"):
+        f.validate()
+    g1 = frame(1)
+    g1.tracks = Tracks(**{k: a[:3] for k, a in g1.tracks.arrays().items()})
+    clip = ClipSample(0, [frame(0), g1], kind="sequence")
+    assert clip.problems() == [(None, None, "clip kind 'sequence' not in ('video', 'multiview')"),
+                               (1, "tracks", "3 rows, frame 0 has 5 (tracks must be clip-aligned)")]
+    with pytest.raises(SampleError, match="^c: clip kind 'sequence'"):
+        clip.validate("c")
+    clip.kind = "video"
+    with pytest.raises(SampleError, match="^c frame 1: field 'tracks': 3 rows, frame 0 has 5"):
+        clip.validate("c")
 
 
 def test_keys_refuse_dots_and_field_set_mismatch(tmp_path):

@@ -12,9 +12,9 @@ import pytest
 import trimesh
 
 from datagen import geometry as g
-from datagen.format import ClipSample, Coverage, FrameSample, SceneWriter, Tracks
+from datagen.format import ClipSample, Coverage, FrameSample, SceneWriter, Tracks, iter_clips
 from datagen.format.index import build_index, scene_record_path, write_json_atomic
-from datagen.inspect import main
+from datagen.inspect import flow_vectors, main
 from datagen.inspect import colors as C
 from datagen.inspect.sheet import GAP, HEADER_H, LABEL_H, Layout
 
@@ -169,6 +169,22 @@ def unproject(f, v, u):
     cam = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], axis=-1)
     Tw = f.world_from_cam
     return cam @ Tw[:3, :3].T + Tw[:3, 3]
+
+
+def test_flow_vector_from_a_track_on_a_depthless_pixel_starts_at_the_track_point(tmp_path):
+    frames = [frame(t, seed=2) for t in range(T)]
+    frames[0].tracks.uv[0] = (2.0, 0.0)  # row 0, col 2: no depth there, so no rigid flow; the track defines it
+    assert frames[0].depth_z[0, 2] == 0 and frames[0].tracks.visible[0]
+    shard, _ = write_shard(tmp_path, [frames])
+    starts, ends, n = flow_vectors(next(iter_clips(shard)), 0, 2)
+    v, u = np.nonzero((frames[0].depth_z > 0) & (frames[0].inst == MOVING))
+    assert n == len(starts) == len(ends) == 1 + len(v)
+    # row-major pixel order: (0, 2) comes first; X_src is track 0's written xyz, the flow its xyz2 - xyz0
+    x0, x2 = frames[0].tracks.xyz[0].astype(np.float64), frames[2].tracks.xyz[0].astype(np.float64)
+    np.testing.assert_array_equal(starts[0], x0)
+    np.testing.assert_array_equal(ends[0], x0 + (x2 - x0))
+    np.testing.assert_allclose(starts[1:], unproject(frames[0], v, u), rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(ends[1:] - starts[1:], np.broadcast_to([0, 0.2, 0], (len(v), 3)), atol=1e-5)
 
 
 def test_point_cap_subsamples(toy, tmp_path):

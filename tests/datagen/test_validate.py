@@ -1,13 +1,17 @@
 """datagen.validate: passes on good output, and catches corrupt bytes, field-set drift and wrong poses."""
 
+import io
 import json
+import tarfile
 
 import numpy as np
 import pytest
 
 from datagen import validate
 from datagen.format import ClipSample, Coverage, FrameSample, SceneWriter
+from datagen.format.codecs import decode_image, encode_png
 from datagen.format.index import build_index, scene_record_path, write_json_atomic
+from datagen.format.writer import sha256_file
 from datagen.synthetic import SceneConfig, generate_scene
 
 COV = Coverage.of(rgb="dense", depth="dense", intrinsics="dense", pose="dense", scene_flow="static_zero")
@@ -70,3 +74,49 @@ def test_index_field_set_mismatch_is_reported(tmp_path, static_scene):
 def test_missing_index_is_an_error(tmp_path):
     rep = validate.validate_dataset(tmp_path)
     assert not rep.ok and "index.json" in rep.errors[0]
+
+
+def tamper(out, edit):
+    """Rewrite the dataset's shard with ``edit(member name, bytes) -> bytes`` and re-sign index.json, so that
+    only the edit is wrong (the writer refuses such samples, so they are made after the fact)."""
+    shard = next((out / "shards").glob("*.tar"))
+    with tarfile.open(shard) as tf:
+        members = [(m.name, tf.extractfile(m).read()) for m in tf]
+    with tarfile.open(shard, "w") as tf:
+        for name, data in members:
+            data = edit(name, data)
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tf.addfile(info, io.BytesIO(data))
+    idx = json.loads((out / "index.json").read_text())
+    idx["shards"][0].update(bytes=shard.stat().st_size, sha256=sha256_file(shard))
+    (out / "index.json").write_text(json.dumps(idx))
+    return shard
+
+
+def _skewed_K(name, data):
+    if not name.endswith("c00000_f00001.frame.json"):
+        return data
+    m = json.loads(data)
+    m["K"][1][0] = 0.5  # K[1, 0] != 0: not a pinhole matrix (the writer's rule, which validate used to skip)
+    return json.dumps(m).encode()
+
+
+def _undefined_mask_bit(name, data):
+    if not name.endswith("c00000_f00002.mask.png"):
+        return data
+    mask = decode_image(data, name, channels=1)
+    mask[0, 0] |= 16
+    return encode_png(mask)
+
+
+@pytest.mark.parametrize("edit, key, message", [
+    (_skewed_K, "c00000_f00001", "frame.json K: not a pinhole matrix"),
+    (_undefined_mask_bit, "c00000_f00002", "mask.png: uses undefined bits"),
+])
+def test_array_level_violations_are_reported_naming_shard_key_and_member(tmp_path, static_scene, edit, key, message):
+    out = write_dataset(tmp_path, static_scene)
+    assert validate.validate_dataset(out).ok
+    shard = tamper(out, edit)
+    rep = validate.validate_dataset(out)
+    assert any(e.startswith(f"{shard}: static/s0/{key}: {message}") for e in rep.errors), rep.errors
