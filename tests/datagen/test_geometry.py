@@ -249,3 +249,39 @@ def test_covisibility_identical_shifted_and_opposite_views():
     s = g.covisibility_score(depth, K, np.eye(4), depth, K, shift)
     assert 0.45 < s < 0.55
     assert g.covisibility_score(np.zeros((H, W)), K, np.eye(4), depth, K, np.eye(4)) == 0.0
+
+
+def test_nearest_rotation():
+    rng = np.random.default_rng(3)
+    R = g.quat_to_rotmat(rng.normal(size=(5, 4)))
+    np.testing.assert_allclose(g.nearest_rotation(R), R, atol=1e-12)
+    noisy = R.astype(np.float16).astype(np.float64)
+    P = g.nearest_rotation(noisy)
+    np.testing.assert_allclose(P @ np.swapaxes(P, -1, -2), np.broadcast_to(np.eye(3), (5, 3, 3)), atol=1e-12)
+    assert np.all(np.linalg.det(P) > 0) and np.abs(P - R).max() < 1e-3
+    with pytest.raises(ValueError, match="reflection"):
+        g.nearest_rotation(np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match="non-finite"):
+        g.nearest_rotation(np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        g.nearest_rotation(np.eye(4))
+
+
+def test_fit_rigid_transform():
+    rng = np.random.default_rng(5)
+    R = g.quat_to_rotmat(rng.normal(size=4))
+    P = rng.normal(size=(30, 3)) * 2
+    t = rng.normal(size=3) * 10
+    M, r = g.fit_rigid_transform(P, P @ R.T + t)
+    np.testing.assert_allclose(M[:3, :3], R, atol=1e-12)
+    np.testing.assert_allclose(M[:3, 3], t, atol=1e-12)
+    assert r.max() < 1e-12 and np.linalg.det(M[:3, :3]) > 0
+    # a mirrored target gives the best proper rotation (never a reflection) and a residual that shows it
+    M2, r2 = g.fit_rigid_transform(P, P * [1, 1, -1])
+    assert np.linalg.det(M2[:3, :3]) > 0 and r2.max() > 0.1
+    with pytest.raises(ValueError, match="collinear"):
+        g.fit_rigid_transform(np.outer(np.arange(5.0), [1, 2, 3]), np.outer(np.arange(5.0), [1, 2, 3]))
+    with pytest.raises(ValueError, match=">= 3"):
+        g.fit_rigid_transform(P[:2], P[:2])
+    with pytest.raises(ValueError, match="expected"):
+        g.fit_rigid_transform(P, P[:, :2])

@@ -564,19 +564,3 @@ def test_kill_then_resume_and_workers_give_the_same_shards(scene, tmp_path):
 # ----------------------------------------------------------------------------------------------------
 # geometry.nearest_rotation (appended to datagen/geometry.py for float16 extrinsics)
 # ----------------------------------------------------------------------------------------------------
-
-
-def test_nearest_rotation():
-    rng = np.random.default_rng(3)
-    R = geometry.quat_to_rotmat(rng.normal(size=(5, 4)))
-    np.testing.assert_allclose(geometry.nearest_rotation(R), R, atol=1e-12)
-    noisy = R.astype(np.float16).astype(np.float64)
-    P = geometry.nearest_rotation(noisy)
-    np.testing.assert_allclose(P @ np.swapaxes(P, -1, -2), np.broadcast_to(np.eye(3), (5, 3, 3)), atol=1e-12)
-    assert np.all(np.linalg.det(P) > 0) and np.abs(P - R).max() < 1e-3
-    with pytest.raises(ValueError, match="reflection"):
-        geometry.nearest_rotation(np.diag([1.0, 1.0, -1.0]))
-    with pytest.raises(ValueError, match="non-finite"):
-        geometry.nearest_rotation(np.full((3, 3), np.nan))
-    with pytest.raises(ValueError, match="shape"):
-        geometry.nearest_rotation(np.eye(4))

@@ -476,23 +476,3 @@ def test_kill_then_resume_gives_the_same_shards(scene, tmp_path):
 # ----------------------------------------------------------------------------------------------------
 # geometry.fit_rigid_transform (appended to datagen/geometry.py for the vehicle's poses)
 # ----------------------------------------------------------------------------------------------------
-
-
-def test_fit_rigid_transform():
-    rng = np.random.default_rng(5)
-    R = geometry.quat_to_rotmat(rng.normal(size=4))
-    P = rng.normal(size=(30, 3)) * 2
-    t = rng.normal(size=3) * 10
-    M, r = geometry.fit_rigid_transform(P, P @ R.T + t)
-    np.testing.assert_allclose(M[:3, :3], R, atol=1e-12)
-    np.testing.assert_allclose(M[:3, 3], t, atol=1e-12)
-    assert r.max() < 1e-12 and np.linalg.det(M[:3, :3]) > 0
-    # a mirrored target gives the best proper rotation (never a reflection) and a residual that shows it
-    M2, r2 = geometry.fit_rigid_transform(P, P * [1, 1, -1])
-    assert np.linalg.det(M2[:3, :3]) > 0 and r2.max() > 0.1
-    with pytest.raises(ValueError, match="collinear"):
-        geometry.fit_rigid_transform(np.outer(np.arange(5.0), [1, 2, 3]), np.outer(np.arange(5.0), [1, 2, 3]))
-    with pytest.raises(ValueError, match=">= 3"):
-        geometry.fit_rigid_transform(P[:2], P[:2])
-    with pytest.raises(ValueError, match="expected"):
-        geometry.fit_rigid_transform(P, P[:, :2])
