@@ -559,8 +559,3 @@ def test_kill_then_resume_and_workers_give_the_same_shards(scene, tmp_path):
     assert shard_hashes(par) == shard_hashes(clean) and len(shard_hashes(clean)) == 4
     kill_after_first_scene_then_resume(convert_cmd("pointodyssey", killed, *args), killed)
     assert shard_hashes(killed) == shard_hashes(clean)
-
-
-# ----------------------------------------------------------------------------------------------------
-# geometry.nearest_rotation (appended to datagen/geometry.py for float16 extrinsics)
-# ----------------------------------------------------------------------------------------------------

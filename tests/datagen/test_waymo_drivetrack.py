@@ -471,8 +471,3 @@ def test_kill_then_resume_gives_the_same_shards(scene, tmp_path):
     assert len(shard_hashes(clean)) == 5
     kill_after_first_scene_then_resume(convert_cmd("waymo_drivetrack", killed, *args), killed)
     assert shard_hashes(killed) == shard_hashes(clean)
-
-
-# ----------------------------------------------------------------------------------------------------
-# geometry.fit_rigid_transform (appended to datagen/geometry.py for the vehicle's poses)
-# ----------------------------------------------------------------------------------------------------
