@@ -28,3 +28,19 @@ def batch_digest(batch: dict) -> str:
         h.update(k.encode())
         h.update(repr(v).encode() if isinstance(v, list) else v.numpy().tobytes() + str(v.dtype).encode())
     return h.hexdigest()
+
+
+def fill(data_root: Path, clip, frames, size, seed, buf=None, b=0, **over):
+    """``fill_sample`` of one tuple (the clip's ``frames``) at ``size`` (W, H) into sample ``b`` of a new
+    or given packed buffer, with ``small_config`` overrides; returns (buffer, the views' (box, K))."""
+    from loaders.batch import BatchBuffers
+    from loaders.sample import fill_sample
+    from loaders.views import TupleSource, ViewTuple
+
+    cfg = small_config(data_root, resolution={"sizes": [list(size)]}, seed=seed, **over)
+    if buf is None:
+        buf = BatchBuffers(1, len(frames), size[1], size[0])
+    src = TupleSource(None, cfg.views)
+    src.clip = clip
+    info = fill_sample(buf, b, ViewTuple(clip, frames, 0, 0), src, cfg.datasets[0], cfg, (seed, 0, 0, 0, 0, b, 0))
+    return buf, info

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from loader_testlib import small_config
+from loader_testlib import fill
 from test_loader_sample import ALL_COND, expanded, moving_clip
 
 from datagen import geometry
@@ -20,8 +20,6 @@ from loaders.config import AugmentConfig
 from loaders.crop import CropBox, resize_nearest
 from loaders.expand import expand_batch, resample_views
 from loaders.flow import pack_reference, pack_views
-from loaders.sample import fill_sample
-from loaders.views import TupleSource, ViewTuple
 
 LUMA = np.array([0.299, 0.587, 0.114])
 
@@ -84,17 +82,6 @@ def one_view_packed(rgb: np.ndarray, jitter=None) -> dict:
                      "motion_valid": np.array([[False, True]]), "track_pix": np.zeros((1, 0), np.int32),
                      "track_flow": np.zeros((1, 0, 3), np.float32)}
     return buf.to_torch()
-
-
-def fill(data_root, clip, frames, size, seed, buf=None, b=0, **over):
-    """fill_sample of one tuple into (a new or given) buffer; returns buf, the views' (box, K)."""
-    cfg = small_config(data_root, resolution={"sizes": [list(size)]}, seed=seed, **over)
-    if buf is None:
-        buf = BatchBuffers(1, len(frames), size[1], size[0])
-    src = TupleSource(None, cfg.views)
-    src.clip = clip
-    info = fill_sample(buf, b, ViewTuple(clip, frames, 0, 0), src, cfg.datasets[0], cfg, (seed, 0, 0, 0, 0, b, 0))
-    return buf, info
 
 
 def interp_reference(rgb: np.ndarray, box: CropBox) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from loader_testlib import small_config
+from loader_testlib import fill, small_config
 
 from datagen import geometry
 from datagen.format import iter_clips
@@ -32,12 +32,8 @@ def moving_clip(data_root):
 
 
 def run_sample(data_root, clip, frames, size, seed, **over):
-    cfg = small_config(data_root, conditioning=ALL_COND, augment={"probability": 0.0}, resolution={"sizes": [list(size)]},
-                       seed=seed, **over)
-    buf = BatchBuffers(1, len(frames), size[1], size[0])
-    src = TupleSource(None, cfg.views)
-    src.clip = clip
-    info = fill_sample(buf, 0, ViewTuple(clip, frames, 0, 0), src, cfg.datasets[0], cfg, (seed, 0, 0, 0, 0, 0, 0))
+    """One sample with every modality given and no jitter, expanded: (contract arrays, views' (box, K))."""
+    buf, info = fill(data_root, clip, frames, size, seed, conditioning=ALL_COND, augment={"probability": 0.0}, **over)
     return expanded(buf), info
 
 
