@@ -627,6 +627,42 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     return R
 
 
+def world_from_rounded_cam_from_world(cam_from_world: np.ndarray, rot_tol: float, row_tol: float = 1e-6,
+                                      name: str = "cam_from_world") -> np.ndarray:
+    """Camera-to-world (..., 4, 4) of world-to-camera matrices (..., 4, 4) stored rounded (float16, printed
+    digits): each must be finite with last row (0, 0, 0, 1) within ``row_tol`` and a rotation block within
+    ``rot_tol`` of orthonormal (max |R R^T - I|) with det > 0; the block is snapped to
+    :func:`nearest_rotation` and the transform inverted (the stored last row is not used).
+
+    Raises ValueError naming the first bad matrix as ``name`` (one matrix) or ``name[i]`` (a stack):
+    ``<name[i]> is not a finite 4x4 rigid transform (non-finite values | last row ..., expected 0 0 0 1)``
+    or ``<name[i]> is not a rotation (|R R^T - I| = ..., det ...)`` (a reflection has det -1)."""
+    M = np.asarray(cam_from_world, dtype=np.float64)
+    if M.ndim < 2 or M.shape[-2:] != (4, 4):
+        raise ValueError(f"{name}: expected shape (..., 4, 4), got {M.shape}")
+    flat = M.reshape(-1, 4, 4)
+
+    def label(i: int) -> str:
+        return name if M.ndim == 2 else f"{name}[{', '.join(str(int(j)) for j in np.unravel_index(i, M.shape[:-2]))}]"
+
+    finite = np.all(np.isfinite(flat), axis=(1, 2))
+    bad = np.nonzero(~finite | ~(np.abs(flat[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=-1) <= row_tol))[0]
+    if len(bad):
+        i = int(bad[0])
+        why = "non-finite values" if not finite[i] else f"last row {flat[i, 3].tolist()}, expected 0 0 0 1"
+        raise ValueError(f"{label(i)} is not a finite 4x4 rigid transform ({why})")
+    R = flat[:, :3, :3]
+    err = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(R)
+    bad = np.nonzero(~(err <= rot_tol) | ~(det > 0))[0]
+    if len(bad):
+        i = int(bad[0])
+        raise ValueError(f"{label(i)} is not a rotation (|R R^T - I| = {err[i]:.2g}, det {det[i]:.3f})")
+    snapped = M.copy()
+    snapped[..., :3, :3] = nearest_rotation(M[..., :3, :3])
+    return invert_rigid(snapped)
+
+
 # ----------------------------------------------------------------------------------------------------
 # Rigid fits
 # ----------------------------------------------------------------------------------------------------

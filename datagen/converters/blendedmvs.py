@@ -41,7 +41,7 @@ from ..format import MASK_VALID, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
 from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size
 from .multiview import ViewCache, covisible_groups, group_scores, multiview_clip, static_coverage, static_fields
-from .native_io import read_bytes, read_jpg
+from .native_io import read_bytes, read_jpg, read_text
 
 PID_RE = re.compile(r"^[0-9a-f]{24}$")
 PIXEL_CENTERS = {"opencv": 0.0, "raster": 0.5}
@@ -87,10 +87,7 @@ class Camera:
 def read_cam_txt(path: Path, rotation_tolerance: float = 1e-3) -> Camera:
     """Parse an MVSNet ``_cam.txt`` (tolerant of trailing spaces and blank lines); ConversionError naming
     the file on anything malformed."""
-    try:
-        lines = [ln.strip() for ln in path.read_text().splitlines()]
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConversionError(path, f"unreadable cam file ({e})") from e
+    lines = [ln.strip() for ln in read_text(path, "cam file").splitlines()]
     lines = [ln for ln in lines if ln]
 
     def block(tag: str, rows: int, cols: int) -> tuple[np.ndarray, int]:
@@ -121,26 +118,16 @@ def read_cam_txt(path: Path, rotation_tolerance: float = 1e-3) -> Camera:
     if not (K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0):
         raise ConversionError(path, f"intrinsic is not a pinhole matrix (positive f, no skew, last row 0 0 1): {K.tolist()}")
     K[2] = [0.0, 0.0, 1.0]
-    if np.abs(E[3] - [0, 0, 0, 1]).max() > 1e-6:
-        raise ConversionError(path, f"extrinsic last row is {E[3].tolist()}, expected 0 0 0 1")
-    R = E[:3, :3]
-    err = np.abs(R @ R.T - np.eye(3)).max()
-    if err > rotation_tolerance or np.linalg.det(R) <= 0:
-        raise ConversionError(path, f"extrinsic rotation is not a rotation (|R R^T - I| = {err:.2g}, det {np.linalg.det(R):.3f})")
-    cam_from_world = np.eye(4)
-    cam_from_world[:3, :3] = geometry.nearest_rotation(R)
-    cam_from_world[:3, 3] = E[:3, 3]
-    return Camera(K, geometry.invert_rigid(cam_from_world), depth_range)
+    try:
+        world_from_cam = geometry.world_from_rounded_cam_from_world(E, rotation_tolerance, row_tol=1e-6, name="extrinsic")
+    except ValueError as e:
+        raise ConversionError(path, str(e)) from e
+    return Camera(K, world_from_cam, depth_range)
 
 
 def read_pair_txt(path: Path) -> dict[int, list[tuple[int, float]]]:
     """``cams/pair.txt`` -> {view id: [(neighbour id, score), ...]} in file order."""
-    if not path.is_file():
-        raise ConversionError(path, "missing pair.txt")
-    try:
-        lines = [ln.strip() for ln in path.read_text().splitlines()]
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConversionError(path, f"unreadable pair file ({e})") from e
+    lines = [ln.strip() for ln in read_text(path, "pair.txt").splitlines()]
     lines = [ln for ln in lines if ln]
     try:
         n = int(lines[0])

@@ -1,5 +1,6 @@
 """Building blocks every converter shares: output size, resizing with K and uv kept consistent,
-Doppler from tracks, and turning a converted video into clips with clip-aligned tracks.
+Doppler from tracks, a lazily built frame list, and turning a converted video into clips with
+clip-aligned tracks.
 
 Resizing rule (one place): the output keeps the aspect ratio and its longer side is at most
 ``max_side``; rgb uses area interpolation (linear when upsampling), everything that is a label or a
@@ -9,7 +10,7 @@ through ``c -> (c + 0.5) s - 0.5`` (geometry.resize_K).
 
 from __future__ import annotations
 
-from typing import Iterator
+from typing import Callable, Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -83,7 +84,26 @@ def doppler_from_tracks(depth_z: np.ndarray, K_pix: np.ndarray, world_from_cam_t
     return out.reshape(H, W)
 
 
-def video_clips(scene: str, frames: list[FrameSample], options: ConvertOptions,
+class LazyFrames(Sequence):
+    """``n`` frames, frame t built by ``build(t)`` on every access and not kept: ``video_clips`` touches each
+    frame once (its clips do not overlap) and a clip holds its frames only until it is written, so a scene
+    of thousands of frames never sits in memory. Each access returns a new object, so a frame that sits in
+    two clips (e.g. a video clip and a multi-view clip) is never shared between them."""
+
+    def __init__(self, n: int, build: Callable[[int], FrameSample]):
+        self._n, self._build = n, build
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, t: int) -> FrameSample:
+        t = int(t)
+        if not -self._n <= t < self._n:
+            raise IndexError(t)
+        return self._build(t % self._n)
+
+
+def video_clips(scene: str, frames: Sequence[FrameSample], options: ConvertOptions,
                 tracks: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> Iterator[ClipSample]:
     """Clips of a converted video: windows of ``options.clip_length`` frames at ``options.clip_stride``;
     with ``tracks`` = (xyz (T, N, 3) world, uv (T, N, 2) output pixels, visible (T, N), valid (T, N)), each

@@ -35,14 +35,12 @@ not offered as clips; all views share one world frame and instance poses, so a l
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import io
 import pickle
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Sequence
 
 import numpy as np
 from PIL import Image
@@ -52,8 +50,8 @@ import manifests
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
-from .common import (doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, set_covisibility,
-                     target_size, video_clips)
+from .common import (LazyFrames, doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors,
+                     set_covisibility, target_size, video_clips)
 from .native_io import read_bytes, read_json, read_palette_indices, read_png, read_png_rgb
 
 VARIANTS = ("auto", "raw", "gcd", "cotracker")
@@ -197,7 +195,7 @@ class KubricConverter(Converter):
         n = _write_videos(writer, cams, o)
         if o.gcd_multiview_stride:
             for t in range(0, ref.T, o.gcd_multiview_stride):
-                frames = [dataclasses.replace(c.frames[t]) for c in cams]  # covisibility is per clip: no shared frame objects
+                frames = [c.frames[t] for c in cams]  # built anew: no frame object is shared with a video clip
                 writer.add_clip(set_covisibility(ClipSample(n, frames, kind="multiview")))
                 n += 1
         return {"frames": ref.T * len(cams), "views": len(cams), "clips": n, "source_size": [ref.W, ref.H], "size": list(ref.size),
@@ -318,24 +316,6 @@ def dynamic_ids(poses: dict[int, np.ndarray], t: int, threshold: float) -> np.nd
     return np.array(out, np.int64)
 
 
-class _LazyFrames(Sequence):
-    """Frames built on demand (a GCD scene of 16 x 60 frames never sits in memory), a few cached."""
-
-    def __init__(self, n: int, build):
-        self._n = n
-        self._get = functools.lru_cache(maxsize=16)(build)
-
-    def __len__(self):
-        return self._n
-
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return [self[j] for j in range(*i.indices(self._n))]
-        if not -self._n <= i < self._n:
-            raise IndexError(i)
-        return self._get(i % self._n)
-
-
 # ----------------------------------------------------------------------------------------------------
 # raw worker output (one camera): the raw and GCD variants
 # ----------------------------------------------------------------------------------------------------
@@ -376,7 +356,7 @@ class _RawCamera:
         self.sx, self.sy = scale_factors((self.W, self.H), self.size)
         self.K = geometry.resize_K(self.K_native, self.sx, self.sy)
         self.cos = geometry.ray_directions(self.K_native, self.H, self.W)[..., 2]
-        self.frames = _LazyFrames(self.T, self._frame)
+        self.frames = LazyFrames(self.T, self._frame)
 
     def _frame_files(self, kind: str, ext: str) -> list[Path]:
         if not self.dir.is_dir():
@@ -681,7 +661,7 @@ class _CoTrackerScene:
         return np.unique(lab[moving & (lab > 0)])
 
     def convert(self, writer: SceneWriter) -> dict:
-        frames = _LazyFrames(self.T, self._frame)
+        frames = LazyFrames(self.T, self._frame)
         n = 0
         for clip in video_clips(writer.scene, frames, self.o, (self.xyz, self.uv_out, self.visible, self.valid)):
             writer.add_clip(set_covisibility(clip))

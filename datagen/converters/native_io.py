@@ -1,11 +1,12 @@
-"""Readers of the native files the converters meet: bytes, JPEG, PNG, palette PNG, PIL images, JSON.
+"""Readers of the native files the converters meet: bytes, text, JSON, npz, JPEG, PNG, palette PNG, PIL images.
 
 Every failure raises :class:`~datagen.converters.base.ConversionError` naming the file and the reason
-(missing, unreadable, truncated, corrupt, or an unexpected dtype / channel count / shape / mode). Checks
+(missing, unreadable, truncated, corrupt, lacking keys, or an unexpected dtype / channel count / shape / mode). Checks
 that the decoders skip are done here: libjpeg decodes a truncated JPEG with grey rows and only a warning,
 so a JPEG must start with SOI and end with EOI; a PNG must start with its signature and end with the IEND
 chunk. Layout mismatches raise :class:`UnexpectedLayout` (a ConversionError) so that a converter may add
-dataset-specific context (e.g. "unknown depth encoding").
+dataset-specific context (e.g. "unknown depth encoding"); an npz without the keys asked for raises
+:class:`MissingKeys` (a ConversionError) for the same reason (e.g. "unknown version").
 
 ``what`` names the file in reasons ("depth", "anonymisation mask"); reasons read ``missing <what>``,
 ``unreadable <what> (...)`` or ``<what>: <problem>``.
@@ -30,6 +31,14 @@ PNG_SIGNATURE, PNG_IEND = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
 
 class UnexpectedLayout(ConversionError):
     """The file decodes but holds another dtype, channel count, shape or mode than expected."""
+
+
+class MissingKeys(ConversionError):
+    """An npz lacks keys that were asked for: ``missing`` (in the order asked), ``present`` (sorted)."""
+
+    def __init__(self, path: str | Path, missing: list[str], present: list[str]):
+        self.missing, self.present = missing, present
+        super().__init__(path, f"lacks keys {missing} (has {present})")
 
 
 def _prefix(what: str | None) -> str:
@@ -59,6 +68,60 @@ def read_json(path: str | Path, what: str = "file"):
         return json.loads(data)
     except ValueError as e:  # JSONDecodeError and UnicodeDecodeError
         raise ConversionError(path, f"corrupt JSON ({e})") from e
+
+
+def read_text(path: str | Path, what: str = "file") -> str:
+    """The whole file as UTF-8 text; missing / unreadable as :func:`read_bytes`, bytes that are not UTF-8
+    raise ``unreadable <what> (...)``. Line endings are kept (``str.splitlines`` splits any of them)."""
+    data = read_bytes(path, what)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConversionError(path, f"unreadable {what} ({e})") from e
+
+
+def read_npz(path: str | Path, keys: Iterable[str], what: str = "npz", optional: Iterable[str] = (),
+             same_length: Iterable[str] = ()) -> dict[str, np.ndarray]:
+    """{key: array} of an .npz loaded with ``allow_pickle=False``: every one of ``keys`` (else
+    :class:`MissingKeys`) and those of ``optional`` that it holds, each read in full.
+
+    A missing file raises ``missing <what>``; an object array (which only pickling can store) ``holds a
+    pickled object array (refused: loaded with allow_pickle=False)``; a truncated or corrupt file, or one
+    that is not an npz archive, ``unreadable <what> (<exception>: ...)``. The arrays named in
+    ``same_length`` must share one first-axis length (:func:`check_counts`)."""
+    path = Path(path)
+    keys, optional = list(keys), list(optional)
+    try:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ConversionError(path, f"unreadable {what} (a single {type(z).__name__}, not an npz archive)")
+        with z:
+            present = sorted(z.files)
+            missing = [k for k in keys if k not in present]
+            if missing:
+                raise MissingKeys(path, missing, present)
+            out = {k: z[k] for k in keys + [k for k in optional if k in present]}
+    except ConversionError:
+        raise
+    except FileNotFoundError as e:
+        raise ConversionError(path, f"missing {what}") from e
+    except ValueError as e:
+        if "Object arrays cannot be loaded" in str(e):
+            raise ConversionError(path, "holds a pickled object array (refused: loaded with allow_pickle=False)") from e
+        raise ConversionError(path, f"unreadable {what} ({type(e).__name__}: {e})") from e
+    except Exception as e:  # zipfile, zlib, npy header errors of a truncated or corrupt file
+        raise ConversionError(path, f"unreadable {what} ({type(e).__name__}: {e})") from e
+    if same_length:
+        check_counts(path, out, same_length)
+    return out
+
+
+def check_counts(path: str | Path, arrays: dict[str, np.ndarray], keys: Iterable[str]) -> None:
+    """Raise ``mismatched counts (frames per array): <key> <length>, ...`` unless the arrays named by
+    ``keys`` share one first-axis length (a 0-d array counts as length -1)."""
+    counts = {k: (arrays[k].shape[0] if arrays[k].ndim else -1) for k in keys}
+    if len(set(counts.values())) > 1:
+        raise ConversionError(path, "mismatched counts (frames per array): " + ", ".join(f"{k} {n}" for k, n in counts.items()))
 
 
 def decode_jpg(data: bytes, path: str | Path, shape: tuple[int, int] | None = None, what: str | None = None) -> np.ndarray:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import manifests
@@ -37,8 +36,9 @@ import manifests
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
-from .common import doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size, video_clips
-from .native_io import UnexpectedLayout, read_jpg, read_palette_indices, read_png
+from .common import (LazyFrames, doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size,
+                     video_clips)
+from .native_io import MissingKeys, UnexpectedLayout, read_jpg, read_npz, read_palette_indices, read_png
 
 
 #: Depth PNG scale (metres per unit) and the far/sky code.
@@ -132,14 +132,14 @@ class PointOdysseyConverter(Converter):
     # -- one scene ---------------------------------------------------------------------------------
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         src = _NativeScene(self.root, scene, self.options)
-        frames = _Frames(src)
+        builder = _FrameBuilder(src)
         tracks = (src.trajs_3d, _OutputUV(src.trajs_2d, src.sx, src.sy), src.visible, src.valid)
         n_clips = 0
-        for clip in video_clips(writer.scene, frames, self.options, tracks):
+        for clip in video_clips(writer.scene, LazyFrames(src.T, builder.frame), self.options, tracks):
             writer.add_clip(clip)
             n_clips += 1
         return {"frames": src.T, "clips": n_clips, "source_size": [src.W, src.H], "size": list(src.size),
-                "tracks": src.N, "tracks_nonfinite_dropped": src.dropped, "dynamic_pixel_fraction": frames.dynamic_fraction(),
+                "tracks": src.N, "tracks_nonfinite_dropped": src.dropped, "dynamic_pixel_fraction": builder.dynamic_fraction(),
                 "bytes_per_frame": writer.bytes_per_frame()}
 
 
@@ -178,21 +178,11 @@ class _NativeScene:
                                 "'visibilities', other axis conventions): this converter reads v1.2 (anno.npz)")
             raise self._err(path, "missing anno.npz (not a PointOdyssey v1.2 scene folder)")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                keys = set(z.files)
-                missing = [k for k in ANNO_KEYS if k not in keys]
-                if missing:
-                    raise self._err(path, f"unknown version: lacks v1.2 keys {missing} (has {sorted(keys)})")
-                anno = {k: z[k] for k in ANNO_KEYS}
-        except ConversionError:
-            raise
-        except Exception as e:  # zipfile / npy header errors of a truncated or corrupt file
-            raise self._err(path, f"unreadable npz ({type(e).__name__}: {e})") from e
+            anno = read_npz(path, ANNO_KEYS, same_length=ANNO_KEYS)
+        except MissingKeys as e:
+            raise self._err(path, f"unknown version: lacks v1.2 keys {e.missing} (has {e.present})") from e
         shapes = {k: a.shape for k, a in anno.items()}
-        counts = {k: (a.shape[0] if a.ndim else -1) for k, a in anno.items()}
-        if len(set(counts.values())) != 1:
-            raise self._err(path, "mismatched counts (frames per array): " + ", ".join(f"{k} {n}" for k, n in counts.items()))
-        T = counts["extrinsics"]
+        T = anno["extrinsics"].shape[0] if anno["extrinsics"].ndim else -1
         N = anno["trajs_3d"].shape[1] if anno["trajs_3d"].ndim == 3 else -1
         want = {"trajs_2d": (T, N, 2), "trajs_3d": (T, N, 3), "visibs": (T, N), "valids": (T, N),
                 "intrinsics": (T, 3, 3), "extrinsics": (T, 4, 4)}
@@ -225,10 +215,10 @@ class _NativeScene:
         path = self.dir / "info.npz"
         if not path.is_file():
             return  # loaders read N from it; the conversion does not need it
+        info = read_npz(path, (), optional=("trajs_3d",))
         try:
-            with np.load(path, allow_pickle=False) as z:
-                shape = tuple(int(s) for s in z["trajs_3d"]) if "trajs_3d" in z.files else None
-        except Exception as e:
+            shape = tuple(int(s) for s in info["trajs_3d"]) if "trajs_3d" in info else None
+        except (TypeError, ValueError) as e:
             raise self._err(path, f"unreadable npz ({type(e).__name__}: {e})") from e
         if shape is not None and shape != (self.T, self.N, 3):
             raise self._err(path, f"mismatched counts: info.npz says trajs_3d {shape}, anno.npz has {(self.T, self.N, 3)}")
@@ -244,22 +234,11 @@ class _NativeScene:
         return np.stack([geometry.resize_K(k, self.sx, self.sy) for k in K])
 
     def _cameras(self, extrinsics: np.ndarray) -> np.ndarray:
-        M = np.asarray(extrinsics, dtype=np.float64)
-        path = self.dir / "anno.npz"
-        if not np.all(np.isfinite(M)) or np.abs(M[:, 3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-3:
-            raise self._err(path, "extrinsics are not finite 4x4 rigid transforms (last row 0 0 0 1)")
-        R = M[:, :3, :3]
-        err = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max(axis=(1, 2))
-        bad = np.nonzero((err > ROTATION_TOL) | (np.linalg.det(R) < 0))[0]
-        if len(bad):
-            t = int(bad[0])
-            raise self._err(path, f"extrinsics[{t}] is not a rotation (|R R^T - I| = {err[t]:.2g}, det {np.linalg.det(R[t]):.3f}):"
-                                  " a v1.0 axis convention or a corrupt file")
-        cam_from_world = np.zeros_like(M)
-        cam_from_world[:, :3, :3] = geometry.nearest_rotation(R)
-        cam_from_world[:, :3, 3] = M[:, :3, 3]
-        cam_from_world[:, 3, 3] = 1.0
-        return geometry.cam_from_world_to_world_from_cam(cam_from_world)
+        try:
+            return geometry.world_from_rounded_cam_from_world(extrinsics, ROTATION_TOL, row_tol=1e-3, name="extrinsics")
+        except ValueError as e:
+            hint = ": a v1.0 axis convention or a corrupt file" if "not a rotation" in str(e) else ""
+            raise self._err(self.dir / "anno.npz", f"{e}{hint}") from e
 
     def _tracks(self, anno: dict) -> None:
         path = self.dir / "anno.npz"
@@ -292,21 +271,17 @@ class _OutputUV:
             return resize_uv(np.asarray(self.trajs_2d[idx], np.float64) - 0.5, self.sx, self.sy)
 
 
-class _Frames(Sequence):
-    """The scene's frames as FrameSamples, decoded on access (video_clips touches each frame once)."""
+class _FrameBuilder:
+    """Builds the scene's frames (``frame(t)``, decoded on each call; common.LazyFrames lists them) and
+    keeps what spans frames: the tracks' mask labels and the dynamic pixel count."""
 
     def __init__(self, src: _NativeScene):
         self.src = src
         self._labels = None
         self._dyn = [0, 0]  # dynamic, valid pixels written
 
-    def __len__(self) -> int:
-        return self.src.T
-
-    def __getitem__(self, t: int) -> FrameSample:
+    def frame(self, t: int) -> FrameSample:
         s, o = self.src, self.src.o
-        if not 0 <= t < s.T:
-            raise IndexError(t)
         rgb = read_jpg(s.rgb_files[t])
         raw = _read_depth_png(s.depth_files[t])
         ids = read_palette_indices(s.mask_files[t])

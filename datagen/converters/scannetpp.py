@@ -2,7 +2,8 @@
 
 Input: ``--root`` holding ``data/<scene>/`` (and ``splits/<split>.txt`` for ``--split``); per scene
 ``dslr/resized_images/*.JPG`` (fisheye), ``dslr/resized_anon_masks/*.png`` (255 = valid),
-``dslr/nerfstudio/transforms.json``, ``dslr/colmap/{cameras,images}.txt`` and
+``dslr/nerfstudio/transforms.json``, ``dslr/colmap/{cameras,images}.txt`` (COLMAP text, read by
+``converters/colmap.py``: header and record count checked; exactly one camera) and
 ``scans/mesh_aligned_0.05.ply`` (layout in docs/datasets.md (ScanNet++) and FORMATS.md). One scene = one
 scene id; its DSLR frames (``frames`` + ``test_frames`` of transforms.json, sorted by file name, as
 nerfstudio's ScanNet++ dataparser orders them) are cut into ``multiview`` clips of ``clip_length`` views
@@ -57,7 +58,8 @@ from ..format import MASK_IMAGE_INVALID, MASK_VALID, ClipSample, Coverage, Frame
 from .multiview import static_coverage, static_fields
 from .base import ConversionError, Converter, ConvertOptions
 from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size
-from .native_io import read_json, read_pil
+from .colmap import SfMCamera, read_cameras, read_images
+from .native_io import read_json, read_pil, read_text
 
 #: transforms.json world = P (mesh world); P is a rotation by 180 degrees about (1, 1, 0) / sqrt(2), its own inverse.
 NS_WORLD_PERMUTATION = np.array([[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
@@ -134,41 +136,21 @@ def _read_transforms(path: Path) -> dict:
     return t
 
 
-def _read_colmap_camera(path: Path) -> tuple[str, int, int, np.ndarray]:
-    if not path.is_file():
-        raise ConversionError(path, "missing COLMAP cameras.txt")
-    rows = [ln.split() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
-    if len(rows) != 1:
-        raise ConversionError(path, f"expected exactly one camera, found {len(rows)}")
-    r = rows[0]
-    try:
-        return r[1], int(r[2]), int(r[3]), np.array([float(x) for x in r[4:]])
-    except (IndexError, ValueError) as e:
-        raise ConversionError(path, f"malformed camera line ({e})") from e
+def _read_colmap_camera(path: Path) -> SfMCamera:
+    """The one camera of ``colmap/cameras.txt`` (the DSLR's)."""
+    cameras = read_cameras(path, CAMERA_MODELS)
+    if len(cameras) != 1:
+        raise ConversionError(path, f"expected exactly one camera, found {len(cameras)}")
+    return next(iter(cameras.values()))
 
 
 def _read_colmap_images(path: Path) -> dict[str, np.ndarray]:
-    """images.txt -> {image name: cam_from_world (4, 4)} (every second data line holds 2D points)."""
-    if not path.is_file():
-        raise ConversionError(path, "missing COLMAP images.txt")
-    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    """images.txt -> {image name: cam_from_world (4, 4)}."""
     out = {}
-    for i in range(0, len(lines), 2):
-        e = lines[i].split()
-        if not e:
-            continue
-        try:
-            q = np.array([float(x) for x in e[1:5]])
-            t = np.array([float(x) for x in e[5:8]])
-            name = e[9]
-        except (IndexError, ValueError) as err:
-            raise ConversionError(path, f"malformed image line {lines[i]!r} ({err})") from err
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))) or abs(np.linalg.norm(q) - 1) > 1e-3:
-            raise ConversionError(path, f"image {name}: non-finite pose or non-unit quaternion {q.tolist()}")
-        T = np.eye(4)
-        T[:3, :3] = geometry.quat_to_rotmat(q / np.linalg.norm(q), order="wxyz")
-        T[:3, 3] = t
-        out[name] = T
+    for im in read_images(path, unit_tolerance=1e-3).values():
+        if im.name in out:
+            raise ConversionError(path, f"image {im.name} is registered twice")
+        out[im.name] = im.cam_from_world
     return out
 
 
@@ -263,7 +245,7 @@ class ScanNetppConverter(Converter):
         f = self.root / spec["file"]
         if not f.is_file():
             raise ValueError(f"split {self.options.split!r} needs its scene list {f} (from the release's splits/ folder)")
-        listed = sorted({ln.strip() for ln in f.read_text().splitlines() if ln.strip()})
+        listed = sorted({ln.strip() for ln in read_text(f, "split scene list").splitlines() if ln.strip()})
         missing = [s for s in listed if s not in set(found)]
         if missing:
             raise ValueError(f"split {self.options.split!r} lists {len(missing)} scene(s) missing under {data}: {missing[:10]}")
@@ -352,7 +334,8 @@ class ScanNetppConverter(Converter):
                 "test_frames": sum(e["_split"] == "test" for e, _ in frames_meta)}
 
     def _check_colmap_camera(self, path: Path, tr: dict, W: int, H: int) -> None:
-        model, cw, ch, params = _read_colmap_camera(path)
+        cam = _read_colmap_camera(path)
+        model, cw, ch, params = cam.model, cam.width, cam.height, cam.params
         if model != tr["camera_model"]:
             raise ConversionError(path, f"camera model {model} differs from transforms.json's {tr['camera_model']}")
         want = np.array([float(tr[k]) for k in ("fl_x", "fl_y", "cx", "cy", "k1", "k2", "k3", "k4")])

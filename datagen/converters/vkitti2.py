@@ -49,7 +49,6 @@ Frames are decoded lazily, one clip at a time (Scene20 has 837 frames per camera
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,8 +58,8 @@ import manifests
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
-from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
-from .native_io import read_palette_indices, read_pil, read_png
+from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
+from .native_io import read_palette_indices, read_pil, read_png, read_text
 
 DEPTH_SKY = 65535
 SCENE_FLOW_RANGE_M = 10.0
@@ -196,17 +195,12 @@ class _Variation:
         present_cams = sorted(self.cam_from_world)  # cameras with a complete set of rows
         for c in present_cams:
             wfc = []
-            for t in range(self.T):
-                M = self.cam_from_world[c][t]
-                if np.any(M[3] != [0, 0, 0, 1]):
-                    raise ConversionError(self.text_path("extrinsic.txt"), f"frame {t} camera {c}: last row {M[3].tolist()} is not 0 0 0 1")
+            for t in range(self.T):  # text precision: each rotation within 1e-4 of orthonormal, re-orthonormalised
                 try:
-                    geometry.check_rigid(M, "extrinsic", atol=1e-4)
+                    wfc.append(geometry.world_from_rounded_cam_from_world(self.cam_from_world[c][t], 1e-4, row_tol=0.0,
+                                                                          name=f"frame {t} camera {c}: extrinsic"))
                 except ValueError as e:
-                    raise ConversionError(self.text_path("extrinsic.txt"), f"frame {t} camera {c}: {e}") from e
-                M = M.copy()
-                M[:3, :3] = geometry.nearest_rotation(M[:3, :3])  # text precision: re-orthonormalise
-                wfc.append(geometry.invert_rigid(M))
+                    raise ConversionError(self.text_path("extrinsic.txt"), str(e)) from e
             self.world_from_cam[c] = np.stack(wfc)
         self.baseline = self._check_baseline(present_cams)
         self._objects()
@@ -232,12 +226,7 @@ class _Variation:
 
     def _table(self, name: str, columns: tuple[str, ...]) -> list[list[str]]:
         path = self.text_path(name)
-        if not path.is_file():
-            raise ConversionError(path, f"missing {name}")
-        try:
-            lines = path.read_text().splitlines()
-        except (OSError, UnicodeDecodeError) as e:
-            raise ConversionError(path, f"unreadable {name} ({e})") from e
+        lines = read_text(path, name).splitlines()
         if not lines or tuple(lines[0].split()) != columns:
             got = lines[0] if lines else "<empty file>"
             raise ConversionError(path, f"unknown column header {got!r} (expected {' '.join(columns)!r}: another version?)")
@@ -379,8 +368,9 @@ class _Variation:
         return out
 
 
-class _Frames:
-    """Lazy frame list of one camera (what common.video_clips indexes); collects cross-check stats."""
+class _Camera:
+    """One camera's frames: ``frame(t)`` builds frame t (common.LazyFrames lists them for video_clips);
+    collects the flow PNG cross-check stats."""
 
     def __init__(self, src: _Variation, cam: int):
         self.src, self.cam, self.o = src, cam, src.o
@@ -390,13 +380,6 @@ class _Frames:
         sx, sy = scale_factors((self.W, self.H), self.size)
         self.K = [geometry.resize_K(K, sx, sy) for K in src.K_native[cam]]
         self.checks: dict[int, dict] = {}
-        self._load = functools.lru_cache(maxsize=2 * self.o.clip_length * self.o.clip_stride + 2)(self._frame)
-
-    def __len__(self) -> int:
-        return self.src.T
-
-    def __getitem__(self, t: int) -> FrameSample:
-        return self._load(int(t))
 
     def _native(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         s, c = self.src, self.cam
@@ -411,7 +394,7 @@ class _Frames:
         inst = np.where(depth > 0, inst, 0).astype(np.uint16)
         return rgb, raw, depth, inst
 
-    def _frame(self, t: int) -> FrameSample:
+    def frame(self, t: int) -> FrameSample:
         s, c, o = self.src, self.cam, self.o
         rgb, raw, depth, inst = self._native(t)
         if o.check_flow_pngs and t + 1 < s.T:
@@ -523,13 +506,13 @@ class VKITTI2Converter(Converter):
                  "is_moving_disagreements": src.moving_disagreements, "flow_png_checks": {}}
         offset = 0
         for c in src.cams:
-            frames = _Frames(src, c)
-            stats["size"] = list(frames.size)
+            cam = _Camera(src, c)
+            stats["size"] = list(cam.size)
             n = 0
-            for clip in video_clips(name, frames, self.options):
+            for clip in video_clips(name, LazyFrames(src.T, cam.frame), self.options):
                 writer.add_clip(set_covisibility(ClipSample(clip.clip_id + offset, clip.frames, clip.kind)))
                 n += 1
             offset += n
-            stats["flow_png_checks"][f"Camera_{c}"] = frames.check_stats()
+            stats["flow_png_checks"][f"Camera_{c}"] = cam.check_stats()
         stats["clips"] = offset
         return stats

@@ -38,10 +38,8 @@ Conventions handled (verified sources are listed in ``datagen/synthetic/native/w
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -50,8 +48,8 @@ import manifests
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_VALID, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
-from .common import doppler_from_tracks, resize_rgb, scale_factors, target_size, video_clips
-from .native_io import decode_jpg
+from .common import LazyFrames, doppler_from_tracks, resize_rgb, scale_factors, target_size, video_clips
+from .native_io import MissingKeys, check_counts, decode_jpg, read_npz
 
 #: npz keys of the release (tapnet/tapvid3d evaluation/evaluate_model.py and the visualisation colab).
 NPZ_KEYS = ("images_jpeg_bytes", "fx_fy_cx_cy", "tracks_XYZ", "visibility", "queries_xyt", "extrinsics_w2c")
@@ -136,9 +134,9 @@ class DriveTrackConverter(Converter):
             writer.close()
             return {**stats, "selected": False, "frames": 0, "clips": 0,
                     "reason": f"vehicle moves {stats['vehicle_motion_m']:.3f} m < min_motion_m {self.options.min_motion_m}"}
-        frames = _Frames(src, scene)
         n_clips = 0
-        for clip in video_clips(writer.scene, frames, self.options, (src.xyz, src.uv, src.visible, src.valid)):
+        tracks = (src.xyz, src.uv, src.visible, src.valid)
+        for clip in video_clips(writer.scene, LazyFrames(src.T, src.frame), self.options, tracks):
             writer.add_clip(clip)
             n_clips += 1
         return {**stats, "selected": True, "frames": src.T, "clips": n_clips, "size": list(src.size),
@@ -168,23 +166,11 @@ class _NativeFile:
 
     # -- reading -----------------------------------------------------------------------------------
     def _read(self) -> dict:
-        if not self.path.is_file():
-            raise self._err("missing file")
         try:
-            with np.load(self.path, allow_pickle=False) as z:
-                missing = [k for k in NPZ_KEYS if k not in z.files]
-                if missing:
-                    hint = " (an older release without camera poses)" if missing == ["extrinsics_w2c"] else ""
-                    raise self._err(f"lacks keys {missing}{hint} (has {sorted(z.files)})")
-                a = {k: z[k] for k in NPZ_KEYS}
-        except ConversionError:
-            raise
-        except ValueError as e:
-            if "allow_pickle" in str(e):
-                raise self._err("holds a pickled object array (refused: loaded with allow_pickle=False)") from e
-            raise self._err(f"unreadable npz ({type(e).__name__}: {e})") from e
-        except (OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
-            raise self._err(f"unreadable npz ({type(e).__name__}: {e})") from e
+            a = read_npz(self.path, NPZ_KEYS)
+        except MissingKeys as e:
+            hint = " (an older release without camera poses)" if e.missing == ["extrinsics_w2c"] else ""
+            raise self._err(f"lacks keys {e.missing}{hint} (has {e.present})") from e
         img = a["images_jpeg_bytes"]
         if img.dtype.kind != "S" or img.ndim != 1:
             raise self._err(f"images_jpeg_bytes is {img.dtype} {img.shape}, expected a (T,) fixed-width bytes array")
@@ -192,10 +178,7 @@ class _NativeFile:
         if X.ndim != 3 or X.shape[2] != 3:
             raise self._err(f"tracks_XYZ is {X.shape}, expected (T, N, 3)")
         T, N = X.shape[:2]
-        counts = {k: (a[k].shape[0] if a[k].ndim else -1) for k in ("images_jpeg_bytes", "tracks_XYZ", "visibility",
-                                                                     "extrinsics_w2c")}
-        if len(set(counts.values())) != 1:
-            raise self._err("mismatched counts (frames per array): " + ", ".join(f"{k} {n}" for k, n in counts.items()))
+        check_counts(self.path, a, ("images_jpeg_bytes", "tracks_XYZ", "visibility", "extrinsics_w2c"))
         want = {"visibility": (T, N), "queries_xyt": (N, 3), "extrinsics_w2c": (T, 4, 4), "fx_fy_cx_cy": (4,)}
         for k, w in want.items():
             if a[k].shape != w:
@@ -225,18 +208,10 @@ class _NativeFile:
         return geometry.make_K(*f)
 
     def _cameras(self, w2c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        M = np.asarray(w2c, np.float64)
-        if not np.all(np.isfinite(M)) or np.abs(M[:, 3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-6:
-            raise self._err("extrinsics_w2c are not finite 4x4 rigid transforms (last row 0 0 0 1)")
-        R = M[:, :3, :3]
-        err = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max(axis=(1, 2))
-        bad = np.nonzero((err > ROTATION_TOL) | (np.linalg.det(R) < 0))[0]
-        if len(bad):
-            t = int(bad[0])
-            raise self._err(f"extrinsics_w2c[{t}] is not a rotation (|R R^T - I| = {err[t]:.2g}, det {np.linalg.det(R[t]):.3f})")
-        cam_from_world = M.copy()
-        cam_from_world[:, :3, :3] = geometry.nearest_rotation(R)
-        world_from_cam = geometry.cam_from_world_to_world_from_cam(cam_from_world)
+        try:
+            world_from_cam = geometry.world_from_rounded_cam_from_world(w2c, ROTATION_TOL, row_tol=1e-6, name="extrinsics_w2c")
+        except ValueError as e:
+            raise self._err(str(e)) from e
         source_cam0 = world_from_cam[0].copy()
         if self.o.recentre:
             world_from_cam = geometry.invert_rigid(source_cam0)[None] @ world_from_cam
@@ -319,37 +294,27 @@ class _NativeFile:
             "source_world_from_cam0": np.round(self.source_world_from_cam0, 9).tolist(),
         }
 
-
-class _Frames(Sequence):
-    """The file's frames as FrameSamples, decoded on access."""
-
-    def __init__(self, src: _NativeFile, scene: str):
-        self.src, self.scene = src, scene
-
-    def __len__(self) -> int:
-        return self.src.T
-
-    def __getitem__(self, t: int) -> FrameSample:
-        s = self.src
-        if not 0 <= t < s.T:
-            raise IndexError(t)
-        rgb = resize_rgb(s.decode(t), s.size)
-        w, h = s.size
-        winners, pix = geometry.track_pixel_winners(s.uv[t], s.visible[t], h, w)
+    # -- frames ------------------------------------------------------------------------------------
+    def frame(self, t: int) -> FrameSample:
+        """Frame t as a FrameSample, decoded on each call (common.LazyFrames lists them)."""
+        rgb = resize_rgb(self.decode(t), self.size)
+        w, h = self.size
+        winners, pix = geometry.track_pixel_winners(self.uv[t], self.visible[t], h, w)
         depth = np.zeros(h * w, np.float32)
-        depth[pix] = s.z[t, winners].astype(np.float32)
+        depth[pix] = self.z[t, winners].astype(np.float32)
         depth = depth.reshape(h, w)
         has = depth > 0
         inst = np.where(has, VEHICLE_ID, 0).astype(np.uint16)
-        mask = np.where(has, MASK_VALID | (MASK_DYNAMIC if s.moving[t] else 0), 0).astype(np.uint8)
-        if t + 1 < s.T:
-            doppler = doppler_from_tracks(depth, s.K, s.world_from_cam[t], s.world_from_cam[t + 1], s.uv[t],
-                                          s.xyz[t], s.xyz[t + 1], s.visible[t] & s.valid[t + 1], 1.0 / s.o.fps)
+        mask = np.where(has, MASK_VALID | (MASK_DYNAMIC if self.moving[t] else 0), 0).astype(np.uint8)
+        if t + 1 < self.T:
+            C = self.world_from_cam
+            doppler = doppler_from_tracks(depth, self.K, C[t], C[t + 1], self.uv[t], self.xyz[t], self.xyz[t + 1],
+                                          self.visible[t] & self.valid[t + 1], 1.0 / self.o.fps)
         else:
             doppler = np.full((h, w), np.nan, np.float32)
-        poses = {VEHICLE_ID: s.poses[t]} if t in s.poses else {}
-        return FrameSample(rgb=rgb, K_pix=s.K, world_from_cam=s.world_from_cam[t], frame_index=t, timestamp=None,
+        poses = {VEHICLE_ID: self.poses[t]} if t in self.poses else {}
+        return FrameSample(rgb=rgb, K_pix=self.K, world_from_cam=self.world_from_cam[t], frame_index=t, timestamp=None,
                            depth_z=depth, mask=mask, inst=inst, instance_poses=poses, doppler=doppler,
-                           source_files=[f"{self.scene}.npz"],
-                           extra={"doppler_next_frame_index": t + 1 if t + 1 < s.T else None})
+                           source_files=[self.path.name],
+                           extra={"doppler_next_frame_index": t + 1 if t + 1 < self.T else None})
 

@@ -285,3 +285,25 @@ def test_fit_rigid_transform():
         g.fit_rigid_transform(P[:2], P[:2])
     with pytest.raises(ValueError, match="expected"):
         g.fit_rigid_transform(P, P[:, :2])
+
+
+def test_world_from_rounded_cam_from_world():
+    rng = np.random.default_rng(7)
+    wfc = np.stack([np.eye(4)] * 3)
+    wfc[:, :3, :3] = g.quat_to_rotmat(rng.normal(size=(3, 4)))
+    wfc[:, :3, 3] = rng.normal(size=(3, 3)) * 5
+    cfw = np.linalg.inv(wfc).astype(np.float16).astype(np.float64)  # stored rounded, as PointOdyssey does
+    got = g.world_from_rounded_cam_from_world(cfw, rot_tol=1e-2)
+    np.testing.assert_allclose(got[:, :3, :3] @ np.swapaxes(got[:, :3, :3], -1, -2), np.broadcast_to(np.eye(3), (3, 3, 3)),
+                               atol=1e-12)
+    assert np.abs(got - wfc).max() < 2e-2  # float16 rounding of the stored values, nothing more
+    bad = cfw.copy()
+    bad[1, :3, 0] *= -1  # a reflection at index 1
+    with pytest.raises(ValueError, match=r"extr\[1\] is not a rotation"):
+        g.world_from_rounded_cam_from_world(bad, rot_tol=1e-2, name="extr")
+    bad = cfw.copy()
+    bad[2, 3, 0] = 0.5
+    with pytest.raises(ValueError, match=r"cam_from_world\[2\] is not a finite 4x4 rigid transform \(last row"):
+        g.world_from_rounded_cam_from_world(bad, rot_tol=1e-2)
+    with pytest.raises(ValueError, match="non-finite"):
+        g.world_from_rounded_cam_from_world(np.full((4, 4), np.nan), rot_tol=1e-2)
