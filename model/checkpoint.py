@@ -61,18 +61,14 @@ def load_state_dict_checked(module: nn.Module, state: dict[str, torch.Tensor], s
     """Load ``state`` into ``module``; with ``strict`` raise ValueError (nothing loaded) unless the keys
     and shapes match exactly. Without ``strict`` load the matching keys and report the rest."""
     own = module.state_dict()
+    bad = {k for k in own.keys() & state.keys() if state[k].shape != own[k].shape}
     report = LoadReport(
         missing=sorted(set(own) - set(state)),
         unexpected=sorted(set(state) - set(own)),
-        shape_mismatch=sorted(
-            f"{k} {tuple(state[k].shape)} vs {tuple(own[k].shape)}"
-            for k in set(own) & set(state)
-            if state[k].shape != own[k].shape
-        ),
+        shape_mismatch=sorted(f"{k} {tuple(state[k].shape)} vs {tuple(own[k].shape)}" for k in bad),
     )
     if strict and not report.ok:
         raise ValueError(f"state dict does not match {type(module).__name__}: {report.summary()}")
-    bad = {m.split(" ")[0] for m in report.shape_mismatch}
     usable = {k: t for k, t in state.items() if k in own and k not in bad}
     module.load_state_dict(usable, strict=False)
     report.loaded = sorted(usable)

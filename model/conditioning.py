@@ -186,10 +186,11 @@ class ConditioningFusion(nn.Module):
             depth = _masked(depth.float(), has)
             valid = depth > 0
             count = valid.sum(dim=(2, 3, 4))
-            mean = torch.where(valid, depth, 0.0).sum(dim=(2, 3, 4)) / count.clamp_min(1)
+            depth = torch.where(valid, depth, 0.0)
+            mean = depth.sum(dim=(2, 3, 4)) / count.clamp_min(1)
             ok = has & (count > 0)
             factor = torch.where(ok, mean, 1.0)  # (B, V)
-            normed = torch.log1p(torch.where(valid, depth, 0.0) / factor[..., None, None, None])
+            normed = torch.log1p(depth / factor[..., None, None, None])
             embeds.append(_masked(self._dense(self.depth_encoder, normed), has))
             scale_emb = self.depth_scale_encoder(torch.log(factor)[..., None])  # (B, V, D)
             embeds.append(_masked(scale_emb, ok & is_metric)[..., None, None])
