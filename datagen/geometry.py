@@ -59,6 +59,8 @@ __all__ = [
     "depth_ray_to_z",
     "depth_z_to_ray",
     "project",
+    "nearest_pixels",
+    "reproject",
     "rigid_scene_flow",
     "track_pixel_winners",
     "track_scene_flow",
@@ -67,6 +69,8 @@ __all__ = [
     "doppler_vector",
     "doppler_from_flow",
     "covisibility_score",
+    "covisibility_points",
+    "covisible_fraction",
     "nearest_rotation",
 ]
 
@@ -410,6 +414,34 @@ def project(points_cam: np.ndarray, K_pix: np.ndarray) -> tuple[np.ndarray, np.n
     return uv, z
 
 
+def nearest_pixels(uv: np.ndarray, z: np.ndarray | None, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest pixel of each projected point: uv (N, 2) pixels (OpenCV centres), z (N,) planar depth or
+    None (no depth test), in an image of ``height`` x ``width``.
+
+    A point is ``ok`` when uv is finite, z > 0 (if z is given) and its nearest pixel, ``np.rint`` of
+    each coordinate (round half to even: 0.5 -> 0, 1.5 -> 2, -0.5 -> -0), lies inside the image.
+    Returns (ok (N,) bool, row (N,) int64, col (N,) int64), row / col = -1 where not ok. The inside test
+    is made on the rounded floats, so huge or infinite coordinates are never cast to int."""
+    uv = np.asarray(uv, dtype=np.float64)
+    ok = np.isfinite(uv).all(axis=-1)
+    if z is not None:
+        ok &= np.asarray(z, dtype=np.float64) > 0
+    col = np.rint(np.where(ok, uv[..., 0], -1.0))
+    row = np.rint(np.where(ok, uv[..., 1], -1.0))
+    ok &= (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    return ok, np.where(ok, row, -1.0).astype(np.int64), np.where(ok, col, -1.0).astype(np.int64)
+
+
+def reproject(points_world: np.ndarray, K_pix: np.ndarray, world_from_cam: np.ndarray, height: int,
+              width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """World points (N, 3) into a camera (K_pix, world_from_cam) of a ``height`` x ``width`` image: moved
+    into the camera, projected (:func:`project`) and given their nearest pixel (:func:`nearest_pixels`).
+    Returns (ok (N,) bool, row (N,) int64, col (N,) int64, z (N,) float64 planar depth in the camera)."""
+    uv, z = project(transform_points(invert_rigid(world_from_cam), points_world), K_pix)
+    ok, row, col = nearest_pixels(uv, z, height, width)
+    return ok, row, col, z
+
+
 # ----------------------------------------------------------------------------------------------------
 # Scene flow and Doppler
 # ----------------------------------------------------------------------------------------------------
@@ -454,14 +486,11 @@ def track_pixel_winners(uv: np.ndarray, usable: np.ndarray, height: int, width: 
     (ties: lowest index). Returns (winners (M,) track indices, pixels (M,) linear indices row * W + col),
     sorted by pixel."""
     uv = np.asarray(uv, dtype=np.float64)
-    ok = np.asarray(usable, dtype=bool) & np.all(np.isfinite(uv), axis=-1)
-    idx = np.nonzero(ok)[0]
-    col = np.rint(uv[idx, 0])
-    row = np.rint(uv[idx, 1])
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    idx, col, row = idx[inside], col[inside], row[inside]
+    ok, row, col = nearest_pixels(uv, None, height, width)
+    idx = np.nonzero(ok & np.asarray(usable, dtype=bool))[0]
+    col, row = col[idx], row[idx]
     dist = np.hypot(uv[idx, 0] - col, uv[idx, 1] - row)
-    lin = row.astype(np.int64) * width + col.astype(np.int64)
+    lin = row * width + col
     order = np.lexsort((idx, dist, lin))
     lin_s = lin[order]
     first = np.ones(len(lin_s), dtype=bool)
@@ -574,29 +603,45 @@ def covisibility_score(
     The valid pixels of a (depth > 0, and ``static_a`` where given) are unprojected, moved into camera b
     and projected; a pixel counts as covisible when it lands inside b, in front of the camera, on a valid
     depth, and its z agrees with b's depth at the nearest pixel within ``rel_tol`` (relative). The score
-    is covisible / valid pixels of a (0 when a has no valid pixel). Not symmetric.
+    is covisible / valid pixels of a (0 when a has no valid pixel). Not symmetric. Scoring frame a against
+    many frames: unproject it once (:func:`covisibility_points`) and call :func:`covisible_fraction`.
     """
+    Xw = covisibility_points(depth_a, K_a, world_from_cam_a, static_a)
+    if len(Xw) == 0:
+        return 0.0
+    return covisible_fraction(Xw, depth_b, K_b, world_from_cam_b, rel_tol)
+
+
+def covisibility_points(depth_a: np.ndarray, K_a: np.ndarray, world_from_cam_a: np.ndarray,
+                        static_a: np.ndarray | None = None) -> np.ndarray:
+    """World points (N, 3) float64 of the valid pixels of frame a (depth > 0, and ``static_a`` where
+    given), row-major: the points :func:`covisibility_score` reprojects."""
     depth_a = np.asarray(depth_a, dtype=np.float64)
-    depth_b = np.asarray(depth_b, dtype=np.float64)
     valid = depth_a > 0
     if static_a is not None:
         valid &= np.asarray(static_a, dtype=bool)
-    n_valid = int(valid.sum())
-    if n_valid == 0:
+    if not valid.any():
+        return np.zeros((0, 3))
+    return unproject_depth_z(depth_a, K_a, world_from_cam_a)[valid]
+
+
+def covisible_fraction(points_world: np.ndarray, depth_b: np.ndarray, K_b: np.ndarray, world_from_cam_b: np.ndarray,
+                       rel_tol: float = 0.02) -> float:
+    """Fraction of the world points (N, 3) covisible in frame b (0 when N = 0): reprojected
+    (:func:`reproject`), a point counts when it lands inside b, in front of the camera, on a valid depth
+    d > 0 at its nearest pixel, and |z - d| <= rel_tol d. :func:`covisibility_score` of frame a is this
+    fraction over a's valid pixels (:func:`covisibility_points`)."""
+    points_world = np.asarray(points_world, dtype=np.float64)
+    if len(points_world) == 0:
         return 0.0
-    Xw = unproject_depth_z(depth_a, K_a, world_from_cam_a)[valid]
-    Xb = transform_points(invert_rigid(world_from_cam_b), Xw)
-    uv, z = project(Xb, K_b)
+    depth_b = np.asarray(depth_b, dtype=np.float64)
     Hb, Wb = depth_b.shape
-    ok = np.isfinite(uv).all(axis=-1) & (z > 0)
-    col = np.rint(np.where(ok, uv[:, 0], -1)).astype(np.int64)
-    row = np.rint(np.where(ok, uv[:, 1], -1)).astype(np.int64)
-    ok &= (col >= 0) & (col < Wb) & (row >= 0) & (row < Hb)
+    ok, row, col, z = reproject(points_world, K_b, world_from_cam_b, Hb, Wb)
     zb = np.zeros_like(z)
     zb[ok] = depth_b[row[ok], col[ok]]
     ok &= zb > 0
     ok &= np.abs(z - zb) <= rel_tol * zb
-    return float(ok.sum()) / n_valid
+    return float(ok.sum()) / len(points_world)
 
 
 # ----------------------------------------------------------------------------------------------------

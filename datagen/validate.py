@@ -90,13 +90,8 @@ def reprojection_check(a: dict, b: dict, rel_tol: float) -> dict:
     if n == 0:
         return {"points": 0}
     Xw = geometry.unproject_depth_z(a["depth"], ma["K"], ma["cam2world"])[static]
-    Xb = geometry.transform_points(geometry.invert_rigid(mb["cam2world"]), Xw)
-    uv, z = geometry.project(Xb, mb["K"])
     Hb, Wb = b["depth"].shape
-    ok = np.isfinite(uv).all(-1) & (z > 0)
-    col = np.rint(np.where(ok, uv[:, 0], -1)).astype(np.int64)
-    row = np.rint(np.where(ok, uv[:, 1], -1)).astype(np.int64)
-    ok &= (col >= 0) & (col < Wb) & (row >= 0) & (row < Hb)
+    ok, row, col, z = geometry.reproject(Xw, mb["K"], mb["cam2world"], Hb, Wb)
     bvalid = np.zeros_like(ok)
     bvalid[ok] = (b["mask"][row[ok], col[ok]] & MASK_VALID).astype(bool)
     zb = np.zeros_like(z)

@@ -122,7 +122,11 @@ def video_clips(scene: str, frames: Sequence[FrameSample], options: ConvertOptio
 def set_covisibility(clip: ClipSample, static_only: bool = True) -> ClipSample:
     """Fill each frame's ``covisibility`` {other frame in clip: score} by depth reprojection
     (geometry.covisibility_score), restricted to static pixels (inst == 0 and not dynamic) when the frames
-    have instance ids and ``static_only``. Frames without depth get None. Returns the clip (modified)."""
+    have instance ids and ``static_only``. Frames without depth get None. Returns the clip (modified).
+
+    Each frame is unprojected once (geometry.covisibility_points) and scored against every other frame
+    with geometry.covisible_fraction: the same numbers as covisibility_score per pair, without redoing
+    frame a's ray grid and unprojection for each of the L - 1 partners."""
     from ..format import MASK_DYNAMIC
 
     for j, f in enumerate(clip.frames):
@@ -136,8 +140,8 @@ def set_covisibility(clip: ClipSample, static_only: bool = True) -> ClipSample:
                 static &= f.inst == 0
             if f.mask is not None:
                 static &= (f.mask & MASK_DYNAMIC) == 0
-        f.covisibility = {k: geometry.covisibility_score(f.depth_z, f.K_pix, f.world_from_cam, g.depth_z, g.K_pix,
-                                                         g.world_from_cam, static_a=static)
+        points = geometry.covisibility_points(f.depth_z, f.K_pix, f.world_from_cam, static)
+        f.covisibility = {k: geometry.covisible_fraction(points, g.depth_z, g.K_pix, g.world_from_cam)
                           for k, g in enumerate(clip.frames) if k != j}
     return clip
 

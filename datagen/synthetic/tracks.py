@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.geometry import invert_rigid, project, transform_points
+from datagen.geometry import invert_rigid, nearest_pixels, project, transform_points
 
 __all__ = ["Tracks", "VISIBILITY_REL_TOL", "OCCLUSION_REL_MARGIN", "depth_visibility", "project_tracks"]
 
@@ -62,10 +62,7 @@ def depth_visibility(uv: np.ndarray, z: np.ndarray, depth_z: np.ndarray, rel_tol
     z = np.asarray(z, dtype=np.float64)
     D = np.asarray(depth_z, dtype=np.float64)
     H, W = D.shape
-    ok = np.isfinite(uv).all(axis=-1) & (z > 0)
-    col = np.rint(np.where(ok, uv[:, 0], -1.0)).astype(np.int64)
-    row = np.rint(np.where(ok, uv[:, 1], -1.0)).astype(np.int64)
-    ok &= (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    ok, row, col = nearest_pixels(uv, z, H, W)
     c, r = col[ok], row[ok]
     d = D[r, c]
 

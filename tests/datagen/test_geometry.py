@@ -205,6 +205,53 @@ def test_project_behind_camera_is_nan():
     assert np.all(np.isnan(uv)) and z[0] == -1
 
 
+def test_nearest_pixels_hand_cases():
+    H, W = 48, 64
+    uv = np.array([
+        [3.0, 2.0],          # exactly a pixel centre: col 3, row 2
+        [2.5, 0.5],          # half-pixel ties round half to even: col 2, row 0
+        [3.5, 1.5],          # ... col 4, row 2
+        [-0.5, 0.0],         # rint(-0.5) = -0: col 0, inside
+        [-0.5000001, 0.0],   # col -1: outside
+        [62.5, 46.5],        # col 62, row 46 (even): inside
+        [63.5, 47.0],        # col 64 (even): outside on the right
+        [10.0, 47.5],        # row 48 (even): outside at the bottom
+        [10.0, 10.0],        # behind the camera (z < 0)
+        [10.0, 10.0],        # on the camera plane (z = 0)
+        [np.nan, 1.0],       # not finite
+        [np.inf, 1.0],
+        [1e300, 2.0],        # finite but far outside: never cast to int
+    ])
+    z = np.array([1.0] * 8 + [-1.0, 0.0] + [1.0] * 3)
+    with np.errstate(all="raise"):
+        ok, row, col = g.nearest_pixels(uv, z, H, W)
+    assert ok.tolist() == [True, True, True, True, False, True, False, False, False, False, False, False, False]
+    assert col[ok].tolist() == [3, 2, 4, 0, 62] and row[ok].tolist() == [2, 0, 2, 0, 46]
+    assert row.dtype == col.dtype == np.int64
+    assert np.all(row[~ok] == -1) and np.all(col[~ok] == -1)
+    # z = None: no depth test, the points behind the camera count
+    ok2, row2, col2 = g.nearest_pixels(uv, None, H, W)
+    assert ok2.tolist() == ok.tolist()[:8] + [True, True, False, False, False]
+    assert (row2[8], col2[8]) == (10, 10)
+
+
+def test_reproject_hand_cases():
+    H, W = 48, 64
+    Kb = g.make_K(100.0, 100.0, 31.5, 23.5)
+    world_from_cam = rigid(t=(1.0, 0.0, 0.0))  # camera b at x = 1 m, axes as the world's
+    X = np.array([
+        [1.25, 0.25, 2.0],   # camera (0.25, 0.25, 2): u = 12.5 + 31.5 = 44, v = 12.5 + 23.5 = 36 exactly
+        [1.0, 0.0, 2.0],     # on the axis: (31.5, 23.5), a tie both ways: col 32, row 24
+        [1.5, 0.0, 2.0],     # u = 25 + 31.5 = 56.5: col 56 (even)
+        [1.0, 0.0, -2.0],    # behind the camera
+        [3.0, 0.0, 2.0],     # u = 100 + 31.5: outside the image
+    ])
+    ok, row, col, z = g.reproject(X, Kb, world_from_cam, H, W)
+    assert ok.tolist() == [True, True, True, False, False]
+    assert row.tolist() == [36, 24, 24, -1, -1] and col.tolist() == [44, 32, 56, -1, -1]
+    assert z.tolist() == [2.0, 2.0, 2.0, -2.0, 2.0]
+
+
 # -- scene flow -----------------------------------------------------------------------------------
 
 def test_rigid_scene_flow_hand_case():
@@ -249,6 +296,29 @@ def test_covisibility_identical_shifted_and_opposite_views():
     s = g.covisibility_score(depth, K, np.eye(4), depth, K, shift)
     assert 0.45 < s < 0.55
     assert g.covisibility_score(np.zeros((H, W)), K, np.eye(4), depth, K, np.eye(4)) == 0.0
+
+
+def test_covisible_fraction_of_unprojected_points_equals_covisibility_score():
+    rng = np.random.default_rng(7)
+    H, W = 48, 64
+    depth_a = rng.uniform(2.0, 6.0, (H, W)).astype(np.float32)
+    depth_a[rng.random((H, W)) < 0.2] = 0
+    depth_b = rng.uniform(2.0, 6.0, (H, W)).astype(np.float32)
+    static = rng.random((H, W)) < 0.7
+    pose_b = rigid(rot_z(3.0), (0.2, -0.1, 0.05))
+    for st in (None, static):
+        P = g.covisibility_points(depth_a, K, np.eye(4), st)
+        assert P.shape == (int(((depth_a > 0) & (True if st is None else st)).sum()), 3)
+        for tol in (0.02, 0.3):
+            assert g.covisible_fraction(P, depth_b, K, pose_b, tol) == g.covisibility_score(
+                depth_a, K, np.eye(4), depth_b, K, pose_b, rel_tol=tol, static_a=st)
+    # a hand case: the same view sees every point, a point 1 m off the surface is not covisible
+    depth = np.full((H, W), 4.0)
+    P = g.covisibility_points(depth, K, np.eye(4))
+    assert g.covisible_fraction(P, depth, K, np.eye(4)) == 1.0
+    assert g.covisible_fraction(P + [0, 0, 1.0], depth, K, np.eye(4)) == 0.0
+    assert g.covisibility_points(np.zeros((H, W)), K, np.eye(4)).shape == (0, 3)
+    assert g.covisible_fraction(np.zeros((0, 3)), depth, K, np.eye(4)) == 0.0
 
 
 def test_nearest_rotation():

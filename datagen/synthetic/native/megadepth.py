@@ -92,8 +92,7 @@ def write_megadepth(scene, root: str | Path, name: str = "0015", dense: int = 0,
     for t in range(T):
         Xc = geometry.transform_points(geometry.invert_rigid(world_from_cam[t]), P)
         uv, z = geometry.project(Xc, scene.K_pix[t])
-        col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
-        ok = (z > 0) & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        ok, row, col = geometry.nearest_pixels(uv, z, H, W)
         zz = np.zeros_like(z)
         zz[ok] = depth[t][row[ok], col[ok]]
         ok &= (zz > 0) & (np.abs(z - zz) <= 0.01 * zz)
