@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
+import manifests
+
 from ..format import Coverage, SceneWriter
 
 
@@ -71,6 +73,8 @@ class Converter:
     name: ClassVar[str]
     Options: ClassVar[type[ConvertOptions]] = ConvertOptions
     needs_root: ClassVar[bool] = True
+    has_inst: ClassVar[bool] = False
+    """Whether every sample carries ``inst.png`` (instance ids); the one field coverage() does not imply."""
 
     def __init__(self, root: Path | None, options: ConvertOptions):
         if self.needs_root and root is None:
@@ -91,8 +95,14 @@ class Converter:
         return sanitize_name(scene)
 
     def fields(self) -> tuple[str, ...]:
-        """The dataset's field set (every sample carries exactly these members)."""
-        raise NotImplementedError
+        """The dataset's field set (every sample carries exactly these members). Default: frame.json, the
+        rgb field, mask.png, ``inst.png`` when ``has_inst``, and depth.exr / tracks.npz / doppler.exr
+        exactly where coverage() says depth / tracks / doppler are not "absent"."""
+        cov = self.coverage()
+        present = {q: cov.get(q).kind != "absent" for q in ("depth", "tracks", "doppler")}
+        return (("frame.json", self.rgb_field()) + (("depth.exr",) if present["depth"] else ()) + ("mask.png",)
+                + (("inst.png",) if self.has_inst else ()) + (("tracks.npz",) if present["tracks"] else ())
+                + (("doppler.exr",) if present["doppler"] else ()))
 
     def rgb_field(self) -> str:
         """``rgb.png`` with ``--rgb-lossless``, else ``rgb.jpg``."""
@@ -100,6 +110,19 @@ class Converter:
 
     def coverage(self) -> Coverage:
         raise NotImplementedError
+
+    def manifest(self) -> dict:
+        """``manifests/<name>.yaml``, parsed (splits, source version, licence)."""
+        return manifests.load_manifest(self.name)
+
+    def split_spec(self, split: str, splits: dict | None = None, what: str | None = None) -> dict:
+        """The manifest entry of ``split`` among ``splits`` (default: the manifest's ``splits``); a
+        ValueError naming the splits defined where there is none (``what`` names the dataset, default
+        ``name``)."""
+        splits = self.manifest()["splits"] if splits is None else splits
+        if split not in splits:
+            raise ValueError(f"unknown {what or self.name} split {split!r}; manifests/{self.name}.yaml defines {sorted(splits)}")
+        return splits[split]
 
     def extra_meta(self) -> dict:
         """Dataset-level facts written into every frame.json (e.g. Doppler units)."""

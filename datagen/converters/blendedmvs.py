@@ -34,13 +34,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import manifests
 
 from .. import geometry
-from ..format import MASK_VALID, Coverage, FrameSample, SceneWriter
+from ..format import Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
-from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size
-from .multiview import ViewCache, covisible_groups, group_scores, multiview_clip, static_coverage, static_fields
+from .common import set_covisibility
+from .multiview import ViewCache, covisible_groups, group_scores, multiview_clip, static_coverage, static_view
 from .native_io import read_bytes, read_jpg, read_text
 
 PID_RE = re.compile(r"^[0-9a-f]{24}$")
@@ -69,10 +68,6 @@ class BlendedMVSOptions(ConvertOptions):
             raise ValueError(f"option covisibility must be 'depth' or 'pair', got {self.covisibility!r}")
         if self.min_pair_score < 0 or not self.rotation_tolerance > 0:
             raise ValueError("options min_pair_score must be >= 0 and rotation_tolerance > 0")
-
-
-def load_manifest() -> dict:
-    return manifests.load_manifest("blendedmvs")
 
 
 @dataclass
@@ -189,19 +184,13 @@ class BlendedMVSConverter(Converter):
     def scenes(self) -> list[str]:
         found = sorted(p.name for p in self.root.iterdir() if p.is_dir() and PID_RE.match(p.name) and (p / "cams").is_dir())
         if self.options.split:
-            splits = load_manifest()["splits"]
-            if self.options.split not in splits:
-                raise ValueError(f"unknown blendedmvs split {self.options.split!r}; manifests/blendedmvs.yaml defines {sorted(splits)}")
             # BlendedMVS, BlendedMVS+ and ++ are separate downloads: a split converts the scenes of its list that are present
-            wanted = set(splits[self.options.split]["scenes"])
+            wanted = set(self.split_spec(self.options.split)["scenes"])
             found = [s for s in found if s in wanted]
         if not found:
             raise ValueError(f"no BlendedMVS scenes under {self.root} (expected <root>/<PID>/cams/ with PID 24 hex characters"
                              + (f", of split {self.options.split!r}" if self.options.split else "") + ")")
         return found
-
-    def fields(self) -> tuple[str, ...]:
-        return static_fields(self.rgb_field())
 
     def coverage(self) -> Coverage:
         return static_coverage(metric=False)
@@ -235,19 +224,12 @@ class BlendedMVSConverter(Converter):
             depth = read_pfm(files[v]["depth"])
             if depth.ndim != 2:
                 raise ConversionError(files[v]["depth"], "3-channel PFM ('PF'); a depth map is single-channel ('Pf')")
-            H, W = rgb.shape[:2]
-            if depth.shape != (H, W):
-                raise ConversionError(files[v]["depth"], f"depth is {depth.shape[1]}x{depth.shape[0]}, the image is {W}x{H}")
             bad = ~np.isfinite(depth) | (depth < 0)
             invalid[0] += int(bad.sum())
             depth = np.where(bad, np.float32(0), depth).astype(np.float32)
-            size = target_size(W, H, o.max_side)
-            sx, sy = scale_factors((W, H), size)
             K = cams[v].K.copy()
             K[:2, 2] -= shift
-            depth = resize_nearest(depth, size)
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=geometry.resize_K(K, sx, sy), world_from_cam=cams[v].world_from_cam,
-                               frame_index=v, depth_z=depth, mask=np.where(depth > 0, MASK_VALID, 0).astype(np.uint8),
+            return static_view(rgb, depth, files[v]["depth"], K, cams[v].world_from_cam, o.max_side, frame_index=v,
                                source_files=[f"{scene}/{p.relative_to(d)}" for p in files[v].values()],
                                extra={"view_id": v, "depth_range": cams[v].depth_range})
 
@@ -264,7 +246,6 @@ class BlendedMVSConverter(Converter):
                 clip = set_covisibility(multiview_clip(cid, frames, None, pair_extra), static_only=False)
             writer.add_clip(clip)
         in_clips = {v for g in groups for v in g}
-        writer.close()
         return {"views": len(views), "clips": len(groups), "frames_written": sum(len(g) for g in groups),
                 "views_in_no_clip": sorted(set(views) - in_clips), "views_loaded": cache.loads,
                 "invalid_depth_values": invalid[0]}

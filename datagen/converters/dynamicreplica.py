@@ -54,12 +54,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import manifests
 
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter, Tracks
 from .base import ConversionError, Converter, ConvertOptions
-from .common import doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size, video_clips
+from .common import LazyFrames, doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size, video_clips
 from .native_io import read_pil
 
 
@@ -101,11 +100,6 @@ class DynamicReplicaOptions(ConvertOptions):
     @property
     def camera_list(self) -> list[str]:
         return [c.strip() for c in self.cameras.split(",") if c.strip()]
-
-
-def load_manifest() -> dict:
-    """manifests/dynamicreplica.yaml: splits (which are convertible), held-out sets, source, licence."""
-    return manifests.load_manifest("dynamicreplica")
 
 
 def load_annotations(path: str | Path) -> dict[str, list[dict]]:
@@ -155,9 +149,21 @@ def _read_uint16(path: Path, what: str, shape: tuple[int, int]) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
+@dataclass(frozen=True)
+class _FrameFiles:
+    """The native files of one frame and the depth scale its record gives."""
+
+    image: Path
+    depth: Path
+    mask: Path
+    inst: Path | None
+    depth_scale: float
+
+
 @dataclass
 class _Camera:
-    """One camera of a sequence, loaded and resized: per-frame lists plus (T, ...) arrays."""
+    """One camera of a sequence: what the records say (K, poses, timestamps, file paths), read up front;
+    the images are decoded per frame when its clip is written (:meth:`DynamicReplicaConverter._decode`)."""
 
     name: str
     frame_numbers: list[int]
@@ -165,9 +171,7 @@ class _Camera:
     K_native: np.ndarray  # (T, 3, 3)
     K: np.ndarray  # (T, 3, 3) after resize
     world_from_cam: np.ndarray  # (T, 4, 4)
-    rgb: list[np.ndarray]
-    depth: list[np.ndarray]
-    inst: list[np.ndarray]
+    files: list[_FrameFiles]
     native_size: tuple[int, int]  # (W, H)
     size: tuple[int, int]  # (w, h)
     sources: list[list[str]]
@@ -177,16 +181,16 @@ class _Camera:
 class DynamicReplicaConverter(Converter):
     name = "dynamicreplica"
     Options = DynamicReplicaOptions
+    has_inst = True
 
     # -- scenes ------------------------------------------------------------------------------------
     def _splits(self) -> list[str]:
-        manifest = load_manifest()["splits"]
+        manifest = self.manifest()["splits"]
         if self.options.split:
             s = self.options.split
-            if s not in manifest:
-                raise ValueError(f"unknown Dynamic Replica split {s!r}; manifest lists {sorted(manifest)}")
-            if not manifest[s].get("convertible", True):
-                raise ValueError(f"split {s!r} has no ground truth to convert ({manifest[s].get('note', '')})")
+            spec = self.split_spec(s, manifest, "Dynamic Replica")
+            if not spec.get("convertible", True):
+                raise ValueError(f"split {s!r} has no ground truth to convert ({spec.get('note', '')})")
             if not self._annotation_file(s).is_file():
                 raise ValueError(f"--root {self.root} has no {s}/frame_annotations_{s}.jgz")
             return [s]
@@ -200,10 +204,6 @@ class DynamicReplicaConverter(Converter):
 
     def scenes(self) -> list[str]:
         return sorted(f"{s}/{seq}" for s in self._splits() for seq in load_annotations(str(self._annotation_file(s))))
-
-    def fields(self) -> tuple[str, ...]:
-        rgb = self.rgb_field()
-        return ("frame.json", rgb, "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr")
 
     def coverage(self) -> Coverage:
         # scene_flow: exact zero on the environment (id 0 of inst.png, at every pixel with depth) plus the
@@ -241,8 +241,6 @@ class DynamicReplicaConverter(Converter):
         stats = {"frames": counts["left"], "width": left.size[0], "height": left.size[1], "tracks": int(xyz.shape[1]),
                  "traj_2d_pixel_center": center, "traj_2d_median_error_px": err, "cameras": wanted}
         native_size = left.native_size
-        if "left" not in wanted:
-            left = None  # only its trajectories were needed; free the images
         clip_offset = 0
         for cam_name in wanted:
             cam = left if cam_name == "left" else self._load_camera(split_dir, split, ann, by_cam[cam_name])
@@ -256,7 +254,6 @@ class DynamicReplicaConverter(Converter):
                 writer.add_clip(ClipSample(clip.clip_id + clip_offset, clip.frames, clip.kind))
                 n += 1
             clip_offset += n
-            cam = frames = left = None  # one camera's frames in memory at a time
         return stats
 
     @staticmethod
@@ -282,12 +279,13 @@ class DynamicReplicaConverter(Converter):
         return by_cam
 
     def _load_camera(self, split_dir: Path, split: str, ann: Path, records: list[dict]) -> _Camera:
+        """The camera's metadata (no image is read here: see :meth:`_decode`)."""
         T = len(records)
         H, W = (int(v) for v in records[0]["image"]["size"])
         w, h = target_size(W, H, self.options.max_side)
         sx, sy = scale_factors((W, H), (w, h))
         cam = _Camera(records[0]["camera_name"], [], np.zeros(T), np.zeros((T, 3, 3)), np.zeros((T, 3, 3)),
-                      np.zeros((T, 4, 4)), [], [], [], (W, H), (w, h), [], [])
+                      np.zeros((T, 4, 4)), [], (W, H), (w, h), [], [])
         for t, r in enumerate(records):
             if [int(v) for v in r["image"]["size"]] != [H, W]:
                 raise ConversionError(ann, f"frame {t}: image size {r['image']['size']} differs from frame 0's {[H, W]}")
@@ -303,38 +301,45 @@ class DynamicReplicaConverter(Converter):
             except ValueError as e:
                 raise ConversionError(ann, f"{cam.name} frame {t}: {e}") from e
             img_p, depth_p, mask_p = (split_dir / r[k]["path"] for k in ("image", "depth", "mask"))
-            rgb = read_pil(img_p, "image")
-            if rgb.ndim == 2:
-                rgb = np.repeat(rgb[..., None], 3, axis=2)
-            if rgb.ndim != 3 or rgb.shape[:2] != (H, W) or rgb.shape[2] not in (3, 4) or rgb.dtype != np.uint8:
-                raise ConversionError(img_p, f"image is {rgb.shape} {rgb.dtype}, the record says {H}x{W} 8-bit RGB")
-            bits = _read_uint16(depth_p, "depth", (H, W))
-            scale = float(r["depth"].get("scale_adjustment") or 1.0)
-            with np.errstate(invalid="ignore", over="ignore"):
-                depth = bits.view(np.float16).astype(np.float32) * np.float32(scale)
-            depth = np.where(np.isfinite(depth) & (depth >= DEPTH_EPS), depth, np.float32(0)).astype(np.float32)
-            fg = read_pil(mask_p, "mask")
-            if fg.shape[:2] != (H, W):
-                raise ConversionError(mask_p, f"mask has shape {fg.shape}, the record says {(H, W)}")
-            fg = (fg if fg.ndim == 2 else fg[..., 0]) > 0
-            inst = np.zeros((H, W), np.uint16)
             sources = [f"{split}/{r[k]['path']}" for k in ("image", "depth", "mask")]
+            inst_p = None
             if paths["instance_id_map_path"]:
                 inst_p = split_dir / paths["instance_id_map_path"]
                 if inst_p.suffix == ".pkl":  # never unpickled: the PNG written beside it holds the same ids
                     inst_p = inst_p.with_suffix(".png")
-                inst = _read_uint16(inst_p, "instance id map", (H, W))
                 sources.append(f"{split}/{inst_p.relative_to(split_dir)}")
-            inst = np.where(fg & (inst == 0), np.uint16(UNKNOWN_FOREGROUND_ID), inst).astype(np.uint16)
-            inst[depth <= 0] = 0
             cam.traj_files.append(split_dir / paths["trajectories"] if paths["trajectories"] else None)
             if cam.traj_files[-1] is not None:
                 sources.append(f"{split}/{paths['trajectories']}")
-            cam.rgb.append(resize_rgb(np.ascontiguousarray(rgb[..., :3]), (w, h)))
-            cam.depth.append(resize_nearest(depth, (w, h)))
-            cam.inst.append(resize_nearest(inst, (w, h)))
+            cam.files.append(_FrameFiles(img_p, depth_p, mask_p, inst_p, float(r["depth"].get("scale_adjustment") or 1.0)))
             cam.sources.append(sources)
         return cam
+
+    @staticmethod
+    def _decode(cam: _Camera, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Frame t's rgb, depth and instance ids, read, checked and resized to ``cam.size``."""
+        W, H = cam.native_size
+        f = cam.files[t]
+        rgb = read_pil(f.image, "image")
+        if rgb.ndim == 2:
+            rgb = np.repeat(rgb[..., None], 3, axis=2)
+        if rgb.ndim != 3 or rgb.shape[:2] != (H, W) or rgb.shape[2] not in (3, 4) or rgb.dtype != np.uint8:
+            raise ConversionError(f.image, f"image is {rgb.shape} {rgb.dtype}, the record says {H}x{W} 8-bit RGB")
+        bits = _read_uint16(f.depth, "depth", (H, W))
+        with np.errstate(invalid="ignore", over="ignore"):
+            depth = bits.view(np.float16).astype(np.float32) * np.float32(f.depth_scale)
+        depth = np.where(np.isfinite(depth) & (depth >= DEPTH_EPS), depth, np.float32(0)).astype(np.float32)
+        fg = read_pil(f.mask, "mask")
+        if fg.shape[:2] != (H, W):
+            raise ConversionError(f.mask, f"mask has shape {fg.shape}, the record says {(H, W)}")
+        fg = (fg if fg.ndim == 2 else fg[..., 0]) > 0
+        inst = np.zeros((H, W), np.uint16)
+        if f.inst is not None:
+            inst = _read_uint16(f.inst, "instance id map", (H, W))
+        inst = np.where(fg & (inst == 0), np.uint16(UNKNOWN_FOREGROUND_ID), inst).astype(np.uint16)
+        inst[depth <= 0] = 0
+        return (resize_rgb(np.ascontiguousarray(rgb[..., :3]), cam.size), resize_nearest(depth, cam.size),
+                resize_nearest(inst, cam.size))
 
     @staticmethod
     def _camera(ann: Path, r: dict, W: int, H: int) -> tuple[np.ndarray, np.ndarray]:
@@ -470,12 +475,14 @@ class DynamicReplicaConverter(Converter):
         return moving
 
     # -- frames ------------------------------------------------------------------------------------
-    def _frames(self, cam: _Camera, moving, tracked_ids, xyz, uv, visible) -> list[FrameSample]:
-        T = len(cam.rgb)
+    def _frames(self, cam: _Camera, moving, tracked_ids, xyz, uv, visible) -> LazyFrames:
+        """The camera's frames, frame t decoded and built when it is read (one clip's frames in memory at a
+        time). Frame t needs only its own images; its Doppler also uses frame t+1's pose, time and tracks."""
+        T = len(cam.files)
         w, h = cam.size
-        frames = []
-        for t in range(T):
-            depth, inst = cam.depth[t], cam.inst[t]
+
+        def build(t: int) -> FrameSample:
+            rgb, depth, inst = self._decode(cam, t)
             present = set(np.unique(inst).tolist()) - {0}
             dyn_ids = [k for k in present if k in moving[t] or k not in tracked_ids]
             dynamic = np.isin(inst, dyn_ids) & (depth > 0)
@@ -485,12 +492,13 @@ class DynamicReplicaConverter(Converter):
                 usable = visible[t]
                 doppler = doppler_from_tracks(depth, cam.K[t], cam.world_from_cam[t], cam.world_from_cam[t + 1], uv[t],
                                               xyz[t], xyz[t + 1], usable, float(cam.timestamps[t + 1] - cam.timestamps[t]))
-            frames.append(FrameSample(
-                rgb=cam.rgb[t], K_pix=cam.K[t], world_from_cam=cam.world_from_cam[t], frame_index=cam.frame_numbers[t],
+            return FrameSample(
+                rgb=rgb, K_pix=cam.K[t], world_from_cam=cam.world_from_cam[t], frame_index=cam.frame_numbers[t],
                 timestamp=float(cam.timestamps[t]), depth_z=depth, mask=mask, inst=inst,
                 tracks=None if xyz is not None else _NO_TRACKS, doppler=doppler, source_files=cam.sources[t],
-                extra={"camera": cam.name, "doppler_next_frame_index": cam.frame_numbers[t + 1] if (xyz is not None and t + 1 < T) else None}))
-        return frames
+                extra={"camera": cam.name, "doppler_next_frame_index": cam.frame_numbers[t + 1] if (xyz is not None and t + 1 < T) else None})
+
+        return LazyFrames(T, build)
 
 
 _NO_TRACKS = Tracks(xyz=np.zeros((0, 3), np.float32), uv=np.zeros((0, 2), np.float32),

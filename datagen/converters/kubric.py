@@ -45,8 +45,6 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-import manifests
-
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
@@ -97,10 +95,6 @@ class KubricOptions(ConvertOptions):
             raise ValueError(f"option cotracker_pixel_center must be 'auto', 'raster' or 'opencv', got {self.cotracker_pixel_center!r}")
 
 
-def load_manifest() -> dict:
-    return manifests.load_manifest("kubric")
-
-
 def detect_variant(root: Path) -> str:
     if (root / "data").is_dir() and any(_GCD_SCENE.match(p.name) for p in (root / "data").iterdir() if p.is_dir()):
         return "gcd"
@@ -116,6 +110,7 @@ def detect_variant(root: Path) -> str:
 class KubricConverter(Converter):
     name = "kubric"
     Options = KubricOptions
+    has_inst = True
 
     def __init__(self, root, options):
         super().__init__(root, options)
@@ -130,22 +125,14 @@ class KubricConverter(Converter):
         else:
             found = sorted(p.name for p in self.root.iterdir() if p.is_dir() and (p / "metadata.json").is_file())
         if self.options.split:
-            man = load_manifest()
+            man = self.manifest()
             splits = dict(man["variants"][self.variant].get("splits") or {})
             splits.update({k: v for k, v in man["splits"].items() if v.get("variant") == self.variant})
-            if self.options.split not in splits:
-                raise ValueError(f"unknown kubric {self.variant} split {self.options.split!r}; manifests/kubric.yaml "
-                                 f"defines {sorted(splits)}")
-            lo, hi = splits[self.options.split]["scene_index"]
+            lo, hi = self.split_spec(self.options.split, splits, f"kubric {self.variant}")["scene_index"]
             found = [s for s in found if lo <= int(s[-5:]) <= hi]
         if not found:
             raise ValueError(f"no Kubric {self.variant} scenes under {self.root}")
         return found
-
-    def fields(self) -> tuple[str, ...]:
-        rgb = self.rgb_field()
-        base = ("frame.json", rgb, "depth.exr", "mask.png", "inst.png", "doppler.exr")
-        return base + ("tracks.npz",) if self.variant == "cotracker" else base
 
     def coverage(self) -> Coverage:
         if self.variant == "cotracker":

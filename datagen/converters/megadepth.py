@@ -41,15 +41,13 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import manifests
 
 from .. import geometry
-from ..format import MASK_VALID, Coverage, FrameSample, SceneWriter
+from ..format import Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
 from .colmap import SfMCamera, SfMImage, read_cameras, read_colmap_text, read_images  # noqa: F401 (SfM* re-exported)
-from .common import resize_nearest, resize_rgb, scale_factors, target_size
 from .multiview import (ViewCache, covisible_groups, group_scores, multiview_clip, neighbours_from_scores,
-                        shared_point_covisibility, static_coverage, static_fields)
+                        shared_point_covisibility, static_coverage, static_view)
 from .native_io import read_jpg
 
 DENSE_RE = re.compile(r"^dense(\d+)$")
@@ -77,10 +75,6 @@ class MegaDepthOptions(ConvertOptions):
             raise ValueError(f"option ordinal_maps must be 'skip' or 'fail', got {self.ordinal_maps!r}")
         if self.ordinal_max_levels < 1 or not 0 <= self.min_covisibility < 1 or not self.max_aspect_change >= 0:
             raise ValueError("options: need ordinal_max_levels >= 1, 0 <= min_covisibility < 1, max_aspect_change >= 0")
-
-
-def load_manifest() -> dict:
-    return manifests.load_manifest("megadepth")
 
 
 # -- depth ----------------------------------------------------------------------------------------------
@@ -129,10 +123,8 @@ class MegaDepthConverter(Converter):
         for sd in sorted(p for p in self.root.iterdir() if p.is_dir()):
             out += [f"{sd.name}/{dd.name}" for dd in sorted(sd.iterdir()) if dd.is_dir() and DENSE_RE.match(dd.name)]
         if self.options.split:
-            splits = load_manifest()["splits"]
-            if self.options.split not in splits:
-                raise ValueError(f"unknown megadepth split {self.options.split!r}; manifests/megadepth.yaml defines {sorted(splits)}")
-            spec = splits[self.options.split]
+            splits = self.manifest()["splits"]
+            spec = self.split_spec(self.options.split, splits)
             if "scenes" in spec:
                 keep = set(spec["scenes"])
                 out = [s for s in out if s.split("/")[0] in keep]
@@ -143,9 +135,6 @@ class MegaDepthConverter(Converter):
             raise ValueError(f"no MegaDepth reconstructions under {self.root} (expected <root>/<scene>/dense<N>/"
                              + (f", of split {self.options.split!r}" if self.options.split else "") + ")")
         return out
-
-    def fields(self) -> tuple[str, ...]:
-        return static_fields(self.rgb_field())
 
     def coverage(self) -> Coverage:
         return static_coverage(metric=False)
@@ -195,23 +184,19 @@ class MegaDepthConverter(Converter):
                 ordinal[f"{name}/{h5.relative_to(sd)}"] = msg
                 return None
             rgb = read_jpg(jpg)
-            H, W = rgb.shape[:2]
-            if raw.shape != (H, W):
-                raise ConversionError(h5, f"depth is {raw.shape[1]}x{raw.shape[0]}, the image is {W}x{H}")
             depth = np.where(np.isfinite(raw), raw, 0).astype(np.float32)
             cam = cameras[images[iid].camera_id]
-            sx0, sy0 = W / cam.width, H / cam.height
-            if abs(sx0 - sy0) > o.max_aspect_change * max(sx0, sy0):
-                raise ConversionError(jpg, f"dense image {W}x{H} does not have the aspect of its SfM camera {cam.width}x{cam.height}")
-            # COLMAP raster K scaled to the dense size (c_r -> c_r s), then OpenCV centres: the same as
-            # resize_K of the OpenCV K, since (c_r - 0.5 + 0.5) s - 0.5 = c_r s - 0.5
-            K = geometry.resize_K(geometry.raster_to_opencv_K(cam.K_raster()), sx0, sy0)
-            size = target_size(W, H, o.max_side)
-            sx, sy = scale_factors((W, H), size)
-            depth = resize_nearest(depth, size)
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=geometry.resize_K(K, sx, sy),
-                               world_from_cam=geometry.invert_rigid(images[iid].cam_from_world), frame_index=iid,
-                               depth_z=depth, mask=np.where(depth > 0, MASK_VALID, 0).astype(np.uint8),
+
+            def dense_K(W: int, H: int) -> np.ndarray:
+                sx0, sy0 = W / cam.width, H / cam.height
+                if abs(sx0 - sy0) > o.max_aspect_change * max(sx0, sy0):
+                    raise ConversionError(jpg, f"dense image {W}x{H} does not have the aspect of its SfM camera {cam.width}x{cam.height}")
+                # COLMAP raster K scaled to the dense size (c_r -> c_r s), then OpenCV centres: the same as
+                # resize_K of the OpenCV K, since (c_r - 0.5 + 0.5) s - 0.5 = c_r s - 0.5
+                return geometry.resize_K(geometry.raster_to_opencv_K(cam.K_raster()), sx0, sy0)
+
+            return static_view(rgb, depth, h5, dense_K, geometry.invert_rigid(images[iid].cam_from_world), o.max_side,
+                               frame_index=iid,
                                source_files=[f"{name}/{p.relative_to(sd)}" for p in (jpg, h5)] + [f"{name}/{(model / 'images.txt').relative_to(sd)}"],
                                extra={"image_id": iid, "image_name": images[iid].name, "sfm_camera_model": cam.model,
                                       "sfm_distortion_dropped": cam.distortion()})
@@ -228,7 +213,6 @@ class MegaDepthConverter(Converter):
             writer.add_clip(multiview_clip(clip_id, [f for _, f in frames], scores))
             written.update(ids)
             clip_id += 1
-        writer.close()
         return {"images_in_model": len(images), "views": len(views), "not_in_dense": len(not_dense), "clips": clip_id,
                 "views_written": len(written), "views_in_no_clip": len(set(views) - written),
                 "ordinal_maps_skipped": ordinal, "views_loaded": cache.loads}

@@ -7,25 +7,25 @@ reprojection, ...); this module turns scores into neighbour lists, neighbour lis
 
 Scores stored in ``frame.json``'s ``covisibility`` must be in [0, 1] and mean roughly "fraction of this
 view seen by the other" (the loader's covisibility walk thresholds them, default 0.1): say in the
-converter which score it stores. Nothing here reads files.
+converter which score it stores. Nothing here reads files; :func:`static_view` turns a view's decoded
+image and depth into a resized FrameSample.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections import OrderedDict
+from pathlib import Path
 from typing import Callable, Hashable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .. import geometry
 from ..format import ClipSample, Coverage, FrameSample
+from .base import ConversionError
+from .common import resize_nearest, resize_rgb, scale_factors, target_size
 
 Neighbours = Mapping[int, Sequence[tuple[int, float]]]
-
-
-def static_fields(rgb_field: str) -> tuple[str, ...]:
-    """The field set of a static multi-view dataset: no instance ids, tracks or Doppler (no motion)."""
-    return ("frame.json", rgb_field, "depth.exr", "mask.png")
 
 
 def static_coverage(metric: bool) -> Coverage:
@@ -33,6 +33,25 @@ def static_coverage(metric: bool) -> Coverage:
     mask ``static_zero`` (known: nothing moves)."""
     return Coverage.of(metric=metric, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
                        scene_flow="static_zero", dynamic_mask="static_zero")
+
+
+def static_view(rgb: np.ndarray, depth: np.ndarray, depth_file: str | Path,
+                K: np.ndarray | Callable[[int, int], np.ndarray], world_from_cam: np.ndarray, max_side: int,
+                **frame: object) -> FrameSample:
+    """One view of a static set, resized to ``max_side`` (common.target_size): ``rgb`` (H, W, 3) uint8 and
+    ``depth`` (H, W) float32 at the native size with invalid values already 0 (a size mismatch fails,
+    naming ``depth_file``); ``K`` the OpenCV pixel intrinsics of the native image, or a function of its
+    (W, H) called after the size check. The mask is left None: FrameSample derives the valid bit from
+    depth. ``frame`` holds the other FrameSample fields (frame_index, source_files, extra, ...)."""
+    H, W = rgb.shape[:2]
+    if depth.shape != (H, W):
+        raise ConversionError(depth_file, f"depth is {depth.shape[1]}x{depth.shape[0]}, the image is {W}x{H}")
+    if callable(K):
+        K = K(W, H)
+    size = target_size(W, H, max_side)
+    sx, sy = scale_factors((W, H), size)
+    return FrameSample(rgb=resize_rgb(rgb, size), K_pix=geometry.resize_K(K, sx, sy), world_from_cam=world_from_cam,
+                       depth_z=resize_nearest(depth, size), **frame)
 
 
 def shared_point_covisibility(points_by_view: Mapping[int, Iterable[int]]) -> dict[int, dict[int, float]]:

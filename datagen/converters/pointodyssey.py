@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import manifests
 
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, Coverage, FrameSample, SceneWriter
@@ -80,10 +79,6 @@ class PointOdysseyOptions(ConvertOptions):
             raise ValueError(f"option nonfinite_tracks must be 'error' or 'drop', got {self.nonfinite_tracks!r}")
 
 
-def load_manifest() -> dict:
-    return manifests.load_manifest("pointodyssey")
-
-
 class PointOdysseyConverter(Converter):
     name = "pointodyssey"
     Options = PointOdysseyOptions
@@ -92,12 +87,9 @@ class PointOdysseyConverter(Converter):
     def scenes(self) -> list[str]:
         """``<split dir>/<scene>`` for every scene folder under the root's split folders; with
         ``--split`` only that manifest split (its folder, and its scene list where it names one)."""
-        splits = load_manifest()["splits"]
+        splits = self.manifest()["splits"]
         if self.options.split:
-            if self.options.split not in splits:
-                raise ValueError(f"unknown pointodyssey split {self.options.split!r}; manifests/pointodyssey.yaml "
-                                 f"defines {sorted(splits)}")
-            chosen = {self.options.split: splits[self.options.split]}
+            chosen = {self.options.split: self.split_spec(self.options.split, splits)}
         else:
             chosen = {k: v for k, v in splits.items() if not v.get("scenes")}  # the folders, not named subsets
         out = []
@@ -114,10 +106,6 @@ class PointOdysseyConverter(Converter):
             raise ValueError(f"no PointOdyssey scenes under {self.root} (expected <root>/<split>/<scene>/ with "
                              f"split folders {sorted({v['dir'] for v in chosen.values()})})")
         return sorted(set(out))
-
-    def fields(self) -> tuple[str, ...]:
-        rgb = self.rgb_field()
-        return ("frame.json", rgb, "depth.exr", "mask.png", "tracks.npz", "doppler.exr")
 
     def coverage(self) -> Coverage:
         # dynamic_mask is dense: every valid pixel belongs to a mask segment that gets a decision (a

@@ -50,12 +50,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-import manifests
-
 from .. import geometry
 from ..clips import clip_windows
 from ..format import MASK_IMAGE_INVALID, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
-from .multiview import static_coverage, static_fields
+from .multiview import static_coverage
 from .base import ConversionError, Converter, ConvertOptions
 from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size
 from .colmap import SfMCamera, read_cameras, read_images
@@ -100,11 +98,6 @@ class ScanNetppOptions(ConvertOptions):
             raise ValueError("options pose_tolerance_m and pose_tolerance_deg must be > 0")
         if not (0 < self.znear < self.zfar and math.isfinite(self.zfar)):
             raise ValueError(f"options need 0 < znear < zfar < inf, got znear={self.znear}, zfar={self.zfar}")
-
-
-def load_manifest() -> dict:
-    """manifests/scannetpp.yaml: split files, source version, licence."""
-    return manifests.load_manifest("scannetpp")
 
 
 def transforms_to_world_from_cam(transform_matrix: np.ndarray) -> np.ndarray:
@@ -238,10 +231,7 @@ class ScanNetppConverter(Converter):
             if not found:
                 raise ValueError(f"no ScanNet++ scenes under {data} (expected data/<scene>/dslr/)")
             return found
-        splits = load_manifest()["splits"]
-        spec = splits.get(self.options.split)
-        if spec is None:
-            raise ValueError(f"unknown ScanNet++ split {self.options.split!r}; manifests/scannetpp.yaml defines {sorted(splits)}")
+        spec = self.split_spec(self.options.split, what="ScanNet++")
         f = self.root / spec["file"]
         if not f.is_file():
             raise ValueError(f"split {self.options.split!r} needs its scene list {f} (from the release's splits/ folder)")
@@ -250,9 +240,6 @@ class ScanNetppConverter(Converter):
         if missing:
             raise ValueError(f"split {self.options.split!r} lists {len(missing)} scene(s) missing under {data}: {missing[:10]}")
         return listed
-
-    def fields(self) -> tuple[str, ...]:
-        return static_fields(self.rgb_field())
 
     def coverage(self) -> Coverage:
         return static_coverage(metric=True)

@@ -41,13 +41,10 @@ class SyntheticConverter(Converter):
     name = "synthetic"
     Options = SyntheticOptions
     needs_root = False
+    has_inst = True
 
     def scenes(self) -> list[str]:
         return [f"synth{i:04d}" for i in range(self.options.num_scenes)]
-
-    def fields(self) -> tuple[str, ...]:
-        rgb = self.rgb_field()
-        return ("frame.json", rgb, "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr")
 
     def coverage(self) -> Coverage:
         return Coverage.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",

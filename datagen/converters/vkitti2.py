@@ -53,7 +53,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import manifests
 
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
@@ -134,10 +133,6 @@ class VKITTI2Options(ConvertOptions):
                 raise ValueError(f"option cameras must be a comma-separated subset of {CAMERAS}, got {self.cameras!r}")
             out.append(int(c))
         return out
-
-
-def load_manifest() -> dict:
-    return manifests.load_manifest("vkitti2")
 
 
 def euler_yxz_to_rotmat(y: float, x: float, z: float) -> np.ndarray:
@@ -466,6 +461,7 @@ class _Camera:
 class VKITTI2Converter(Converter):
     name = "vkitti2"
     Options = VKITTI2Options
+    has_inst = True
 
     def scenes(self) -> list[str]:
         """``SceneXX/<variation>`` for every folder holding extrinsic.txt (merged tree or vkitti_* parts);
@@ -473,19 +469,12 @@ class VKITTI2Converter(Converter):
         bases = [self.root] + sorted(p for p in self.root.glob("vkitti*") if p.is_dir())
         found = sorted({f"{p.parent.parent.name}/{p.parent.name}" for b in bases for p in b.glob("Scene*/*/extrinsic.txt")})
         if self.options.split:
-            splits = load_manifest()["splits"]
-            if self.options.split not in splits:
-                raise ValueError(f"unknown vkitti2 split {self.options.split!r}; manifests/vkitti2.yaml defines {sorted(splits)}")
-            spec = splits[self.options.split]
+            spec = self.split_spec(self.options.split)
             found = [s for s in found if s.split("/")[0] in spec["scenes"] and s.split("/")[1] in spec["variations"]]
         if not found:
             raise ValueError(f"no Virtual KITTI 2 scenes under {self.root} (expected SceneXX/<variation>/extrinsic.txt, "
                              "or vkitti_2.0.3_textgt/SceneXX/<variation>/extrinsic.txt)")
         return found
-
-    def fields(self) -> tuple[str, ...]:
-        rgb = self.rgb_field()
-        return ("frame.json", rgb, "depth.exr", "mask.png", "inst.png", "doppler.exr")
 
     def coverage(self) -> Coverage:
         # scene_flow: dense and exact through inst.png + instance poses (static world zero); no tracks.

@@ -43,8 +43,6 @@ from pathlib import Path
 
 import numpy as np
 
-import manifests
-
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_VALID, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
@@ -83,13 +81,10 @@ class DriveTrackOptions(ConvertOptions):
             raise ValueError(f"option nonfinite_tracks must be 'error' or 'drop', got {self.nonfinite_tracks!r}")
 
 
-def load_manifest() -> dict:
-    return manifests.load_manifest("waymo_drivetrack")
-
-
 class DriveTrackConverter(Converter):
     name = "waymo_drivetrack"
     Options = DriveTrackOptions
+    has_inst = True
 
     # -- dataset level -----------------------------------------------------------------------------
     def scenes(self) -> list[str]:
@@ -97,11 +92,7 @@ class DriveTrackConverter(Converter):
         listed files, which must all be present, or every file found where it lists none)."""
         found = sorted(p.stem for p in self.root.glob("tapvid3d_*.npz") if p.is_file())
         if self.options.split:
-            splits = load_manifest()["splits"]
-            if self.options.split not in splits:
-                raise ValueError(f"unknown waymo_drivetrack split {self.options.split!r}; "
-                                 f"manifests/waymo_drivetrack.yaml defines {sorted(splits)}")
-            listed = splits[self.options.split].get("files")
+            listed = self.split_spec(self.options.split).get("files")
             if listed:
                 stems = {Path(f).stem for f in listed}
                 missing = sorted(stems - set(found))
@@ -112,10 +103,6 @@ class DriveTrackConverter(Converter):
         if not found:
             raise ValueError(f"no DriveTrack files under {self.root} (expected tapvid3d_<segment>_<camera>_<object>.npz)")
         return found
-
-    def fields(self) -> tuple[str, ...]:
-        rgb = self.rgb_field()
-        return ("frame.json", rgb, "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr")
 
     def coverage(self) -> Coverage:
         return Coverage.of(metric=True, rgb="dense", depth="sparse", intrinsics="dense", pose="dense",
@@ -131,7 +118,6 @@ class DriveTrackConverter(Converter):
         src = _NativeFile(self.root / f"{scene}.npz", self.options)
         stats = src.stats()
         if self.options.min_motion_m > 0 and stats["vehicle_motion_m"] < self.options.min_motion_m:
-            writer.close()
             return {**stats, "selected": False, "frames": 0, "clips": 0,
                     "reason": f"vehicle moves {stats['vehicle_motion_m']:.3f} m < min_motion_m {self.options.min_motion_m}"}
         n_clips = 0

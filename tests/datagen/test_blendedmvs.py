@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import manifests
 from datagen import geometry, validate
-from datagen.converters.blendedmvs import BlendedMVSOptions, load_manifest, read_cam_txt, read_pair_txt, read_pfm
+from datagen.converters.blendedmvs import BlendedMVSOptions, read_cam_txt, read_pair_txt, read_pfm
 from datagen.converters.common import resize_nearest
 from datagen.converters.base import ConversionError
 from datagen.format import MASK_VALID
@@ -233,7 +234,7 @@ def test_split_and_manifest(scene, conv, tmp_path):
     assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == [PID_TRAIN]
     with pytest.raises(SystemExit):
         run_convert("blendedmvs", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
-    man = load_manifest()
+    man = manifests.load_manifest("blendedmvs")
     assert man["source"]["licence"].startswith("CC BY 4.0")
     assert len(man["splits"]["val"]["scenes"]) == 7 and len(man["splits"]["train"]["scenes"]) == 106
     assert not set(man["splits"]["val"]["scenes"]) & set(man["splits"]["train"]["scenes"])

@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import manifests
 from datagen import geometry, validate
 from datagen.clips import select_tracks
 from datagen.converters.base import ConversionError
-from datagen.converters.kubric import KubricConverter, KubricOptions, load_manifest, load_restricted_npy
+from datagen.converters.kubric import KubricConverter, KubricOptions, load_restricted_npy
 from datagen.converters.common import resize_nearest, resize_uv
 from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
@@ -291,7 +292,7 @@ def test_gcd_split_filter(scene, gcd, tmp_path):
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["data/scn02850"]
     with pytest.raises(SystemExit):
         run_convert("kubric", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
-    man = load_manifest()
+    man = manifests.load_manifest("kubric")
     assert man["variants"]["gcd"]["splits"]["test"]["scene_index"] == [2900, 2999]
     assert "Apache 2.0" in man["source"]["licence"]
 

@@ -10,10 +10,11 @@ import h5py
 import numpy as np
 import pytest
 
+import manifests
 from datagen import geometry, validate
 from datagen.converters.base import ConversionError
 from datagen.converters.common import resize_nearest
-from datagen.converters.megadepth import MegaDepthOptions, load_manifest, ordinal_reason, read_images
+from datagen.converters.megadepth import MegaDepthOptions, ordinal_reason, read_images
 from datagen.converters.multiview import covisible_groups, neighbours_from_scores, shared_point_covisibility
 from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
@@ -210,7 +211,7 @@ def test_split_and_manifest(conv, tmp_path):
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["0015/dense0"]
     assert run_convert("megadepth", root, tmp_path / "train", "--split", "train", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == ["0100/dense0"]
-    man = load_manifest()
+    man = manifests.load_manifest("megadepth")
     assert man["splits"]["val"]["scenes"] == ["0015", "0022"] and man["source"]["metric"] is False
 
 

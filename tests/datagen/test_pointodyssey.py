@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import manifests
 from datagen import geometry, validate
 from datagen.clips import select_tracks, stable_seed
 from datagen.converters.common import doppler_from_tracks, resize_nearest, resize_uv
-from datagen.converters.pointodyssey import DEPTH_STEP_M, PointOdysseyOptions, load_manifest
+from datagen.converters.pointodyssey import DEPTH_STEP_M, PointOdysseyOptions
 from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
@@ -423,7 +424,7 @@ def test_split_option_filters_by_folder_and_manifest(scene, tmp_path):
         run_convert("pointodyssey", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
     with pytest.raises(SystemExit):  # a named subset whose scenes are not under the root
         run_convert("pointodyssey", root, tmp_path / "x", "--split", "cut3r_train", clip_length=L)
-    man = load_manifest()
+    man = manifests.load_manifest("pointodyssey")
     assert man["source"]["version"] == "v1.2" and "CC BY-NC-SA" in man["source"]["licence"]
     assert {"train", "val", "test"} <= set(man["splits"]) and man["evaluation"]["any4d"] == "unknown"
 

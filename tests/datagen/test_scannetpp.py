@@ -10,8 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
+import manifests
 from datagen import geometry, validate
-from datagen.converters.scannetpp import (MeshDepthRenderer, ScanNetppOptions, load_manifest,
+from datagen.converters.scannetpp import (MeshDepthRenderer, ScanNetppOptions,
                                           transforms_to_world_from_cam)
 from datagen.format import MASK_IMAGE_INVALID, MASK_VALID
 from datagen.format.index import read_index
@@ -281,7 +282,7 @@ def test_split_option_and_manifest(scene, tmp_path):
     for bad in ("nvs_sem_train", "sem_test", "nonexistent"):  # missing scene / missing split file / unknown split
         with pytest.raises(SystemExit):
             run_convert("scannetpp", root, tmp_path / "x", "--split", bad, clip_length=L)
-    man = load_manifest()
+    man = manifests.load_manifest("scannetpp")
     assert {"nvs_sem_train", "nvs_sem_val"} <= set(man["splits"]) and man["splits"]["nvs_sem_val"]["verified"] is True
     assert "non-commercial" in man["source"]["licence"]
 

@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import manifests
 from datagen import geometry, validate
 from datagen.clips import select_tracks
-from datagen.converters.waymo_drivetrack import DriveTrackOptions, load_manifest
+from datagen.converters.waymo_drivetrack import DriveTrackOptions
 from datagen.format import MASK_DYNAMIC, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
@@ -335,7 +336,7 @@ def test_min_motion_selection(fx, tmp_path):
 
 
 def test_splits_and_manifest(fx, tmp_path):
-    man = load_manifest()
+    man = manifests.load_manifest("waymo_drivetrack")
     mini = man["splits"]["minival"]["files"]
     assert len(mini) == 50 == len(set(mini)) and man["source"]["counts"] == {"full_eval": 2407, "minival": 50}
     assert all(re.fullmatch(r"tapvid3d_\d+_\d+_\d+_\d+_\d+_[1-5]_[A-Za-z0-9_-]{22}\.npz", f) for f in mini)
