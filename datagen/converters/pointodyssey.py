@@ -321,8 +321,7 @@ class _FrameBuilder:
             if ids.shape != (s.H, s.W):
                 raise ConversionError(s.mask_files[t], f"mask is {ids.shape[1]}x{ids.shape[0]}, the scene's frames are {s.W}x{s.H}")
             uv = np.asarray(s.trajs_2d[t, n], np.float64) - 0.5
-            col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
-            inside = (col >= 0) & (col < s.W) & (row >= 0) & (row < s.H)
+            inside, row, col = geometry.nearest_pixels(uv, None, s.H, s.W)
             np.add.at(votes, (n[inside], ids[row[inside], col[inside]]), 1)
         votes[:, 0] = 0  # id 0 = no asset
         labels = np.argmax(votes, axis=1)
