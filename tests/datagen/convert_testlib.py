@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from datagen import convert
 from datagen.format import iter_clips
 from datagen.format.index import read_index
@@ -77,3 +79,11 @@ def kill_after_first_scene_then_resume(cmd: list[str], out: Path, timeout: float
     assert not (Path(out) / "index.json").exists(), "the run finished before it could be killed: make it longer"
     run_cli(cmd + ["--resume"])
     assert not list(Path(out).glob("shards/*.tmp")), "a leftover .tmp shard after resume"
+
+
+def scaled_truth(scene, scale: float) -> dict:
+    """The ground truth of a scene written in units ``scale`` x its metres (static multiview datasets store
+    an unknown-scale reconstruction): world_from_cam with scaled translations, scaled depth, K."""
+    w2c = scene.world_from_cam.copy()
+    w2c[:, :3, 3] *= scale
+    return {"world_from_cam": w2c, "depth": (scene.depth_z * np.float32(scale)).astype(np.float32), "K": scene.K_pix}

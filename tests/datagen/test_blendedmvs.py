@@ -22,7 +22,7 @@ from datagen.converters.base import ConversionError
 from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.blendedmvs import write_blendedmvs, write_pfm
-from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+from convert_testlib import (convert_cmd, scaled_truth, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
                              run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=2, width=128, height=96, num_frames=6, num_rigid=0, num_nonrigid=0)
@@ -39,9 +39,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def truth(scene):
-    w2c = scene.world_from_cam.copy()
-    w2c[:, :3, 3] *= SCALE
-    return {"world_from_cam": w2c, "depth": (scene.depth_z * np.float32(SCALE)).astype(np.float32), "K": scene.K_pix}
+    return scaled_truth(scene, SCALE)
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from datagen.converters.multiview import covisible_groups, neighbours_from_score
 from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.megadepth import image_name, write_megadepth
-from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
+from convert_testlib import (convert_cmd, scaled_truth, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
                              run_convert, shard_hashes)
 
 CFG = SceneConfig(seed=3, width=128, height=96, num_frames=7, num_rigid=0, num_nonrigid=0)
@@ -42,9 +42,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def truth(scene):
-    w2c = scene.world_from_cam.copy()
-    w2c[:, :3, 3] *= SCALE
-    return {"world_from_cam": w2c, "depth": (scene.depth_z * np.float32(SCALE)).astype(np.float32), "K": scene.K_pix}
+    return scaled_truth(scene, SCALE)
 
 
 @pytest.fixture(scope="module")
