@@ -6,6 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+source .venv/bin/activate
 export PYOPENGL_PLATFORM=egl
 out=${OUT_DIR:-out}
 rm -rf "$out/synthetic" "$out/preview" "$out/preview_sensors" "$out/train"

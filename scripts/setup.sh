@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Installs everything the project needs on a fresh machine (idempotent; fast when already installed).
+# Installs everything the project needs on a fresh machine into a project environment, .venv in the
+# repository root (idempotent; a few seconds when already installed). Nothing Python-side is installed
+# globally: after this, `source .venv/bin/activate` and every README command works.
 set -euo pipefail
-export PIP_ROOT_USER_ACTION=ignore
+export PIP_ROOT_USER_ACTION=ignore PIP_DISABLE_PIP_VERSION_CHECK=1
 cd "$(dirname "$0")/.."
 
 # System libraries for headless rendering (pyrender through EGL on Mesa) and OpenCV.
@@ -13,6 +15,21 @@ if [ -n "$missing" ]; then
   apt-get update -qq && apt-get install -y -qq --no-install-recommends $missing
 fi
 
-# torch first, pinned to the CPU build on this machine's disk, so no dependency can pull another one.
-python3 -m pip install -q --disable-pip-version-check torch==2.13.0
-python3 -m pip install -q --disable-pip-version-check -e ".[test]"
+venv=.venv
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+fi
+py="$venv/bin/python"
+# A stamp of what was installed: skip pip entirely when pyproject.toml has not changed since.
+stamp="$venv/.any4d-installed"
+want="$(sha256sum pyproject.toml | cut -d' ' -f1) ${ANY4D_EXTRAS:-test}"
+if [ -f "$stamp" ] && { [ "$(cat "$stamp")" != "$want" ] || \
+   ! (cd /tmp && "$OLDPWD/$py" -c "import torch, datagen, loaders, model, train") 2>/dev/null; }; then
+  rm -f "$stamp"
+fi
+if [ ! -f "$stamp" ]; then
+  # torch first, pinned to the CPU build on this machine's disk, so no dependency can pull another one.
+  "$py" -m pip install -q torch==2.13.0
+  "$py" -m pip install -q -e ".[${ANY4D_EXTRAS:-test}]"
+  echo "$want" > "$stamp"
+fi
