@@ -54,6 +54,7 @@ class SkipCounter:
         self.skips = 0
         self.last: str | None = None
         self.replaying = False  # fast-forward re-counts earlier skips without logging them again
+        self.bad_shards: list[str] = []  # shards skipped whole (corrupt or unreadable), each once
 
     @property
     def skipping(self) -> bool:
@@ -72,6 +73,12 @@ class SkipCounter:
             log.warning("%s: skipped (%d of %d attempts): %s", self.where, self.skips, self.attempts, self.last)
         self.check()
 
+    def skip_shard(self, url: str, err: BaseException) -> None:
+        """:meth:`skip` of the rest of shard ``url``, which is also listed in ``bad_shards``."""
+        if self.skipping and url not in self.bad_shards:
+            self.bad_shards.append(url)
+        self.skip(url, err)
+
     def check(self) -> None:
         c = self.cfg
         if self.attempts >= c.min_attempts and self.skips > c.max_skip_rate * self.attempts:
@@ -80,4 +87,4 @@ class SkipCounter:
                 f"rate {c.max_skip_rate} (last: {self.last})")
 
     def stats(self) -> dict:
-        return {"attempts": self.attempts, "skips": self.skips, "last": self.last}
+        return {"attempts": self.attempts, "skips": self.skips, "last": self.last, "bad_shards": list(self.bad_shards)}

@@ -287,13 +287,14 @@ class Loader:
             w["batches"] += 1
             w["failures"].extend(p["failures"])
             self.known_digests.update(p.get("digests", {}))
-            w.update(attempts=p["attempts"], skips=p["skips"], last=p["last"])
+            w.update(attempts=p["attempts"], skips=p["skips"], last=p["last"], bad_shards=p["bad_shards"])
             self.batches += 1
             yield from_arena(batch) if self.packed else expand_batch(batch, self.device, non_blocking=True)
 
     def stats(self) -> dict:
-        """Skip counts per logical worker (this epoch)."""
+        """Skip counts per logical worker (this epoch) and the shards skipped whole (corrupt or unreadable)."""
         return {"skips": sum(w["skips"] for w in self.workers), "attempts": sum(w["attempts"] for w in self.workers),
+                "bad_shards": sorted({u for w in self.workers for u in w.get("bad_shards", [])}),
                 "workers": copy.deepcopy(self.workers)}
 
     def state_dict(self) -> dict:

@@ -228,7 +228,7 @@ def iter_slice(sl: ShardSlice, counter: SkipCounter, sha256: str | None = None) 
     except CORRUPT_SHARD_ERRORS as e:
         err = e if isinstance(e, (FormatError, LoaderError)) else \
             LoaderError(f"{sl.url}: unreadable shard: {type(e).__name__}: {e}")
-        counter.skip(sl.url, err)
+        counter.skip_shard(sl.url, err)
 
 
 class ClipStream:
