@@ -22,6 +22,8 @@ import logging
 import os
 import random
 import shutil
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -107,33 +109,117 @@ class Checkpoint:
         return load_file(str(self.path / "state.safetensors"), device="cpu")
 
 
-def write_checkpoint(run_dir: Path, step: int, model: torch.nn.Module, tensors: dict[str, torch.Tensor],
-                     state: dict[str, Any], keep: int) -> Path:
-    """Write checkpoint ``step`` atomically (see the module docstring) and prune to the newest ``keep``."""
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written (full disk, unwritable folder): names the folder, the reason and
+    the previous checkpoints, which are left as they were."""
+
+
+class _Weights:
+    """What ``model.checkpoint.save_weights`` reads of a model (its state dict and config), frozen."""
+
+    def __init__(self, state: dict[str, torch.Tensor], cfg: Any):
+        self._state, self.cfg = state, cfg
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return self._state
+
+
+def _host_copy(t: torch.Tensor) -> torch.Tensor:
+    """A detached host copy that later in-place updates of ``t`` do not reach (``.cpu()`` alone returns the
+    same storage for a CPU tensor)."""
+    return t.detach().to("cpu", copy=True).contiguous()
+
+
+def snapshot(model: torch.nn.Module, tensors: dict[str, torch.Tensor]) -> tuple[_Weights, dict[str, torch.Tensor]]:
+    """Host copies of the model's state and of ``tensors`` (optimiser state, RNG states), so that training can
+    go on while they are written (host memory: one more copy of weights and optimiser state)."""
+    weights = _Weights({k: _host_copy(t) for k, t in model.state_dict().items()}, getattr(model, "cfg", None))
+    return weights, {k: _host_copy(t) for k, t in tensors.items()}
+
+
+def write_checkpoint(run_dir: Path, step: int, model: Any, tensors: dict[str, torch.Tensor],
+                     state: dict[str, Any], keep: int, log: Any = None) -> Path:
+    """Write checkpoint ``step`` atomically (see the module docstring) and prune to the newest ``keep``
+    (each removed folder is logged through ``log``). ``model``: a module or a :func:`snapshot`'s weights.
+    An OSError while writing (ENOSPC, EACCES, ...) removes the partial ``.tmp-`` folder and raises
+    :class:`CheckpointWriteError`; the earlier checkpoints are not touched."""
     from model.checkpoint import save_weights
 
     root = Path(run_dir) / "checkpoints"
-    root.mkdir(parents=True, exist_ok=True)
     final = root / f"{_PREFIX}{step:08d}"
     tmp = root / f".tmp-{_PREFIX}{step:08d}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    save_weights(model, tmp / "model.safetensors")
-    save_file({k: t.contiguous() for k, t in tensors.items()}, str(tmp / "state.safetensors"))
-    record = {"format": FORMAT, "step": step, **state,
-              "sha256": {n: sha256_file(tmp / n) for n in ("model.safetensors", "state.safetensors")}}
-    with open(tmp / "state.json", "w") as f:
-        json.dump(record, f, indent=1, sort_keys=True)
-    for name in ("model.safetensors", "state.safetensors", "state.json"):
-        _fsync(tmp / name)
-    _fsync(tmp)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        save_weights(model, tmp / "model.safetensors")
+        save_file({k: t.contiguous() for k, t in tensors.items()}, str(tmp / "state.safetensors"))
+        record = {"format": FORMAT, "step": step, **state,
+                  "sha256": {n: sha256_file(tmp / n) for n in ("model.safetensors", "state.safetensors")}}
+        with open(tmp / "state.json", "w") as f:
+            json.dump(record, f, indent=1, sort_keys=True)
+        for name in ("model.safetensors", "state.safetensors", "state.json"):
+            _fsync(tmp / name)
+        _fsync(tmp)
+    except (OSError, RuntimeError) as exc:  # safetensors reports a failed write as an OSError or a RuntimeError
+        shutil.rmtree(tmp, ignore_errors=True)
+        kept = sorted(p.name for p in root.iterdir() if p.name.startswith(_PREFIX)) if root.is_dir() else []
+        reason = os.strerror(exc.errno) if isinstance(exc, OSError) and exc.errno else str(exc)
+        raise CheckpointWriteError(getattr(exc, "errno", None) or 0,
+                                   f"checkpoint of step {step}: writing {tmp} failed: {reason}; nothing of it is "
+                                   f"left; the previous checkpoints are untouched: {kept or 'none'}") from exc
     if final.exists():  # a re-run of the same step (e.g. after resuming at it)
         shutil.rmtree(final)
     os.replace(tmp, final)
     _fsync(root)
     for old in sorted(p for p in root.iterdir() if p.name.startswith(_PREFIX))[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
+        if log is not None:
+            log(f"checkpoint pruned (keep_checkpoints={keep}): removed {old}")
     return final
+
+
+class CheckpointWriter:
+    """Writes checkpoints on a background thread (rank 0), one at a time: :meth:`submit` waits for the
+    previous write, then starts this one on host copies (:func:`snapshot`) and returns at once, so the other
+    ranks never wait for the disk. A failed write is raised by the next :meth:`submit`, :meth:`wait` or
+    :meth:`raise_if_failed` (called after every step)."""
+
+    def __init__(self, log: Any = None):
+        self.log = log
+        self._thread: Any = None
+        self._error: BaseException | None = None
+        self.last: tuple[Path, float] | None = None
+
+    def submit(self, run_dir: Path, step: int, weights: Any, tensors: dict[str, torch.Tensor],
+               state: dict[str, Any], keep: int) -> None:
+        self.wait()
+
+        def run() -> None:
+            t0 = time.perf_counter()
+            try:
+                path = write_checkpoint(run_dir, step, weights, tensors, state, keep, self.log)
+            except BaseException as exc:  # handed to the training thread
+                self._error = exc
+                return
+            self.last = (path, time.perf_counter() - t0)
+            if self.log is not None:
+                self.log(f"checkpoint {path} (written in {self.last[1]:.2f} s)")
+
+        self._thread = threading.Thread(target=run, name=f"checkpoint-{step}", daemon=False)
+        self._thread.start()
+
+    def raise_if_failed(self) -> None:
+        if self._error is not None:
+            exc, self._error = self._error, None
+            raise exc
+
+    def wait(self) -> None:
+        """Block until the write in flight (if any) is done; raise its error."""
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        self.raise_if_failed()
 
 
 def read_checkpoint(path: Path) -> Checkpoint:
