@@ -30,6 +30,7 @@ from model.config import parse_overrides
 
 AMP_MODES = ("bf16", "none")
 DEVICES = ("auto", "cpu", "cuda")
+BAD_DATA_POLICIES = ("fail", "skip")
 OFFICIAL_SOURCES = ("auto", "any4d", "mapanything")
 
 
@@ -146,6 +147,17 @@ class TrainConfig:
     exit_after_step: int | None = None
     """Testing aid: end the process abruptly (``os._exit``, like a kill) right after this step and its
     checkpoint, to exercise resumption."""
+    dist_timeout_s: float = 300.0
+    """Seconds a collective may wait for the other ranks (``init_process_group(timeout=)``; NCCL's own
+    default is 600) and seconds without a completed step before a rank's watchdog ends the group, naming
+    the rank that is behind (``train.lifecycle.Heartbeat``). Checkpoints are written in the background,
+    so no rank waits for the disk in a collective."""
+    bad_data: str = "fail"
+    """A shard that fails its sha256 or cannot be read: ``fail`` stops the run naming the shard, the
+    digests and the batch; ``skip`` skips that shard for the rest of the epoch (on every rank that reads
+    it), counts it in metrics.jsonl and the final report."""
+    max_bad_shards: int = 10
+    """With ``bad_data: skip``: the run stops once more distinct shards than this were skipped."""
 
     def __post_init__(self):
         _check(self.model in MODEL_CONFIGS, "model", f"unknown model config {self.model!r}; known: {sorted(MODEL_CONFIGS)}")
@@ -165,6 +177,9 @@ class TrainConfig:
             _int(getattr(self, n), n, lo)
         if self.exit_after_step is not None:
             _int(self.exit_after_step, "exit_after_step", 1)
+        _num(self.dist_timeout_s, "dist_timeout_s", strict=True)
+        _check(self.bad_data in BAD_DATA_POLICIES, "bad_data", f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}")
+        _int(self.max_bad_shards, "max_bad_shards", 0)
         from train.losses import LossConfig  # validate the loss settings now, not at the first step
 
         LossConfig(**self.loss)
