@@ -147,11 +147,12 @@ class TrainConfig:
     exit_after_step: int | None = None
     """Testing aid: end the process abruptly (``os._exit``, like a kill) right after this step and its
     checkpoint, to exercise resumption."""
-    dist_timeout_s: float = 300.0
+    dist_timeout_s: float = 1800.0
     """Seconds a collective may wait for the other ranks (``init_process_group(timeout=)``; NCCL's own
-    default is 600) and seconds without a completed step before a rank's watchdog ends the group, naming
-    the rank that is behind (``train.lifecycle.Heartbeat``). Checkpoints are written in the background,
-    so no rank waits for the disk in a collective."""
+    default, 600 s, is shorter than loading or hashing a paper-size checkpoint on a slow file system) and
+    seconds without a completed step before a rank's watchdog ends the group, naming the rank that is
+    behind and its last step (``train.lifecycle.Heartbeat``). Checkpoints are written on a background
+    thread, so no rank waits for the disk inside a collective."""
     bad_data: str = "fail"
     """A shard that fails its sha256 or cannot be read: ``fail`` stops the run naming the shard, the
     digests and the batch; ``skip`` skips that shard for the rest of the epoch (on every rank that reads
