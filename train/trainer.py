@@ -31,6 +31,7 @@ import resource
 import sys
 import time
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 from typing import Any, Callable
 
@@ -39,12 +40,14 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 
 from loaders import build_loader, load_mixture
+from loaders.errors import CORRUPT_SHARD_ERRORS, LoaderError
 from model.any4d import Any4D
 from model.checkpoint import load_dinov2_weights, load_weights
 from model.config import make_config
 from model.official import map_official_state_dict, read_official_state_dict
-from train.checkpoint import (latest_checkpoint, optimizer_from_flat, optimizer_to_flat, read_checkpoint, rng_state,
-                              set_rng_state, write_checkpoint)
+from train import lifecycle
+from train.checkpoint import (CheckpointWriter, latest_checkpoint, optimizer_from_flat, optimizer_to_flat, read_checkpoint,
+                              rng_state, set_rng_state, snapshot)
 from train.config import TrainConfig, resume_conflicts
 from train.losses import LossConfig, any4d_loss
 
@@ -76,8 +79,9 @@ class DistContext:
         return self.world_size > 1
 
 
-def setup_distributed(device: str) -> DistContext:
-    """Process group from torchrun's environment; one process without it."""
+def setup_distributed(device: str, timeout_s: float | None = None) -> DistContext:
+    """Process group from torchrun's environment; one process without it. ``timeout_s``: how long a
+    collective waits for the other ranks (TrainConfig.dist_timeout_s; None: torch's default)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank, local = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
     use_cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
@@ -91,7 +95,8 @@ def setup_distributed(device: str) -> DistContext:
     else:
         dev = torch.device("cpu")
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if use_cuda else "gloo", device_id=dev if use_cuda else None)
+        dist.init_process_group("nccl" if use_cuda else "gloo", device_id=dev if use_cuda else None,
+                                timeout=None if timeout_s is None else timedelta(seconds=timeout_s))
     return DistContext(rank, world, local, dev)
 
 
@@ -153,7 +158,7 @@ class Trainer:
         self.optimizer = torch.optim.AdamW(param_groups(self.model, cfg), betas=tuple(cfg.optim.betas), eps=cfg.optim.eps)
         self.net = (DistributedDataParallel(self.model, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None)
                     if ctx.distributed else self.model)
-        mixture = load_mixture(cfg.mixture, cfg.data, {"seed": cfg.seed, **cfg.mixture_overrides})
+        mixture = load_mixture(cfg.mixture, cfg.data, bad_data_overrides(cfg))
         self.loader = build_loader(mixture, ctx.rank, ctx.world_size, 0, device=ctx.device)
         self.steps_per_epoch = min(len(self.loader), cfg.steps_per_epoch or len(self.loader))
         self.total_steps = cfg.epochs * self.steps_per_epoch
@@ -163,6 +168,13 @@ class Trainer:
         self.skipped_total = 0
         self.autocast = ctx.device.type == "cuda" and cfg.amp == "bf16"
         self._tb = None
+        # lifecycle (train.lifecycle): background checkpoint writes, the agreed stop, hang watchdog, bad shards
+        store = lifecycle.default_store()
+        self.writer = CheckpointWriter(self.log)
+        self.stop = lifecycle.StopRequest(store, ctx.world_size)
+        self.heartbeat = lifecycle.Heartbeat(store, ctx.rank, ctx.world_size, cfg.dist_timeout_s)
+        self.bad_shards = lifecycle.BadShards(cfg.max_bad_shards, self._gather)
+        self.saved_step = -1
 
     # -- logging ---------------------------------------------------------------------------------
     def log(self, msg: str) -> None:
@@ -200,11 +212,19 @@ class Trainer:
         dist.all_gather_object(out, obj)
         return out
 
-    def save(self) -> None:
+    def save(self, wait: bool = False) -> None:
+        """Checkpoint the current step: every rank hands its loader and RNG states to rank 0 (one gather),
+        rank 0 takes host copies of the weights and the optimiser state and writes them on a background
+        thread (``train.checkpoint.CheckpointWriter``), so no rank waits for the disk; ``wait`` blocks rank 0
+        until the file is complete (the last checkpoint, a preemption's)."""
+        if wait:
+            self.heartbeat.pause()  # no step while rank 0 waits for the disk
         rng = rng_state()
         ranks = self._gather({"loader": self.loader.state_dict(), "numpy": rng["numpy"], "python": rng["python"],
                               "torch": rng["torch"], "cuda": rng.get("cuda")})
+        self.saved_step = self.step
         if self.ctx.is_main:
+            t0 = time.perf_counter()
             tensors, optim_meta = optimizer_to_flat(self.optimizer)
             for r, st in enumerate(ranks):
                 tensors[f"rng/torch/{r}"] = st["torch"]
@@ -212,11 +232,13 @@ class Trainer:
                     tensors[f"rng/cuda/{r}"] = st["cuda"]
             state = {"epoch": self.step // self.steps_per_epoch, "world_size": self.ctx.world_size,
                      "config": self.cfg.to_dict(), "optimizer": optim_meta, "skipped_total": self.skipped_total,
+                     "bad_shards": sorted(self.bad_shards.shards),
                      "ranks": [{"loader": st["loader"], "numpy": st["numpy"], "python": st["python"]} for st in ranks]}
-            path = write_checkpoint(self.run_dir, self.step, self.model, tensors, state, self.cfg.keep_checkpoints)
-            self.log(f"checkpoint {path}")
-        if self.ctx.distributed:
-            dist.barrier()
+            weights, tensors = snapshot(self.model, tensors)
+            self.snapshot_s = time.perf_counter() - t0
+            self.writer.submit(self.run_dir, self.step, weights, tensors, state, self.cfg.keep_checkpoints)
+            if wait:
+                self.writer.wait()
 
     def resume(self, where: str) -> None:
         """Continue from ``auto`` (the newest complete checkpoint of the run, if any) or a folder."""
@@ -244,6 +266,8 @@ class Trainer:
             rng["cuda"] = tensors[f"rng/cuda/{self.ctx.rank}"]
         set_rng_state(rng)
         self.step, self.skipped_total = ckpt.step, ckpt.state.get("skipped_total", 0)
+        self.saved_step = ckpt.step
+        self.bad_shards.shards = set(ckpt.state.get("bad_shards", []))
         if self.ctx.is_main and (self.run_dir / "metrics.jsonl").exists():  # drop lines logged after the checkpoint
             lines = (self.run_dir / "metrics.jsonl").read_text().splitlines()
             kept = [ln for ln in lines if ln.strip() and _line_step(ln) <= self.step]
@@ -299,8 +323,10 @@ class Trainer:
                 "terms": logged, "lr": lrs, "grad_norm": float(grad_norm), "skipped": skipped}
 
     def train(self) -> dict:
-        """Run to the last step; returns a summary."""
+        """Run to the last step (or an agreed stop after a SIGTERM / SIGUSR1); returns a summary."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.ctx.is_main:
+            (self.run_dir / lifecycle.PREEMPTED_FILE).unlink(missing_ok=True)
         from tqdm import tqdm
 
         bar = tqdm(total=self.total_steps, initial=self.step, disable=not (self.ctx.is_main and self.cfg.progress),
@@ -312,7 +338,7 @@ class Trainer:
             it = iter(self.loader)
             for _ in range(done, self.steps_per_epoch):
                 t0 = time.perf_counter()
-                batch = next(it)
+                batch = self._next_batch(it)
                 t_data = time.perf_counter() - t0
                 b, v = batch["images"].shape[:2]
                 record = self.train_step(batch)
@@ -324,19 +350,73 @@ class Trainer:
                     dist.all_reduce(views)
                 record.update(views_per_s=float(views) / dt, data_wait=t_data / dt, peak_mem_gib=_peak_mem_gib(self.ctx.device))
                 if self.step % self.cfg.log_every == 0 or self.step == self.total_steps:
+                    record["bad_shards"] = self._sync_bad_shards()
                     self._write_metrics(record)
                 bar.update(1)
                 bar.set_postfix(loss=f"{record['total']:.4g}", wait=f"{record['data_wait']:.0%}")
                 end_of_epoch = self.step % self.steps_per_epoch == 0
                 if self.step % self.cfg.checkpoint_every == 0 or end_of_epoch:
-                    self.save()
+                    self.save(wait=self.step == self.total_steps)
                 if self.cfg.exit_after_step == self.step:
+                    self.writer.wait()
                     self.log(f"exit_after_step={self.step}: ending the process abruptly")
                     sys.stderr.flush()
                     os._exit(3)
+                if self._after_step():
+                    bar.close()
+                    return self.summary(preempted=True)
             del it
         bar.close()
-        return {"steps": self.step, "skipped": self.skipped_total}
+        self.writer.wait()
+        return self.summary()
+
+    # -- lifecycle (train.lifecycle) ---------------------------------------------------------------------
+    def _next_batch(self, it) -> dict:
+        """The next batch; under ``bad_data: fail`` a corrupt shard stops the run naming the rank, the
+        step and the batch of the epoch, besides the loader's shard, key and digests."""
+        try:
+            return next(it)
+        except (LoaderError, *CORRUPT_SHARD_ERRORS) as exc:
+            raise lifecycle.BadDataError(
+                f"rank {self.ctx.rank}, step {self.step + 1} (batch {self.loader.batches} of epoch {self.loader.epoch}): "
+                f"bad data (bad_data={self.cfg.bad_data}): {exc}") from exc
+
+    def _sync_bad_shards(self) -> int:
+        """Merge the shards skipped by every rank (one gather; at log steps, the same on every rank); the
+        number of distinct bad shards so far. Raises BadDataError past ``max_bad_shards``."""
+        if self.cfg.bad_data == "skip":
+            for url in self.bad_shards.sync(self.loader.stats()["bad_shards"], self.step):
+                self.log(f"step {self.step}: corrupt shard skipped for the rest of the epoch: {url} "
+                         f"({len(self.bad_shards.shards)} of max_bad_shards={self.cfg.max_bad_shards})")
+        return len(self.bad_shards.shards)
+
+    def _after_step(self) -> bool:
+        """After every completed step, on every rank: a failed background checkpoint write stops the run;
+        progress goes to the heartbeat; a stop signal (agreed step) writes the checkpoint of this step and
+        ends the loop (True)."""
+        self.writer.raise_if_failed()
+        self.heartbeat.beat(self.step)
+        if not self.stop.stop_now(self.step):
+            return False
+        self.heartbeat.pause()
+        if self.saved_step != self.step:
+            self.save(wait=True)
+        else:
+            self.writer.wait()
+        if self.ctx.is_main:
+            record = {"step": self.step, "signal": self.stop.signal_name, "checkpoint": str(self.writer.last[0])
+                      if self.writer.last else None, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+            (self.run_dir / lifecycle.PREEMPTED_FILE).write_text(json.dumps(record) + "\n")
+        self.log(f"stopped by {self.stop.signal_name} after step {self.step} with a checkpoint; "
+                 "continue with --resume auto")
+        return True
+
+    def summary(self, preempted: bool = False) -> dict:
+        out = {"steps": self.step, "skipped": self.skipped_total, "bad_shards": sorted(self.bad_shards.shards),
+               "preempted": preempted}
+        if self.ctx.is_main:
+            (self.run_dir / "report.json").write_text(json.dumps(out, indent=1) + "\n")
+        return out
 
 
 def _line_step(line: str) -> int:
@@ -346,20 +426,45 @@ def _line_step(line: str) -> int:
         return sys.maxsize  # a truncated line: dropped
 
 
+def bad_data_overrides(cfg: TrainConfig) -> dict:
+    """The mixture overrides with the loader's error policy set from ``cfg.bad_data`` (``skip``: corrupt
+    shards are skipped, their count bounded by max_bad_shards rather than by the loader's skip rate, unless
+    the mixture overrides set one)."""
+    over = {"seed": cfg.seed, **cfg.mixture_overrides}
+    if cfg.bad_data == "skip":
+        errors = {"policy": "skip", "max_skip_rate": 1.0, **over.get("errors", {})}
+        errors["policy"] = "skip"
+        over["errors"] = errors
+    return over
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.trainer", description="one rank of a training run (use train.launch)")
     parser.add_argument("--config", type=Path, required=True, help="resolved TrainConfig JSON (train.launch writes it)")
     parser.add_argument("--resume", default=None, help="'auto' or a checkpoint folder")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
+    if "TORCHELASTIC_RUN_ID" in os.environ:  # started by torchrun: end with its agent (no orphans)
+        lifecycle.die_with_parent()
+    stop = lifecycle.StopRequest().install()  # SIGTERM / SIGUSR1 from now on: a checkpoint and a clean stop
     cfg = TrainConfig.from_dict(json.loads(args.config.read_text()))
-    ctx = setup_distributed(cfg.device)
+    resume = args.resume
+    if resume is None and lifecycle.restart_count() > 0:  # torchrun restarted the group after a failure
+        resume = "auto"
+    ctx = setup_distributed(cfg.device, cfg.dist_timeout_s)
     try:
         trainer = Trainer(cfg, ctx)
-        if args.resume:
-            trainer.resume(args.resume)
+        trainer.stop.signum = stop.signum  # a signal during the set-up counts
+        stop.uninstall()
+        trainer.stop.install()
+        trainer.heartbeat.start()
+        if resume:
+            trainer.resume(resume)
         summary = trainer.train()
-        trainer.log(f"done: {summary['steps']} steps, {summary['skipped']} skipped; run in {cfg.out}")
+        trainer.heartbeat.stop()
+        bad = f", {len(summary['bad_shards'])} corrupt shard(s) skipped" if summary["bad_shards"] else ""
+        trainer.log(f"{'preempted' if summary['preempted'] else 'done'}: {summary['steps']} steps, "
+                    f"{summary['skipped']} skipped{bad}; run in {cfg.out}")
     finally:
         if dist.is_initialized():
             dist.destroy_process_group()
