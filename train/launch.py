@@ -9,12 +9,23 @@
   ``--rdzv-endpoint``; run the same command on every node). ``scripts/slurm/train.sbatch`` is a
   worked example.
 * Without GPUs: the ``smoke`` preset on the CPU with 2 gloo processes (unless told otherwise).
-* ``--dry-run`` prints the resolved config and the exact torchrun command, and starts nothing.
+* ``--dry-run`` writes ``RUN_DIR/config.json``, prints it and the exact torchrun command (which then runs
+  as is), warns about what a real launch would refuse (missing data, no GPU for ``device: cuda``), and
+  starts nothing.
 
-Checked before anything starts (a clear error, exit code 2): an unknown preset or config key, a
-data folder that lacks a dataset of the mixture (naming the converter command that makes it), a
-resume folder whose config differs in a key that breaks exact resumption (naming the keys).
-The resolved config is written to ``RUN_DIR/config.json``, which the ranks read.
+Checked before anything starts (one ``prog: error:`` line, exit code 2): an unknown preset or config
+key, a data folder that lacks a dataset of the mixture (naming the converter command that makes it), a
+resume folder whose config differs in a key that breaks exact resumption (naming the keys), a run
+folder in use by another launch (``RUN_DIR/run.lock``: host, pid, start time; a stale lock, whose
+process is gone, is taken over with a warning). The resolved config is written to
+``RUN_DIR/config.json``, which the ranks read.
+
+Surviving a cluster (docs/training.md, "What survives what"): SIGTERM or SIGUSR1 to the launcher is
+forwarded once to torchrun, which forwards it to every rank (``--signals-to-handle``); the ranks finish
+the step, write one checkpoint and exit, and the launcher exits with 75 (``EXIT_PREEMPTED``), which
+``scripts/slurm/train.sbatch`` requeues on. ``--max-restarts N`` lets torchrun restart the group after a
+rank dies (the ranks then resume from the newest verified checkpoint). torchrun gets SIGTERM when the
+launcher dies, and each rank SIGKILL when torchrun dies, so nothing outlives the launcher.
 """
 
 from __future__ import annotations
@@ -22,13 +33,16 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import torch
 
 from loaders.mixture import load_mixture
+from train import lifecycle
 from train.config import PRESETS, TrainConfig, resolve_config, resume_conflicts
 
 #: Converter registry name of a mixture dataset folder, when it differs from the folder name.
@@ -69,9 +83,14 @@ def check_resume(cfg: TrainConfig) -> None:
                               "config would not continue the same run (use another --out, or the same settings)")
 
 
+#: Signals torchrun forwards to the ranks (torchrun's default set plus SIGUSR1, Slurm's early warning).
+FORWARDED = "SIGTERM,SIGINT,SIGHUP,SIGQUIT,SIGUSR1"
+
+
 def torchrun_command(config_path: Path, nproc: int, nnodes: int, node_rank: int, endpoint: str | None,
-                     resume: str | None, run_id: str) -> list[str]:
-    cmd = [sys.executable, "-m", "torch.distributed.run", f"--nproc-per-node={nproc}"]
+                     resume: str | None, run_id: str, max_restarts: int = 0, shutdown_timeout: int = 120) -> list[str]:
+    cmd = [sys.executable, "-m", "torch.distributed.run", f"--nproc-per-node={nproc}", f"--max-restarts={max_restarts}",
+           f"--signals-to-handle={FORWARDED}", f"--shutdown-timeout={shutdown_timeout}"]
     if nnodes == 1 and endpoint is None:
         cmd.append("--standalone")
     else:
@@ -85,6 +104,42 @@ def torchrun_command(config_path: Path, nproc: int, nnodes: int, node_rank: int,
     return cmd
 
 
+def _warn(msg: str) -> None:
+    print(f"python -m train.launch: warning: {msg}", file=sys.stderr, flush=True)
+
+
+def run_torchrun(cmd: list[str], run_dir: Path) -> int:
+    """Run torchrun as a child that gets SIGTERM if this process dies; forward SIGTERM / SIGUSR1 / SIGHUP to
+    it once (a repeat is not forwarded: the ranks are already writing their checkpoint). Returns torchrun's
+    status, or ``EXIT_PREEMPTED`` when the ranks stopped on a signal after writing their checkpoint."""
+    t_start = time.time()
+    proc = subprocess.Popen(cmd, preexec_fn=lifecycle.set_parent_death_signal)
+    got: list[int] = []
+
+    def forward(signum, frame):
+        name = signal.Signals(signum).name
+        if got:
+            print(f"train.launch: {name} again: already stopping (not forwarded)", file=sys.stderr, flush=True)
+            return
+        got.append(signum)
+        print(f"train.launch: {name}: asking every rank for a checkpoint and a stop", file=sys.stderr, flush=True)
+        if proc.poll() is None:
+            proc.send_signal(signum)
+
+    for s in (signal.SIGTERM, signal.SIGUSR1, signal.SIGHUP):
+        signal.signal(s, forward)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches torchrun itself (same group)
+    rc = proc.wait()
+    marker = run_dir / lifecycle.PREEMPTED_FILE
+    if marker.exists() and marker.stat().st_mtime >= t_start - 1:
+        rec = json.loads(marker.read_text())
+        print(f"train.launch: stopped by {rec.get('signal')} after step {rec.get('step')}, checkpoint "
+              f"{rec.get('checkpoint')}; continue with --resume auto (exit {lifecycle.EXIT_PREEMPTED})",
+              file=sys.stderr, flush=True)
+        return lifecycle.EXIT_PREEMPTED
+    return rc
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.launch", description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default=None, help=f"one of {sorted(PRESETS)} (default: paper with GPUs, smoke without)")
@@ -95,20 +150,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--node-rank", type=int, default=0)
     parser.add_argument("--rdzv-endpoint", default=None, help="HOST:PORT of the c10d rendezvous (multi-node)")
     parser.add_argument("--resume", default=None, help="'auto': continue from the newest complete checkpoint")
-    parser.add_argument("--dry-run", action="store_true", help="print the config and the torchrun command; start nothing")
+    parser.add_argument("--max-restarts", type=int, default=0,
+                        help="torchrun restarts of the group after a rank fails (resuming from the newest checkpoint)")
+    parser.add_argument("--shutdown-timeout", type=int, default=120,
+                        help="seconds the ranks get to checkpoint and exit after a signal before torchrun kills them")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="write RUN_DIR/config.json, print it and the torchrun command; start nothing")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=2e-5")
     args = parser.parse_intermixed_args(argv)  # key=value overrides may come between the options
     gpus = torch.cuda.device_count()
     preset = args.preset or ("paper" if gpus else "smoke")
+    lock = None
     try:
         cfg = resolve_config(preset, args.overrides, data=args.data, out=args.out)
-        if cfg.device == "cuda" and not gpus and not args.dry_run:
-            raise LaunchError(f"preset {preset!r} trains on CUDA but no GPU is visible (use --preset smoke on a CPU)")
+        if cfg.device == "cuda" and not gpus:
+            msg = f"preset {preset!r} trains on CUDA (device=cuda) but no GPU is visible on this machine"
+            if not args.dry_run:
+                raise LaunchError(f"{msg} (use --preset smoke on a CPU)")
+            _warn(f"{msg}: the command below fails here")
         nproc = args.nproc_per_node or (gpus if cfg.device != "cpu" and gpus else 2)
         if nproc < 1 or args.nnodes < 1 or not 0 <= args.node_rank < args.nnodes:
             raise LaunchError(f"bad topology: --nproc-per-node {nproc}, --nnodes {args.nnodes}, --node-rank {args.node_rank}")
-        if not args.dry_run:
+        if args.max_restarts < 0 or args.shutdown_timeout < 0:
+            raise LaunchError(f"--max-restarts and --shutdown-timeout must be >= 0, got {args.max_restarts}, "
+                              f"{args.shutdown_timeout}")
+        try:
             check_data(cfg)
+        except LaunchError as exc:
+            if not args.dry_run:
+                raise
+            _warn(f"{exc} (a real launch stops here)")
+        if not args.dry_run and args.node_rank == 0:  # one owner per run folder (node 0 holds it for all nodes)
+            lock = lifecycle.RunLock.acquire(Path(cfg.out), _warn)
         if not args.resume and (Path(cfg.out) / "checkpoints").is_dir() and any((Path(cfg.out) / "checkpoints").iterdir()):
             raise LaunchError(f"{cfg.out} already holds checkpoints: pass --resume auto to continue that run, "
                               "or choose another --out")
@@ -118,20 +191,32 @@ def main(argv: list[str] | None = None) -> int:
             check_resume(cfg)
         config_path = Path(cfg.out) / "config.json"
         cmd = torchrun_command(config_path, nproc, args.nnodes, args.node_rank, args.rdzv_endpoint, args.resume,
-                               Path(cfg.out).name or "any4d")
-    except (ValueError, TypeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+                               Path(cfg.out).name or "any4d", args.max_restarts, args.shutdown_timeout)
+    except (ValueError, TypeError, lifecycle.RunLockError) as exc:
+        if lock is not None:
+            lock.release()
+        parser.error(str(exc))
     world = nproc * args.nnodes
+    text = json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n"
     if args.dry_run:
-        print(json.dumps(cfg.to_dict(), indent=2, sort_keys=True))
-        print(f"# {world} processes ({args.nnodes} node(s) x {nproc}); on every node run:")
+        busy = (Path(cfg.out) / lifecycle.LOCK_FILE).exists()
+        if busy:
+            _warn(f"{cfg.out} is in use by another launch ({lifecycle.LOCK_FILE}): {config_path} not written")
+        else:
+            Path(cfg.out).mkdir(parents=True, exist_ok=True)
+            config_path.write_text(text)
+        print(text, end="")
+        print(f"# {world} processes ({args.nnodes} node(s) x {nproc}); config {config_path}; on every node run:")
         print(shlex.join(cmd))
         return 0
-    Path(cfg.out).mkdir(parents=True, exist_ok=True)
-    config_path.write_text(json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n")
-    print(f"training {preset}: {world} processes, run directory {cfg.out}", file=sys.stderr, flush=True)
-    return subprocess.call(cmd)
+    try:
+        Path(cfg.out).mkdir(parents=True, exist_ok=True)
+        config_path.write_text(text)
+        print(f"training {preset}: {world} processes, run directory {cfg.out}", file=sys.stderr, flush=True)
+        return run_torchrun(cmd, Path(cfg.out))
+    finally:
+        if lock is not None:
+            lock.release()
 
 
 if __name__ == "__main__":
