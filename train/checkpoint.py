@@ -199,7 +199,7 @@ class CheckpointWriter:
             t0 = time.perf_counter()
             try:
                 path = write_checkpoint(run_dir, step, weights, tensors, state, keep, self.log)
-            except BaseException as exc:  # handed to the training thread
+            except BaseException as exc:  # noqa: BLE001  (handed to the training thread, raised there)
                 self._error = exc
                 return
             self.last = (path, time.perf_counter() - t0)

@@ -179,7 +179,8 @@ class TrainConfig:
         if self.exit_after_step is not None:
             _int(self.exit_after_step, "exit_after_step", 1)
         _num(self.dist_timeout_s, "dist_timeout_s", strict=True)
-        _check(self.bad_data in BAD_DATA_POLICIES, "bad_data", f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}")
+        _check(self.bad_data in BAD_DATA_POLICIES, "bad_data",
+               f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}")
         _int(self.max_bad_shards, "max_bad_shards", 0)
         from train.losses import LossConfig  # validate the loss settings now, not at the first step
 

@@ -113,7 +113,7 @@ def run_torchrun(cmd: list[str], run_dir: Path) -> int:
     it once (a repeat is not forwarded: the ranks are already writing their checkpoint). Returns torchrun's
     status, or ``EXIT_PREEMPTED`` when the ranks stopped on a signal after writing their checkpoint."""
     t_start = time.time()
-    proc = subprocess.Popen(cmd, preexec_fn=lifecycle.set_parent_death_signal)
+    proc = subprocess.Popen(cmd, preexec_fn=lifecycle.set_parent_death_signal)  # noqa: PLW1509 (no threads here)
     got: list[int] = []
 
     def forward(signum, frame):
@@ -168,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
             if not args.dry_run:
                 raise LaunchError(f"{msg} (use --preset smoke on a CPU)")
             _warn(f"{msg}: the command below fails here")
-        nproc = args.nproc_per_node or (gpus if cfg.device != "cpu" and gpus else 2)
+        nproc = args.nproc_per_node
+        if nproc is None:  # not `or`: an explicit 0 is an error, not the default
+            nproc = gpus if cfg.device != "cpu" and gpus else 2
         if nproc < 1 or args.nnodes < 1 or not 0 <= args.node_rank < args.nnodes:
             raise LaunchError(f"bad topology: --nproc-per-node {nproc}, --nnodes {args.nnodes}, --node-rank {args.node_rank}")
         if args.max_restarts < 0 or args.shutdown_timeout < 0:
@@ -195,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError, lifecycle.RunLockError) as exc:
         if lock is not None:
             lock.release()
-        parser.error(str(exc))
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")  # one line, no usage text
     world = nproc * args.nnodes
     text = json.dumps(cfg.to_dict(), indent=2, sort_keys=True) + "\n"
     if args.dry_run:

@@ -148,13 +148,33 @@ class StopRequest:
 
 
 # -- hang detection ----------------------------------------------------------------------------------------
+#: Seconds between a rank's liveness stamps (written by its watchdog thread, which runs while the main
+#: thread waits in a collective) and the age after which a rank counts as not responding.
+ALIVE_PERIOD_S = 1.0
+ALIVE_STALE_S = 5.0
+
+
 def describe_hang(
-    me: int, waited_s: float, timeout_s: float, beats: dict[int, tuple[int, float] | None], now: float
+    me: int,
+    waited_s: float,
+    timeout_s: float,
+    beats: dict[int, tuple[int, float] | None],
+    now: float,
+    alive: dict[int, float | None] | None = None,
 ) -> str:
-    """The message of a hang: which rank is behind (the lowest last step, then the oldest beat) and its last
-    step. ``beats``: rank -> (last completed step, wall time of it) or None (never reported)."""
+    """The message of a hang: which rank is behind and its last step. ``beats``: rank -> (last completed
+    step, wall time of it) or None (never reported); ``alive``: rank -> wall time of its last liveness stamp.
+    Behind is, in this order: a rank whose liveness stamp is older than ``ALIVE_STALE_S`` (its process is
+    stopped, dead or stuck holding the interpreter, while the others wait in a collective), a rank that never
+    completed a step, the rank with the lowest last step (then the oldest)."""
+    alive = alive or {}
+    stale = sorted((t, r) for r, t in alive.items() if t is not None and now - t > ALIVE_STALE_S)
     silent = sorted(r for r, b in beats.items() if b is None)
-    if silent:
+    if stale:
+        t, behind = stale[0]
+        last = "never completed a step" if beats.get(behind) is None else f"last completed step {beats[behind][0]}"
+        what = f"{last}; its process stopped responding {now - t:.0f} s ago"
+    elif silent:
         behind, what = silent[0], "never completed a step"
     else:
         behind = min(beats, key=lambda r: (beats[r][0], beats[r][1]))
@@ -213,17 +233,40 @@ class Heartbeat:
                 out[r] = None
         return out
 
+    def alive(self) -> dict[int, float | None]:
+        """rank -> wall time of its last liveness stamp (None: none yet, or the store is gone)."""
+        out: dict[int, float | None] = {}
+        for r in range(self.world):
+            key = f"{self.prefix}/alive/{r}"
+            try:
+                out[r] = float(self.store.get(key)) if self.store is not None and self.store.check([key]) else None
+            except (RuntimeError, OSError, ValueError):
+                out[r] = None
+        return out
+
+    def stamp(self) -> None:
+        """This rank's liveness stamp (from the watchdog thread, also while the main thread waits)."""
+        if self.store is not None:
+            try:
+                self.store.set(f"{self.prefix}/alive/{self.rank}", f"{time.time():.3f}")
+            except (RuntimeError, OSError):  # the store's host (torchrun's agent) is gone: nothing to tell
+                pass
+
     def check(self) -> str | None:
         """The hang message if no step completed for ``timeout_s`` (armed), else None."""
         waited = time.monotonic() - self.last
         if not self.armed or waited <= self.timeout_s:
             return None
-        return describe_hang(self.rank, waited, self.timeout_s, self.beats(), time.time())
+        return describe_hang(self.rank, waited, self.timeout_s, self.beats(), time.time(), self.alive())
 
     def start(self) -> Heartbeat:
         def run() -> None:
-            period = max(0.2, min(5.0, self.timeout_s / 10))
+            period = max(0.05, min(1.0, self.timeout_s / 100))  # fires before the collective timeout (same value)
+            next_stamp = 0.0
             while not self._stop.wait(period):
+                if time.monotonic() >= next_stamp:
+                    self.stamp()
+                    next_stamp = time.monotonic() + ALIVE_PERIOD_S
                 msg = self.check()
                 if msg is not None:
                     self.on_hang(msg)
@@ -268,9 +311,10 @@ class RunLock:
     """``RUN_DIR/run.lock``, created exclusively (``O_EXCL``) by the launch that owns the run folder.
 
     The file holds host, pid, the process's start tick and the boot id (so a reused pid or a reboot is not
-    mistaken for the holder) and the start time. On the same host a holder whose process is gone is stale:
-    :meth:`acquire` takes the lock over with a warning. A holder on another host cannot be checked from
-    here: refused, naming it (remove the file by hand if that launch is known to be dead)."""
+    mistaken for the holder), the start time and the Slurm job id (a requeued job takes its own lock over).
+    On the same host a holder whose process is gone is stale: :meth:`acquire` takes the lock over with a
+    warning. A holder on another host cannot be checked from here: refused, naming it (remove the file by
+    hand if that launch is known to be dead), unless it is the same Slurm job."""
 
     path: Path
     record: dict
@@ -283,13 +327,17 @@ class RunLock:
             "start_ticks": _proc_start_ticks(os.getpid()),
             "boot_id": _boot_id(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "slurm_job_id": os.environ.get("SLURM_JOB_ID"),
         }
 
     @staticmethod
     def holder_alive(rec: dict) -> bool | None:
-        """True / False for a holder on this host; None when it cannot be told (another host)."""
+        """True / False for a holder on this host; None when it cannot be told (another host). A holder of
+        the same Slurm job (``SLURM_JOB_ID``) on another host is this job's earlier run, killed at its preemption
+        or node failure and requeued onto another node: gone (Slurm ends every process of a job it requeues)."""
         if rec.get("host") != socket.gethostname():
-            return None
+            job = os.environ.get("SLURM_JOB_ID")
+            return False if job and rec.get("slurm_job_id") == job else None
         if rec.get("boot_id") and _boot_id() and rec["boot_id"] != _boot_id():
             return False
         ticks = _proc_start_ticks(int(rec.get("pid", -1)))

@@ -46,8 +46,8 @@ from model.checkpoint import load_dinov2_weights, load_weights
 from model.config import make_config
 from model.official import map_official_state_dict, read_official_state_dict
 from train import lifecycle
-from train.checkpoint import (CheckpointWriter, latest_checkpoint, optimizer_from_flat, optimizer_to_flat, read_checkpoint,
-                              rng_state, set_rng_state, snapshot)
+from train.checkpoint import (CheckpointWriter, latest_checkpoint, optimizer_from_flat, optimizer_to_flat,
+                              read_checkpoint, rng_state, set_rng_state, snapshot)
 from train.config import TrainConfig, resume_conflicts
 from train.losses import LossConfig, any4d_loss
 
@@ -378,8 +378,8 @@ class Trainer:
             return next(it)
         except (LoaderError, *CORRUPT_SHARD_ERRORS) as exc:
             raise lifecycle.BadDataError(
-                f"rank {self.ctx.rank}, step {self.step + 1} (batch {self.loader.batches} of epoch {self.loader.epoch}): "
-                f"bad data (bad_data={self.cfg.bad_data}): {exc}") from exc
+                f"rank {self.ctx.rank}, step {self.step + 1} (batch {self.loader.batches} of epoch "
+                f"{self.loader.epoch}): bad data (bad_data={self.cfg.bad_data}): {exc}") from exc
 
     def _sync_bad_shards(self) -> int:
         """Merge the shards skipped by every rank (one gather; at log steps, the same on every rank); the
