@@ -37,6 +37,10 @@
 #SBATCH --time=48:00:00
 # Requeue on preemption or node failure; with --resume auto the requeued job continues the run.
 #SBATCH --requeue
+# 120 s before the time limit Slurm sends SIGUSR1 to the launchers: every rank finishes its step, writes
+# one checkpoint and stops; the launcher exits with 75 and this script requeues the job (below). A
+# preemption's SIGTERM does the same within the partition's GraceTime (set it above the checkpoint time).
+#SBATCH --signal=USR1@120
 # One log per job (a requeued job keeps its id, so %j stays the same) in the submit directory; append
 # rather than truncate, so a requeued job's log follows the preempted one's.
 #SBATCH --output=%x-%j.out
@@ -70,9 +74,21 @@ echo "$(date -Is) job ${SLURM_JOB_ID} (restart count ${SLURM_RESTART_COUNT:-0}):
 # The command is in single quotes so that $SLURM_NODEID is expanded on each node by that node's task
 # (0..N-1); in this batch script it would be 0 everywhere. "$@" passes the key=value overrides on.
 # shellcheck disable=SC2016  # the single quotes are the point (see above)
+# --max-restarts 3: torchrun restarts the group (from the newest verified checkpoint) when a rank dies or
+# hangs for dist_timeout_s, three times per submission before the job fails.
+rc=0
 srun --nodes="$SLURM_NNODES" --ntasks-per-node=1 --cpus-per-task="$SLURM_CPUS_PER_TASK" --kill-on-bad-exit=1 \
   bash -c 'exec python -m train.launch --preset paper --data "$DATA" --out "$RUN_DIR" \
     --nnodes "$SLURM_NNODES" --node-rank "$SLURM_NODEID" --nproc-per-node 8 \
-    --rdzv-endpoint "$MASTER_ADDR:$MASTER_PORT" --resume auto "$@"' bash "$@"
+    --rdzv-endpoint "$MASTER_ADDR:$MASTER_PORT" --max-restarts 3 --resume auto "$@"' bash "$@" || rc=$?
+
+# 75 (EX_TEMPFAIL): stopped on SIGUSR1 / SIGTERM after writing a checkpoint: put the job back in the queue
+# (a preempted job is requeued by Slurm itself; the time limit's warning needs this).
+if [[ $rc -eq 75 ]]; then
+  echo "$(date -Is) job ${SLURM_JOB_ID}: stopped with a checkpoint (exit 75); requeueing"
+  scontrol requeue "$SLURM_JOB_ID"
+  exit 0
+fi
+exit "$rc"
 
 # Afterwards (or while it runs, from a login node): python -m train.plot "$RUN_DIR"  ->  $RUN_DIR/loss.png

@@ -26,7 +26,7 @@ CONVERT = SLURM / "convert.sbatch"
 # --nnodes N --node-rank R --rdzv-endpoint HOST:PORT --resume auto --dry-run key=value...). Once
 # train/launch.py exists this could parse `python -m train.launch --help` like datagen.convert below.
 LAUNCH_FLAGS = {"--preset", "--data", "--out", "--nproc-per-node", "--nnodes", "--node-rank", "--rdzv-endpoint",
-                "--resume", "--dry-run"}
+                "--resume", "--dry-run", "--max-restarts", "--shutdown-timeout"}
 
 
 def _convert_flags() -> set[str]:
@@ -151,6 +151,30 @@ def test_train_script_runs_with_stubbed_slurm(tmp_path):
         assert opts["--resume"] == "auto"
         assert args[-1] == "optim.lr=1e-4"  # sbatch arguments reach the launcher as overrides
         assert {a for a in args if a.startswith("--")} <= LAUNCH_FLAGS
+
+
+@pytest.mark.parametrize("status", [75, 1])
+def test_train_script_requeues_after_a_preemption_checkpoint(tmp_path, status):
+    """The launcher's 75 (stopped by SIGUSR1 / SIGTERM with a checkpoint, train.lifecycle.EXIT_PREEMPTED)
+    makes the script requeue its job and end with 0; any other failure is passed on, with no requeue."""
+    from train.lifecycle import EXIT_PREEMPTED
+
+    assert EXIT_PREEMPTED == 75
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    _stub(bin_dir, "scontrol", 'if [ "$1 $2" = "show hostnames" ]; then echo gpu-a017; '
+                               'else echo "scontrol $*" >> "$ARGV_LOG"; fi\n')
+    _stub(bin_dir, "srun", f"exit {status}\n")
+    env = _fake_env(tmp_path, DATA=str(tmp_path / "data"), RUN_DIR=str(tmp_path / "run"), SLURM_JOB_ID="4242",
+                    SLURM_NNODES="1", SLURM_JOB_NODELIST="gpu-a017", SLURM_CPUS_PER_TASK="96")
+    res = subprocess.run(["bash", str(TRAIN)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60,
+                         check=False)
+    assert "#SBATCH --signal=USR1@120" in TRAIN.read_text()
+    if status == 75:
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert _logged_argvs(tmp_path) == [["scontrol", "requeue", "4242"]]
+    else:
+        assert res.returncode == status and not (tmp_path / "argv.log").exists(), res.stdout + res.stderr
 
 
 def test_train_script_requires_data_and_run_dir(tmp_path):
