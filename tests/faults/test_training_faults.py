@@ -205,7 +205,8 @@ def test_full_disk_at_checkpoint_time(fault_data, tmp_path, monkeypatch):
     import model.checkpoint
 
     monkeypatch.setattr(model.checkpoint, "save_file", full)
-    trainer.save()
+    trainer.save()  # returns at once: the write runs on the writer's thread
+    trainer.writer._thread.join()  # the next step ends after the write failed (as on a real, slower disk)
     with pytest.raises(
         CheckpointWriteError,
         match=r"checkpoint of step 3: writing .*\.tmp-step_00000003 failed: No "
