@@ -123,8 +123,8 @@ def run_torchrun(cmd: list[str], run_dir: Path) -> int:
             return
         got.append(signum)
         print(f"train.launch: {name}: asking every rank for a checkpoint and a stop", file=sys.stderr, flush=True)
-        if proc.poll() is None:
-            proc.send_signal(signum)
+        if proc.poll() is None:  # a closed terminal's SIGHUP asks for the same checkpoint and stop as SIGTERM
+            proc.send_signal(signal.SIGTERM if signum == signal.SIGHUP else signum)
 
     for s in (signal.SIGTERM, signal.SIGUSR1, signal.SIGHUP):
         signal.signal(s, forward)
