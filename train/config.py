@@ -148,11 +148,14 @@ class TrainConfig:
     """Testing aid: end the process abruptly (``os._exit``, like a kill) right after this step and its
     checkpoint, to exercise resumption."""
     dist_timeout_s: float = 1800.0
-    """Seconds a collective may wait for the other ranks (``init_process_group(timeout=)``; NCCL's own
-    default, 600 s, is shorter than loading or hashing a paper-size checkpoint on a slow file system) and
-    seconds without a completed step before a rank's watchdog ends the group, naming the rank that is
-    behind and its last step (``train.lifecycle.Heartbeat``). Checkpoints are written on a background
-    thread, so no rank waits for the disk inside a collective."""
+    """Seconds a collective may wait for the other ranks, the first connection of the process group
+    included (``init_process_group(timeout=)``; NCCL's own default, 600 s, is shorter than loading or hashing
+    a paper-size checkpoint on a slow file system). Checkpoints are written on a background thread, so no
+    rank waits for the disk inside a collective."""
+    hang_timeout_s: float | None = None
+    """Seconds without a completed step before a rank's watchdog ends the group, naming the rank that is
+    behind and its last step (``train.lifecycle.Heartbeat``); None: ``dist_timeout_s``. Armed after the
+    first step, so start-up and resume do not count."""
     bad_data: str = "fail"
     """A shard that fails its sha256 or cannot be read: ``fail`` stops the run naming the shard, the
     digests and the batch; ``skip`` skips that shard for the rest of the epoch (on every rank that reads
@@ -179,6 +182,8 @@ class TrainConfig:
         if self.exit_after_step is not None:
             _int(self.exit_after_step, "exit_after_step", 1)
         _num(self.dist_timeout_s, "dist_timeout_s", strict=True)
+        if self.hang_timeout_s is not None:
+            _num(self.hang_timeout_s, "hang_timeout_s", strict=True)
         _check(self.bad_data in BAD_DATA_POLICIES, "bad_data",
                f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}")
         _int(self.max_bad_shards, "max_bad_shards", 0)

@@ -9,7 +9,7 @@ what") states the guarantees and the tests that check them.
 * :func:`die_with_parent`: the kernel sends SIGKILL to this process when its parent (torchrun's agent)
   dies (``prctl(PR_SET_PDEATHSIG)``), so no trainer outlives its launcher.
 * :class:`Heartbeat`: each rank records its last completed step in the store; a watchdog thread that
-  sees no step completed for ``dist_timeout_s`` ends the process naming the rank that is behind and its
+  sees no step completed for ``hang_timeout_s`` (default: ``dist_timeout_s``) ends the process naming the rank that is behind and its
   last step, so the group fails (or torchrun restarts it) instead of hanging.
 * :class:`RunLock`: ``RUN_DIR/run.lock`` names the launch that owns the folder (host, pid, start time);
   a second launch is refused while that process lives; a stale lock (its holder gone) is taken over with
@@ -182,7 +182,7 @@ def describe_hang(
         what = f"last completed step {step}, {now - t:.0f} s ago"
     steps = ", ".join(f"rank {r}: {'-' if b is None else b[0]}" for r, b in sorted(beats.items()))
     return (
-        f"rank {me}: no step completed for {waited_s:.0f} s (dist_timeout_s={timeout_s:g}); rank {behind} "
+        f"rank {me}: no step completed for {waited_s:.0f} s (hang_timeout_s={timeout_s:g}); rank {behind} "
         f"is behind ({what}): it hangs or died. Last steps: {steps}. Ending the group."
     )
 

@@ -172,7 +172,8 @@ class Trainer:
         store = lifecycle.default_store()
         self.writer = CheckpointWriter(self.log)
         self.stop = lifecycle.StopRequest(store, ctx.world_size)
-        self.heartbeat = lifecycle.Heartbeat(store, ctx.rank, ctx.world_size, cfg.dist_timeout_s)
+        hang_s = cfg.dist_timeout_s if cfg.hang_timeout_s is None else cfg.hang_timeout_s
+        self.heartbeat = lifecycle.Heartbeat(store, ctx.rank, ctx.world_size, hang_s)
         self.bad_shards = lifecycle.BadShards(cfg.max_bad_shards, self._gather)
         self.saved_step = -1
 

@@ -62,10 +62,10 @@ def test_sigterm_checkpoints_the_step_and_resume_is_exact(fault_data, reference,
 def test_killed_rank_then_hung_rank_restart_from_the_checkpoint(fault_data, reference, tmp_path):
     """SIGKILL of rank 1 after the checkpoint of step 3: torchrun restarts the group and the ranks resume from
     the newest verified checkpoint. Then SIGSTOP of the new rank 1 after the checkpoint of step 6: rank 0's
-    watchdog ends it after dist_timeout_s, naming rank 1 and its last step; torchrun restarts the group again.
+    watchdog ends it after hang_timeout_s, naming rank 1 and its last step; torchrun restarts the group again.
     No human step (--max-restarts 2), and the run ends as the reference did."""
     run = tmp_path / "run"
-    argv = launch_argv(fault_data, run, "--max-restarts", "2", "--shutdown-timeout", "2", "dist_timeout_s=8")
+    argv = launch_argv(fault_data, run, "--max-restarts", "2", "--shutdown-timeout", "2", "hang_timeout_s=8")
     proc = Proc(argv, tmp_path / "k.log")
     wait_for(lambda: (run / "checkpoints" / "step_00000003").is_dir() and steps_logged(run) >= 4, 120, proc, "step 3")
     first = trainer_pids(run)
@@ -90,7 +90,7 @@ def test_killed_rank_then_hung_rank_restart_from_the_checkpoint(fault_data, refe
     assert rc == 0, log[-4000:]
     assert log.count("resumed from") == 2, log[-4000:]
     assert re.search(
-        r"rank 0: no step completed for \d+ s \(dist_timeout_s=8\); rank 1 is behind \(last completed "
+        r"rank 0: no step completed for \d+ s \(hang_timeout_s=8\); rank 1 is behind \(last completed "
         r"step \d+; its process stopped responding \d+ s ago\)",
         log,
     ), log[-4000:]

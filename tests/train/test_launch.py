@@ -92,6 +92,7 @@ def test_dry_run_command_carries_the_lifecycle_flags(capsys, tmp_path):
         (["--preset", "huge"], "unknown training preset 'huge'"),
         (["--preset", "smoke", "optim.learning_rate=1"], r"unknown key\(s\) \['learning_rate'\]"),
         (["--preset", "smoke", "dist_timeout_s=0"], "dist_timeout_s"),
+        (["--preset", "smoke", "hang_timeout_s=-1"], "hang_timeout_s"),
         (["--preset", "smoke", "bad_data=ignore"], r"bad_data: must be one of \('fail', 'skip'\)"),
         (["--preset", "smoke", "--nproc-per-node", "0"], "bad topology"),
         (["--preset", "smoke", "--max-restarts", "-1"], "--max-restarts and --shutdown-timeout must be >= 0"),
@@ -202,7 +203,7 @@ def test_hang_message_names_the_rank_behind_and_its_last_step():
     """Two ranks at step 7, rank 1 at step 6 for 40 s: rank 1 is named, with its step and age."""
     msg = lifecycle.describe_hang(0, 31.0, 30.0, {0: (7, 990.0), 1: (6, 960.0), 2: (7, 991.0)}, now=1000.0)
     assert msg == (
-        "rank 0: no step completed for 31 s (dist_timeout_s=30); rank 1 is behind (last completed step 6, "
+        "rank 0: no step completed for 31 s (hang_timeout_s=30); rank 1 is behind (last completed step 6, "
         "40 s ago): it hangs or died. Last steps: rank 0: 7, rank 1: 6, rank 2: 7. Ending the group."
     )
     silent = lifecycle.describe_hang(1, 31.0, 30.0, {0: None, 1: (3, 990.0)}, now=1000.0)
