@@ -49,6 +49,7 @@ import torch
 import yaml
 
 from datagen.format.reader import iter_clips
+from datagen.view_predictions import PredictionRecorder
 from loaders.sensors import SUITES as SENSOR_SUITES
 from loaders.sensors import SensorInputError
 from train import metrics as M
@@ -507,6 +508,8 @@ def evaluate_sequence(model, bench: Benchmark, clips: list, args, timer: dict) -
             scores["apd_tapvid3d"] = tapvid3d_apd(pred, gt, mask, batch["eval_ref_from_view"][0].numpy(),
                                                   batch["eval_K_pix"][0, 0].numpy(), tuple(gt.shape[1:3]), metric)
         per_window.append(scores)
+        if getattr(args, "viz_recorder", None) is not None:
+            args.viz_recorder.log(bench.name, batch, out, gt, pred, mask)
     if bench.task == "video_depth":
         r = M.video_depth_metrics(np.concatenate(depth_p), np.concatenate(depth_g), np.concatenate(depth_m),
                                   align="metric" if (args.oracle and off == 0) else bench.depth_align,
@@ -667,6 +670,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GT motion: the loader's flow on the batch grid (default) or Clip.scene_flow at the "
                         "nearest native pixel (identical at native resolution)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--viz", type=int, default=0, metavar="N",
+                   help="write predictions next to ground truth for the first N windows to OUT/predictions.rrd "
+                        "(rerun; the optional extra viz)")
     return p
 
 
@@ -703,6 +709,11 @@ def run(argv: list[str] | None = None) -> int:
                   f"first: {conversion_hint(benches[n], Path(args.data))}", file=sys.stderr)
             return 2
     model = None if args.oracle else load_checkpoint(args.ckpt, args.device)
+    try:
+        args.viz_recorder = PredictionRecorder(Path(args.out) / "predictions.rrd", args.viz) if args.viz > 0 else None
+    except ImportError as e:
+        print(f"error: --viz: {e}", file=sys.stderr)
+        return 2
     ckpt_name = run_label(args)
     results = {}
     try:
