@@ -174,11 +174,11 @@ def main(argv: list[str] | None = None) -> int:
         out = None if args.spawn else (args.out or Path(f"clip{args.clip}.rrd"))
         rec = open_recording("any4d_view", out, args.spawn)
         counts = log_clip(rec, clip, args.max_points, args.max_arrows, args.trail)
-        rec.flush()
+        rec.disconnect()  # flushes and finishes the .rrd (its footer)
     except (ImportError, InspectError) as e:
-        p.error(str(e))
+        p.exit(2, f"{p.prog}: error: {e}\n")
     except FormatError as e:
-        p.error(f"format error: {e}")
+        p.exit(2, f"{p.prog}: error: format error: {e}\n")
     where = "the spawned viewer" if args.spawn else str(out)
     print(f"wrote {where}: {clip.dataset}/{clip.scene} clip {clip.clip_id} (#{args.clip} of {count} in {shard.name}): "
           f"{counts['frames']} frames, {counts['points']} points, {counts['arrows']} scene-flow arrows, "

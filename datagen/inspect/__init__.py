@@ -1,5 +1,5 @@
-"""Look at a shard: ``python -m datagen.inspect PATH --out sheet.png [--glb cloud.glb] [--clip N]
-[--pair S T] [--max-frames 8]``.
+"""Look at a shard: ``python -m datagen.inspect PATH [--out sheet.png] [--glb cloud.glb] [--video tracks.mp4]
+[--clip N] [--pair S T] [--max-frames 8]`` (at least one of --out, --glb, --video).
 
 PATH is a shard ``.tar`` or a converted dataset folder (then the first shard of its ``index.json``);
 ``--clip`` picks the N-th clip of that shard, ``--pair`` the scene-flow frame pair within the clip
@@ -12,8 +12,13 @@ PATH is a shard ``.tar`` or a converted dataset folder (then the first shard of 
 * ``--glb`` (:mod:`.cloud`) writes the clip's coloured world point cloud (GL_POINTS) and the pair's
   scene-flow vectors as line segments (GL_LINES) with trimesh.
 
-It prints what it wrote; errors (missing path, empty shard, clip or frame index out of range, format
-violations) exit with status 1 and a message naming the path.
+* ``--video`` (:mod:`.video`) writes the clip's frames with its tracks drawn on them (a dot per visible
+  track in the track's colour, fading trails over ``--trail`` frames) as an H.264 MP4 (imageio-ffmpeg,
+  the optional extra ``viz``).
+
+It prints what it wrote; bad input (options, missing path, empty shard, clip or frame index out of range,
+format violations, nothing to export) is one line ``python -m datagen.inspect: error: ...`` naming the
+path on stderr and exit status 2. For a 3D view over time, see ``python -m datagen.view``.
 """
 
 from .cli import InspectError, load_clip, main, resolve_shard

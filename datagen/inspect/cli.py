@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import tarfile
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import cv2
 
 from ..format.index import read_index
 from ..format.reader import Clip, FormatError, iter_clips
-from . import cloud
+from . import cloud, video
 from .sheet import render_sheet
 
 
@@ -70,8 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m datagen.inspect",
                                 description="Contact sheet (PNG) and optional point cloud (GLB) of one clip of a shard.")
     p.add_argument("path", type=Path, help="a shard .tar, or a converted dataset folder (its index.json's first shard)")
-    p.add_argument("--out", type=Path, required=True, help="contact sheet PNG to write")
-    p.add_argument("--glb", type=Path, default=None, help="also write the clip's coloured point cloud and flow vectors as GLB")
+    p.add_argument("--out", type=Path, default=None, help="contact sheet PNG to write")
+    p.add_argument("--glb", type=Path, default=None, help="write the clip's coloured point cloud and flow vectors as GLB")
+    p.add_argument("--video", type=Path, default=None,
+                   help="write the clip's frames with its tracks (fading trails) as an MP4 (needs the extra viz)")
+    p.add_argument("--trail", type=int, default=10, help="frames of track trail in the video (default 10)")
+    p.add_argument("--fps", type=float, default=10.0, help="video frame rate when the clip has no timestamps (default 10)")
     p.add_argument("--clip", type=int, default=0, help="N-th clip of the shard (default 0)")
     p.add_argument("--pair", type=int, nargs=2, metavar=("S", "T"), default=None,
                    help="scene-flow source and target frame within the clip (default: 0 and the last frame)")
@@ -82,26 +85,51 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run(args: argparse.Namespace) -> int:
+def check_args(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Option errors found before any file is read: ``p.error`` (one line, exit status 2)."""
+    if args.out is None and args.glb is None and args.video is None:
+        p.error("nothing to write: give --out sheet.png, --glb cloud.glb and/or --video tracks.mp4")
     if args.max_frames < 1 or args.tile_width < 8 or args.max_points < 1 or args.max_vectors < 1:
-        raise InspectError("--max-frames, --max-points and --max-vectors must be >= 1, --tile-width >= 8")
+        p.error("--max-frames, --max-points and --max-vectors must be >= 1, --tile-width >= 8")
+    if args.trail < 0 or not args.fps > 0:
+        p.error("--trail must be >= 0 and --fps > 0")
+    if args.video is not None and args.video.suffix.lower() != ".mp4":
+        p.error(f"--video {args.video}: the video is written as .mp4")
+
+
+def run(args: argparse.Namespace) -> int:
     shard = resolve_shard(args.path)
     clip, count = load_clip(shard, args.clip)
     n = len(clip)
     where = f"{shard} clip {args.clip}"
     s, t = args.pair if args.pair is not None else (0, n - 1)
     src, tgt = _frame_index(s, n, "source", where), _frame_index(t, n, "target", where)
-    try:
-        sheet, layout = render_sheet(clip, (src, tgt), args.max_frames, args.tile_width,
-                                     title=f"(#{args.clip} of {count} in {shard.name})")
-    except FormatError as e:
-        raise InspectError(f"format error: {e}") from None
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(args.out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
-        raise InspectError(f"{args.out}: could not write the PNG")
-    h, w = layout.size
-    print(f"wrote {args.out}: contact sheet {w}x{h} px, {layout.rows} frames x {layout.cols} columns "
-          f"({clip.dataset}/{clip.scene} clip {clip.clip_id} of {shard}, flow f{src}->f{tgt})")
+    if args.out is not None:
+        try:
+            sheet, layout = render_sheet(clip, (src, tgt), args.max_frames, args.tile_width,
+                                         title=f"(#{args.clip} of {count} in {shard.name})")
+        except FormatError as e:
+            raise InspectError(f"format error: {e}") from None
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(args.out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
+            raise InspectError(f"{args.out}: could not write the PNG")
+        h, w = layout.size
+        print(f"wrote {args.out}: contact sheet {w}x{h} px, {layout.rows} frames x {layout.cols} columns "
+              f"({clip.dataset}/{clip.scene} clip {clip.clip_id} of {shard}, flow f{src}->f{tgt})")
+    if args.video is not None:
+        if not clip.has("tracks"):
+            raise InspectError(f"{where}: --video: the dataset has no tracks (fields: {sorted(clip.fields())})")
+        try:
+            frames = video.track_frames(clip, args.trail)
+            fps = video.clip_fps(clip, args.fps)
+            video.write_video(args.video, frames, fps)
+        except FormatError as e:
+            raise InspectError(f"format error: {e}") from None
+        except ImportError as e:
+            raise InspectError(str(e)) from None
+        h, w = frames[0].shape[:2]
+        print(f"wrote {args.video}: {len(frames)} frames {w}x{h} px at {fps:.3g} fps, tracks with "
+              f"{args.trail}-frame trails ({clip.dataset}/{clip.scene} clip {clip.clip_id})")
     if args.glb is not None:
         try:
             xyz, rgba, total = cloud.clip_points(clip, args.max_points)
@@ -120,10 +148,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (0 ok, 1 error with a message on stderr, 2 bad arguments)."""
-    args = build_parser().parse_args(argv)
+    """Entry point: 0 ok; bad input (options, a missing or unreadable path, a clip or frame out of range,
+    nothing to export): one line ``python -m datagen.inspect: error: ...`` on stderr and status 2."""
+    p = build_parser()
+    args = p.parse_args(argv)
+    check_args(p, args)
     try:
         return run(args)
     except InspectError as e:
-        print(f"datagen.inspect: error: {e}", file=sys.stderr)
-        return 1
+        p.exit(2, f"{p.prog}: error: {e}\n")

@@ -223,8 +223,9 @@ def test_dataset_without_optional_fields(tmp_path, capsys):
         t = lay.tile(img, 0, col)
         assert np.mean(np.all(t == 34, axis=-1)) > 0.5, col  # labelled blank tile
     # --glb has nothing to export: the sheet is still written, the exit is non-zero with a message
-    assert main([str(shard), "--out", str(out), "--glb", str(tmp_path / "c.glb")]) == 1
-    assert "nothing to export" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main([str(shard), "--out", str(out), "--glb", str(tmp_path / "c.glb")])
+    assert e.value.code == 2 and "nothing to export" in capsys.readouterr().err
     assert not (tmp_path / "c.glb").exists()
 
 
@@ -244,11 +245,46 @@ def test_errors_exit_nonzero_naming_the_path(toy, tmp_path, capsys):
         ([str(shard), "--clip", "2"], "out of range", shard.name),
         ([str(shard), "--pair", "0", "3"], "out of range", shard.name),
     ]
-    for argv, msg, name in cases:
-        assert main(argv + ["--out", out]) == 1, argv
-        err = capsys.readouterr().err
-        assert msg in err and name in err, err
+    for argv, msg, name in cases:  # bad input: one line in argparse's style, exit status 2
+        with pytest.raises(SystemExit) as e:
+            main(argv + ["--out", out])
+        err = capsys.readouterr().err.splitlines()
+        assert e.value.code == 2 and len(err) == 1 and err[0].startswith("python -m datagen.inspect: error: "), err
+        assert msg in err[0] and name in err[0], err
     assert not Path(out).exists()
+    for argv, msg in (([str(shard)], "nothing to write"), ([str(shard), "--video", "t.avi"], ".mp4"),
+                      ([str(shard), "--video", "t.mp4", "--fps", "0"], "--fps")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err.splitlines()
+        assert e.value.code == 2 and err[-1].startswith("python -m datagen.inspect: error: ") and msg in err[-1]
     r = subprocess.run([sys.executable, "-m", "datagen.inspect", str(tmp_path / "missing.tar"), "--out", out],
                        cwd=REPO, capture_output=True, text=True, timeout=60)
-    assert r.returncode == 1 and "missing.tar" in r.stderr
+    assert r.returncode == 2 and r.stderr.splitlines() == [
+        f"python -m datagen.inspect: error: {tmp_path / 'missing.tar'}: no such file or directory"], r.stderr
+
+
+def test_track_video_decodes_with_tracks_drawn(toy, tmp_path):
+    """--video: one MP4 frame per clip frame, the frame upscaled and padded to 16 px, the visible tracks'
+    dots in their colours at their pixels, the image elsewhere (decoded with imageio-ffmpeg)."""
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    _, shard, _, frames = toy
+    out = tmp_path / "t.mp4"
+    assert main([str(shard), "--video", str(out)]) == 0
+    k = -(-640 // W)  # the smallest integer upscale to >= 640 px: 20, 480 x 640, already multiples of 16
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    assert meta["size"] == (W * k, H * k) and meta["fps"] == pytest.approx(10.0)  # timestamps 0.1 s apart
+    decoded = [np.frombuffer(f, np.uint8).reshape(H * k, W * k, 3) for f in reader]
+    assert len(decoded) == T
+    for t, img in enumerate(decoded):
+        rgb = np.repeat(np.repeat(frames[t].rgb, k, 0), k, 1).astype(int)
+        far = np.ones((H * k, W * k), bool)
+        for n in range(len(TRACK_UV)):
+            u, v = (TRACK_UV[n] + 0.5) * k - 0.5
+            if TRACK_VIS[n]:
+                got = img[int(round(v)) - 1:int(round(v)) + 2, int(round(u)) - 1:int(round(u)) + 2].reshape(-1, 3)
+                assert np.abs(np.median(got, 0) - C.id_color(np.array([n]))[0]).max() < 40, (t, n)
+                far[max(0, int(v) - 3 * k):int(v) + 3 * k, max(0, int(u) - 3 * k):int(u) + 3 * k] = False
+        # 20 px blocks of one colour survive H.264 at high quality: the image is there, not a blank frame
+        assert np.median(np.abs(img.astype(int) - rgb)[far]) < 12, t
