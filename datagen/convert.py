@@ -145,7 +145,10 @@ def run(argv: list[str] | None = None) -> int:
     i, n = args.part
     scenes = scenes[i::n]
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # bad input (a file in the way, no permission): one line, status 2
+        parser.exit(2, f"{parser.prog}: error: --out {out}: cannot create the output folder ({e.strerror or e})\n")
     if (out / "index.json").exists():  # shards of another format version must not be mixed into one dataset
         try:
             version = json.loads((out / "index.json").read_text()).get("format_version")

@@ -8,7 +8,8 @@ same as index.json's; every field decoded and held to the writer's own rules
 depth > 0, tracks clip-aligned); coverage the same as in index.json; and geometric
 self-consistency: static pixels of one frame, reprojected into another frame of the clip, must not land
 in front of the surface that frame sees (free-space violations), and where they land on it their depth
-must agree. Exits 1 when any error was found.
+must agree. Exits 1 when any error was found; a DIR that is not a converted dataset folder, or bad
+options, is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -214,6 +215,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-clips", type=int, default=None, help="decode and check at most this many clips")
     p.add_argument("--pairs-per-clip", type=int, default=3)
     args = p.parse_args(argv)
+    if not args.rel_tol > 0 or not 0 <= args.max_violation <= 1 or args.pairs_per_clip < 0 or (
+            args.max_clips is not None and args.max_clips < 1):
+        p.error("--rel-tol must be > 0, --max-violation in [0, 1], --pairs-per-clip >= 0, --max-clips >= 1")
+    if not args.dir.is_dir():  # bad input, not a failed validation: one line, status 2
+        p.exit(2, f"{p.prog}: error: {args.dir}: no such directory\n")
+    if not (args.dir / "index.json").is_file():
+        p.exit(2, f"{p.prog}: error: {args.dir}: no index.json (is this a converted dataset folder?)\n")
     rep = validate_dataset(args.dir, args.rel_tol, args.max_violation, args.max_clips, args.pairs_per_clip)
     meds = [r["median_rel_error"] for r in rep.reprojection if r.get("median_rel_error") == r.get("median_rel_error") and "median_rel_error" in r]
     viol = [r["violation_fraction"] for r in rep.reprojection if "violation_fraction" in r]

@@ -180,19 +180,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sensors", choices=sorted(SUITES), default=None,
                    help="simulate this sensor suite (loaders.sensors.SUITES) for every dataset")
     args = p.parse_args(argv)
+    if args.batches < 1:
+        p.error("--batches must be >= 1")
+    if not args.data.is_dir():  # bad input: one line, status 2 (not a traceback)
+        p.exit(2, f"{p.prog}: error: --data {args.data}: no such directory\n")
     over = {"seed": args.seed, "num_workers": 0, "batches_per_epoch": args.batches}
-    if (args.data / "index.json").exists():  # one dataset folder: it replaces the preset's datasets
-        name = preset_dict(args.mixture)["datasets"][0]["name"]
-        over["datasets"] = [{"name": name, "path": str(args.data.resolve()), "weight": 1.0}]
-        cfg = load_mixture(args.mixture, "", over)
-    else:
-        cfg = load_mixture(args.mixture, args.data, over)
-    if args.sensors is not None:
-        cfg = dataclasses.replace(cfg, datasets=tuple(dataclasses.replace(d, sensors=SUITES[args.sensors])
-                                                      for d in cfg.datasets))
+    try:
+        if (args.data / "index.json").exists():  # one dataset folder: it replaces the preset's datasets
+            name = preset_dict(args.mixture)["datasets"][0]["name"]
+            over["datasets"] = [{"name": name, "path": str(args.data.resolve()), "weight": 1.0}]
+            cfg = load_mixture(args.mixture, "", over)
+        else:
+            cfg = load_mixture(args.mixture, args.data, over)
+        if args.sensors is not None:
+            cfg = dataclasses.replace(cfg, datasets=tuple(dataclasses.replace(d, sensors=SUITES[args.sensors])
+                                                          for d in cfg.datasets))
+        loader = build_loader(cfg, packed=True)  # opens every dataset's index: a missing one fails here
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        p.exit(2, f"{p.prog}: error: {msg}\n")
     simulated = any(d.sensors is not None and d.sensors.any() for d in cfg.datasets)
     args.out.mkdir(parents=True, exist_ok=True)
-    for i, packed in enumerate(build_loader(cfg, packed=True)):
+    for i, packed in enumerate(loader):
         batch = expand_batch(packed, exact_inputs=simulated)
         a = batch_arrays(batch)
         save_npz(args.out / f"batch_{i:04d}.npz", a)

@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             raise MetricsError(f"{metrics} holds no metrics records (empty file?)")
         written = plot_metrics(records, out, run_dir.resolve().name, args.smooth)
     except MetricsError as e:
-        print(f"train.plot: error: {e}", file=sys.stderr)
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
         return 2
     print(f"{written}: {len(latest_run(records))} steps, up to step {records[-1]['step']}")
     return 0

@@ -1,6 +1,8 @@
 """The shared convert driver: failures isolated and reported, resume, parts, workers, kill and rerun."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -203,3 +205,15 @@ def test_converting_into_a_folder_of_another_format_version_is_refused(toy, tmp_
             convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out), "--no-progress", *extra])
         assert exc.value.code == 2
     assert shard_hashes(out) == before and json.loads((out / "index.json").read_text())["format_version"] == 1
+
+
+def test_cli_unwritable_out_is_one_line_exit_2(tmp_path):
+    """--out under a regular file cannot be created: one stderr line naming it, status 2, no traceback."""
+    (tmp_path / "afile").write_text("")
+    out = tmp_path / "afile" / "out"
+    r = subprocess.run([sys.executable, "-m", "datagen.convert", "--dataset", "synthetic", "--out", str(out),
+                        "--no-progress"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2],
+                       timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.splitlines() == [
+        f"python -m datagen.convert: error: --out {out}: cannot create the output folder (Not a directory)"]

@@ -2,7 +2,10 @@
 
 import io
 import json
+import subprocess
+import sys
 import tarfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,3 +123,15 @@ def test_array_level_violations_are_reported_naming_shard_key_and_member(tmp_pat
     shard = tamper(out, edit)
     rep = validate.validate_dataset(out)
     assert any(e.startswith(f"{shard}: static/s0/{key}: {message}") for e in rep.errors), rep.errors
+
+
+def test_cli_bad_input_is_one_line_exit_2(tmp_path):
+    """A missing folder and a folder that is not a converted dataset: one stderr line, status 2 (not 1:
+    nothing was validated)."""
+    (tmp_path / "empty").mkdir()
+    for d, why in ((tmp_path / "missing", "no such directory"), (tmp_path / "empty", "no index.json")):
+        r = subprocess.run([sys.executable, "-m", "datagen.validate", str(d)], capture_output=True, text=True,
+                           cwd=Path(__file__).resolve().parents[2], timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.splitlines() == [f"python -m datagen.validate: error: {d}: {why}" + (
+            " (is this a converted dataset folder?)" if d.name == "empty" else "")]

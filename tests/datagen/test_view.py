@@ -2,7 +2,10 @@
 reader (rerun.chunk.RrdReader): entity paths, row counts, time points and values against the hand-built
 shard of test_inspect (poses, K, depth, the moving instance's known motion, track points)."""
 
+import subprocess
+import sys
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,3 +140,11 @@ def test_prediction_window_cameras_and_points(tmp_path):
     assert len(gt_pts[0]) == h * w and len(gt_pts[1]) == h * w - 1
     np.testing.assert_allclose(np.array(gt_pts[1][0]), batch["gt_pts3d"][0, 1, :, 0, 1])  # (0, 0) is invalid
     np.testing.assert_allclose(np.array(pred_pts[1][0]), batch["gt_pts3d"][0, 1, :, 0, 1] + 1)
+
+
+def test_view_cli_subprocess_missing_path_one_line_exit_2(tmp_path):
+    missing = tmp_path / "missing.tar"
+    r = subprocess.run([sys.executable, "-m", "datagen.view", str(missing)], capture_output=True, text=True,
+                       cwd=Path(__file__).resolve().parents[2], timeout=120)
+    assert r.returncode == 2 and r.stderr.splitlines() == [
+        f"python -m datagen.view: error: {missing}: no such file or directory"], r.stderr

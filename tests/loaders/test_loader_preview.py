@@ -1,9 +1,13 @@
 """Preview CLI: contract tensors plus keys in pickle-free npz, a PNG sheet, byte-identical reruns."""
 
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from loaders import DENSE_KEYS, DERIVED_SAMPLE_KEYS, SAMPLE_KEYS, VIEW_KEYS
 from datagen.inspect.sheet import BG, LINE_H
@@ -69,3 +73,22 @@ def test_preview_shows_simulated_inputs_next_to_exact(data_root, tmp_path):
     depth_sim = sheet[HEADER_H:, 5 * 2 * W:6 * 2 * W]
     depth_exact = sheet[HEADER_H:, 4 * 2 * W:5 * 2 * W]
     assert (depth_sim.max(-1) > 0).mean() < (depth_exact.max(-1) > 0).mean()  # the sparse tile is mostly black
+
+
+def test_preview_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    """A missing --data folder (as a subprocess), a folder that holds no dataset, an unknown preset: one stderr
+    line, status 2."""
+    r = subprocess.run([sys.executable, "-m", "loaders.preview", "--data", str(tmp_path / "missing"), "--out",
+                        str(tmp_path / "out")], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2],
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.splitlines() == [
+        f"python -m loaders.preview: error: --data {tmp_path / 'missing'}: no such directory"], r.stderr
+    cases = ((["--data", str(tmp_path)], f"{tmp_path / 'synthetic' / 'index.json'}: no index.json"),
+             (["--data", str(tmp_path), "--mixture", "no_such_preset"], "unknown mixture preset 'no_such_preset'"))
+    for argv, why in cases:
+        with pytest.raises(SystemExit) as e:
+            main([*argv, "--out", str(tmp_path / "out")])
+        lines = capsys.readouterr().err.splitlines()
+        assert e.value.code == 2 and len(lines) == 1, lines
+        assert lines[0].startswith(f"python -m loaders.preview: error: {why}"), lines
+    assert not (tmp_path / "out").exists()

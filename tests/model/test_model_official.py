@@ -332,3 +332,26 @@ def test_convert_official_cli(official_state, loaded, tmp_path):
     with torch.no_grad():
         a, b = model(ours), loaded[0](ours)
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_convert_official_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    """A missing file and unreadable bytes (torch and safetensors suffixes): one stderr line, status 2; the
+    first as a subprocess, the others through main()."""
+    from model.convert_official import main
+
+    repo = os.path.dirname(os.path.dirname(os.path.dirname(__file__)))
+    (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
+    (tmp_path / "junk.safetensors").write_bytes(b"not a checkpoint")
+    dst = str(tmp_path / "out.safetensors")
+    run = subprocess.run([sys.executable, "-m", "model.convert_official", str(tmp_path / "junk.pth"), dst,
+                          "--config", "tiny"], capture_output=True, text=True, cwd=repo, timeout=120)
+    lines = run.stderr.splitlines()
+    assert run.returncode == 2 and len(lines) == 1, run.stderr
+    assert lines[0].startswith(f"python -m model.convert_official: error: {tmp_path / 'junk.pth'}: not a readable")
+    for name, why in (("missing.pth", "no such file"), ("junk.safetensors", "not a readable checkpoint")):
+        with pytest.raises(SystemExit) as e:
+            main([str(tmp_path / name), dst, "--config", "tiny"])
+        lines = capsys.readouterr().err.splitlines()
+        assert e.value.code == 2 and len(lines) == 1, lines
+        assert lines[0].startswith(f"python -m model.convert_official: error: {tmp_path / name}: {why}"), lines
+    assert not (tmp_path / "out.safetensors").exists()

@@ -108,6 +108,11 @@ def test_plot_cli_empty_file_exits_2(tmp_path):
     res = _plot(str(run))
     assert res.returncode == 2
     assert "no metrics records" in res.stderr and "metrics.jsonl" in res.stderr
+    assert res.stderr.splitlines() == [f"python -m train.plot: error: {run / 'metrics.jsonl'} holds no metrics records "
+                                       "(empty file?)"]
+    res = _plot(str(tmp_path / "missing_run"))  # no such run folder: one line too
+    assert res.returncode == 2 and len(res.stderr.splitlines()) == 1
+    assert res.stderr.startswith("python -m train.plot: error: "), res.stderr
     assert not (run / "loss.png").exists()
 
 
