@@ -5,10 +5,12 @@ PATH is a shard ``.tar`` or a converted dataset folder (then the first shard of 
 ``--clip`` picks the N-th clip of that shard, ``--pair`` the scene-flow frame pair within the clip
 (default: first and last frame).
 
-* The contact sheet (:mod:`.sheet`) has one row per frame (up to ``--max-frames``, evenly spaced, the
-  flow source always included) and the columns rgb (+ visible track dots), depth, mask bits, instance
-  ids, scene-flow magnitude (source frame's row only), Doppler; a header names dataset/scene/clip, size,
-  coverage, fields and the colour legend. Fields the dataset lacks give labelled blank tiles.
+* The contact sheet (:mod:`.sheet`, at most 1,600 px wide) has one row per frame (up to ``--max-frames``,
+  evenly spaced, the flow source always included), labelled on the left (dataset, scene and clip, frame,
+  the flow reference), and the columns rgb (+ visible track dots), depth, mask bits, instance ids,
+  scene-flow magnitude (source frame's row only), Doppler, with a colour bar (range and units) under each
+  colour-mapped column; a header names dataset/scene/clip, size, coverage, every field and the colour
+  legend. Fields the dataset lacks give labelled blank tiles. No text is cut.
 * ``--glb`` (:mod:`.cloud`) writes the clip's coloured world point cloud (GL_POINTS) and the pair's
   scene-flow vectors as line segments (GL_LINES) with trimesh.
 
@@ -23,7 +25,7 @@ path on stderr and exit status 2. For a 3D view over time, see ``python -m datag
 
 from .cli import InspectError, load_clip, main, resolve_shard
 from .cloud import clip_points, flow_vectors, write_glb
-from .sheet import COLUMNS, Layout, draw_legend, fit_text, put_text, render_sheet, tile_size
+from .sheet import COLUMNS, Layout, TextBox, draw_colorbar, draw_legend, fit_text, put_text, render_sheet, tile_size
 
 __all__ = ["InspectError", "load_clip", "main", "resolve_shard", "clip_points", "flow_vectors", "write_glb",
-           "COLUMNS", "Layout", "draw_legend", "fit_text", "put_text", "render_sheet", "tile_size"]
+           "COLUMNS", "Layout", "TextBox", "draw_colorbar", "draw_legend", "fit_text", "put_text", "render_sheet", "tile_size"]

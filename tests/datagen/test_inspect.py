@@ -16,13 +16,15 @@ from datagen.format import ClipSample, Coverage, FrameSample, SceneWriter, Track
 from datagen.format.index import build_index, scene_record_path, write_json_atomic
 from datagen.inspect import flow_vectors, main
 from datagen.inspect import colors as C
-from datagen.inspect.sheet import GAP, HEADER_H, LABEL_H, Layout
+from datagen.inspect import load_clip, render_sheet
+from datagen.inspect.sheet import CBAR_BAR_H, GAP, LABEL_H, MAX_WIDTH
 
 REPO = Path(__file__).resolve().parents[2]
 H, W, T = 24, 32, 3
 K = g.make_K(30.0, 28.0, 15.5, 11.5)
-TILE_W = 256  # the default: a 32 px wide frame is upscaled 8x
-UP = TILE_W // W
+# the 256 px default tile is lowered to keep the six columns and the row labels within 1,600 px: a 32 px wide
+# frame is upscaled 7x (8x would make the sheet 6 * 256 + 5 * 2 px plus the labels)
+UP = 7
 MOVING, STILL = 7, 9  # instance 7 moves +0.1 m in y per frame, instance 9 stays put
 FIELDS = ("frame.json", "rgb.png", "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr")
 COV = Coverage.of(rgb="dense", depth="dense", intrinsics="dense", pose="dense", scene_flow="dense",
@@ -86,7 +88,7 @@ def read_png(p):
 
 
 def per_pixel(tile):
-    """An 8x upscaled tile back at frame resolution, checking every 8x8 block is uniform."""
+    """An UP x upscaled tile back at frame resolution, checking every UP x UP block is uniform."""
     small = tile[::UP, ::UP]
     np.testing.assert_array_equal(np.repeat(np.repeat(small, UP, 0), UP, 1), tile)
     return small
@@ -99,9 +101,12 @@ def test_sheet_layout_and_tiles(toy, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert str(out) in printed and str(glb) in printed
     img = read_png(out)
+    sheet, lay = render_sheet(load_clip(shard, 0)[0], (0, T - 1), title=f"(#0 of 2 in {shard.name})")
+    np.testing.assert_array_equal(sheet[..., :3], img)  # the CLI writes what render_sheet draws
     th, tw = H * UP, W * UP
-    assert img.shape == (HEADER_H + T * (LABEL_H + th) + (T - 1) * GAP, 6 * tw + 5 * GAP, 3)
-    lay = Layout(tuple(range(T)), th, tw)
+    assert (lay.tile_h, lay.tile_w, lay.rows) == (th, tw, T)
+    assert img.shape == (lay.header_h + T * (LABEL_H + th) + (T - 1) * GAP + lay.footer_h,
+                         lay.row_label_w + 6 * tw + 5 * GAP, 3) and img.shape[1] <= MAX_WIDTH
     assert lay.size == img.shape[:2]
 
     f0 = frames[0]
@@ -136,6 +141,50 @@ def test_sheet_layout_and_tiles(toy, tmp_path, capsys):
         u, v = (TRACK_UV[n] + 0.5) * UP - 0.5
         np.testing.assert_array_equal(rgb[int(round(v)), int(round(u))], C.id_color(n))
     np.testing.assert_array_equal(rgb[H * UP - 4, W * UP - 4], f0.rgb[H - 1, W - 1])
+
+
+def assert_text_inside(lay, shape):
+    """Every text box lies inside the canvas, none was cut short ('..') and no two overlap."""
+    assert lay.texts
+    for t in lay.texts:
+        assert 0 <= t.x0 and t.x1 <= shape[1] and 0 <= t.y0 and t.y1 <= shape[0], t
+        assert not t.truncated, t
+    for i, a in enumerate(lay.texts):
+        for b in lay.texts[i + 1:]:
+            assert min(a.x1, b.x1) <= max(a.x0, b.x0) or min(a.y1, b.y1) <= max(a.y0, b.y0), (a, b)
+
+
+def test_sheet_labels_colour_bars_and_text_inside(toy):
+    """Row labels (dataset, scene + clip, frame, the flow reference), every field name in full, colour bars
+    with their ranges and units under depth / flow / Doppler, each text box inside the canvas."""
+    _, shard, _, frames = toy
+    clip = load_clip(shard, 0)[0]
+    sheet, lay = render_sheet(clip, (1, 2), title="a title that must show in full")
+    assert sheet.shape[1] <= MAX_WIDTH
+    assert_text_inside(lay, sheet.shape)
+    texts = [t.text for t in lay.texts]
+    assert any("a title that must show in full" in t for t in texts)
+    header = " ".join(t.text for t in lay.texts if t.y1 <= lay.header_h)
+    for f in FIELDS:
+        assert f.split(".")[0] in header.split("fields: ")[1], f
+    for r in range(T):  # row labels: left of the tiles, within the row
+        y0, y1 = lay.row_origin(r), lay.row_origin(r) + lay.pitch
+        row = [t.text for t in lay.texts if t.x1 <= lay.row_label_w and y0 <= t.y0 and t.y1 <= y1]
+        assert row[:3] == ["toy", "scene-a clip 0", f"frame f{r}"], row
+        assert ("reference (flow source)" in row) == (r == 1)
+    # colour bars below the rows: depth over the clip's 2-98 percentile of valid depth, in metres
+    valid = np.concatenate([f.depth_z[f.depth_z > 0] for f in frames])
+    lo, hi = np.percentile(valid, [2, 98])
+    foot = [t for t in lay.texts if t.y0 >= lay.size[0] - lay.footer_h]
+    x_depth = lay.image_origin(0, 1)[1]
+    depth_texts = [t.text for t in foot if x_depth <= t.x0 and t.x1 <= x_depth + lay.tile_w]
+    assert depth_texts == [f"{lo:.3g}", f"{hi:.3g} m", "depth [m]"], depth_texts
+    assert any(t.text.endswith(" units undeclared") for t in foot)  # the toy declares no doppler_units and any(t.text.startswith("|flow| f1->f2") for t in foot)
+    y_bar = lay.size[0] - lay.footer_h + GAP + 2 + CBAR_BAR_H // 2
+    x0, w = x_depth + 2, lay.tile_w - 4  # the bar: linear in the value from lo (left end) to hi (right end)
+    for px in (x0 + 1, x0 + w // 2, x0 + w - 2):
+        frac = (px - x0) / (w - 1)
+        assert np.abs(sheet[y_bar, px].astype(int) - C.cmap_color(frac, cv2.COLORMAP_TURBO)).max() <= 8, px
 
 
 def test_glb_points_and_flow_segments(toy, tmp_path):
@@ -207,7 +256,8 @@ def test_subprocess_dataset_folder_clip_and_pair(toy, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and str(out) in r.stdout
     img = read_png(out)
-    assert img.shape == (HEADER_H + LABEL_H + H * UP, 6 * W * UP + 5 * GAP, 3)  # one row: the flow source f1
+    _, lay = render_sheet(load_clip(d / shards[0].path, 1)[0], (1, 0), max_frames=1)
+    assert lay.frames == (1,) and img.shape[:2] == lay.size  # one row: the flow source f1
 
 
 def test_dataset_without_optional_fields(tmp_path, capsys):
@@ -217,8 +267,10 @@ def test_dataset_without_optional_fields(tmp_path, capsys):
     out = tmp_path / "sheet.png"
     assert main([str(shard), "--out", str(out), "--tile-width", "64"]) == 0
     img = read_png(out)
-    lay = Layout((0, 1), H * 2, W * 2)
-    assert img.shape[:2] == lay.size
+    sheet, lay = render_sheet(load_clip(shard, 0)[0], tile_width=64)
+    assert (lay.frames, lay.tile_h, lay.tile_w) == ((0, 1), H * 2, W * 2) and img.shape[:2] == lay.size
+    assert_text_inside(lay, img.shape)
+    assert {"no depth", "no inst", "no doppler"} <= {t.text for t in lay.texts}
     for col in ("depth", "inst", "flow", "doppler"):
         t = lay.tile(img, 0, col)
         assert np.mean(np.all(t == 34, axis=-1)) > 0.5, col  # labelled blank tile
