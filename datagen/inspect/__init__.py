@@ -27,5 +27,21 @@ from .cli import InspectError, load_clip, main, resolve_shard
 from .cloud import clip_points, flow_vectors, write_glb
 from .sheet import COLUMNS, Layout, TextBox, draw_colorbar, draw_legend, fit_text, put_text, render_sheet, tile_size
 
-__all__ = ["InspectError", "load_clip", "main", "resolve_shard", "clip_points", "flow_vectors", "write_glb",
-           "COLUMNS", "Layout", "TextBox", "draw_colorbar", "draw_legend", "fit_text", "put_text", "render_sheet", "tile_size"]
+__all__ = [
+           "COLUMNS",
+           "InspectError",
+           "Layout",
+           "TextBox",
+           "clip_points",
+           "draw_colorbar",
+           "draw_legend",
+           "fit_text",
+           "flow_vectors",
+           "load_clip",
+           "main",
+           "put_text",
+           "render_sheet",
+           "resolve_shard",
+           "tile_size",
+           "write_glb",
+]

@@ -14,9 +14,8 @@ import trimesh
 from datagen import geometry as g
 from datagen.format import ClipSample, Coverage, FrameSample, SceneWriter, Tracks, iter_clips
 from datagen.format.index import build_index, scene_record_path, write_json_atomic
-from datagen.inspect import flow_vectors, main
 from datagen.inspect import colors as C
-from datagen.inspect import load_clip, render_sheet
+from datagen.inspect import flow_vectors, load_clip, main, render_sheet
 from datagen.inspect.sheet import CBAR_BAR_H, GAP, LABEL_H, MAX_WIDTH
 
 REPO = Path(__file__).resolve().parents[2]
@@ -267,7 +266,7 @@ def test_dataset_without_optional_fields(tmp_path, capsys):
     out = tmp_path / "sheet.png"
     assert main([str(shard), "--out", str(out), "--tile-width", "64"]) == 0
     img = read_png(out)
-    sheet, lay = render_sheet(load_clip(shard, 0)[0], tile_width=64)
+    _, lay = render_sheet(load_clip(shard, 0)[0], tile_width=64)
     assert (lay.frames, lay.tile_h, lay.tile_w) == ((0, 1), H * 2, W * 2) and img.shape[:2] == lay.size
     assert_text_inside(lay, img.shape)
     assert {"no depth", "no inst", "no doppler"} <= {t.text for t in lay.texts}
