@@ -1,34 +1,56 @@
 """Write a few batches to disk for inspection: ``OUT/batch_%04d.npz`` and ``OUT/batch_%04d.png``.
 
     python -m loaders.preview --data DIR [--mixture PRESET] --batches N --seed S --out OUT [--sensors SUITE]
+                              [--dropout config|off]
 
 DIR is the data root the preset's dataset paths are relative to; a DIR holding index.json is used as
 the single dataset of the run (the preset's other settings kept). Each npz holds exactly the batch
 contract's tensors plus ``dataset`` (B,) and ``key`` (B, V) as fixed-width unicode arrays (no
 pickles); the zip is written with a fixed date so the same seed gives byte-identical files. The PNG
-sheet has a header band naming the columns and the mask colours, then one row per view: image, depth
-along the ray, scene-flow magnitude on the reference grid, masks (R valid, G flow valid, B dynamic;
-overlaps add, e.g. valid + flow valid = yellow) and the modalities given (upper case) or dropped
-(lower). Drawn with numpy and OpenCV, with the text and legend helpers of ``datagen.inspect``'s sheet.
+sheet (:func:`contact_sheets`; at most 1,600 px wide, more rows go to further pages ``batch_%04d_page2.png``, ...)
+has a header band (the batch, whether modality dropout is on (``--dropout off`` gives every modality to every
+view), the column headers, the mask colours), then one row per sample x view: its label (dataset, frame key,
+sample and view, "(reference)" on view 0, each modality given or dropped in full, with sensors the simulated
+pose and ray errors), then the tiles image, depth along the ray, scene-flow magnitude on the reference grid,
+masks (R valid, G flow valid, B dynamic; overlaps add, e.g. valid + flow valid = yellow), each colour-mapped
+tile with a colour bar (range and units) below it. Drawn with numpy and OpenCV, with the text, legend and colour
+bar helpers of ``datagen.inspect``'s sheet; every text is recorded (:class:`Page.texts`) for the tests.
 
 With simulated sensors (a dataset entry's ``sensors``, or ``--sensors SUITE`` for every dataset) the
 npz also holds the exact inputs (``exact_cond_*``, ``loaders.expand.expand_batch(exact_inputs=True)``) and the
-sheet gains four columns: the depth input exact and simulated, the radial velocity input exact and
-simulated (sparse returns are single pixels), and the label column gives each view's simulated pose error
-(translation m, rotation deg) and ray-direction error (max deg).
+sheet gains four columns: the depth input exact and simulated (LiDAR returns as dots), the radial velocity
+input exact and simulated (radar returns as dots), each pair on one colour scale with one colour bar.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import io
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from datagen.inspect.sheet import BG, DIM, LINE_H, draw_legend, put_text
+from datagen.inspect import colors as IC
+from datagen.inspect.sheet import (
+    BG,
+    CBAR_H,
+    DIM,
+    GAP,
+    LINE_H,
+    TEXT,
+    TextBox,
+    cmap_lut,
+    draw_colorbar,
+    draw_legend,
+    legend_rows,
+    put_text,
+    text_width,
+    wrap_text,
+)
 
 from .config import MODALITIES
 from .mixture import load_mixture, preset_dict
@@ -59,39 +81,42 @@ def save_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
             zf.writestr(info, buf.getvalue(), compresslevel=6)
 
 
-def _colorize(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    v = x[valid]
-    lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 1.0)
-    u8 = np.clip((x - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
-    rgb = cv2.applyColorMap(u8, cv2.COLORMAP_TURBO)[..., ::-1]
-    rgb[~valid] = 0
-    return rgb
-
-
-#: Column headers of the sheet, left to right (the last is the modality label column).
-COLUMN_HEADERS = ("image", "depth along ray", "|flow| ref grid", "masks", "GIVEN / dropped")
-#: Extra columns (before the label column) when the batch has simulated sensors.
-SENSOR_HEADERS = ("depth in: exact", "depth in: sensor", "v_r in: exact", "v_r in: sensor")
+#: Widest sheet a screen can show; more rows than fit :data:`MAX_HEIGHT` go to further pages.
+MAX_WIDTH = 1600
+MAX_HEIGHT = 1400
+LABEL_W = 210  # the row-label column (dataset, clip key, view, modalities, sensor errors)
+ROW_LINE_H = 14
+#: Column headers of the sheet, left to right (after the row-label column).
+COLUMN_HEADERS = ("image", "depth along ray (target)", "|scene flow| on the ref grid", "masks")
+#: Extra columns when the batch has simulated sensors: exact and simulated inputs side by side.
+SENSOR_HEADERS = ("depth input: exact", "depth input: sensor (LiDAR)", "v_r input: exact", "v_r input: sensor (radar)")
 #: The masks tile's channels: (name, RGB colour); overlapping bits add their colours.
 MASK_COLOURS = (("valid", (255, 0, 0)), ("flow valid (ref grid)", (0, 255, 0)), ("dynamic", (0, 0, 255)))
-#: Height of the header band (column headers, then the mask legend).
-HEADER_H = 2 * LINE_H + 6
-TEXT_W = 7 * 14  # the modality label column
+LEGEND_NOTE = ("overlaps add (valid + flow valid = yellow); depth, |flow|: TURBO / VIRIDIS, v_r: blue < 0 < red; "
+               "black: no value; sensor returns drawn as dots")
 
 
-def _header(width: int, tile_w: int, headers: tuple[str, ...] = COLUMN_HEADERS) -> np.ndarray:
-    """The header band: column headers over each column, then the mask legend and colour notes."""
-    band = np.full((HEADER_H, width, 3), BG, np.uint8)
-    n = len(headers)
-    for c, name in enumerate(headers):
-        w = tile_w if c < n - 1 else TEXT_W
-        put_text(band, name, c * tile_w + 2, LINE_H - 4, width=w - 4)
-    y = 2 * LINE_H - 2
-    x = draw_legend(band, 4, y, MASK_COLOURS, "masks:")
-    if width - x - 12 > 20:
-        put_text(band, "| overlaps add (valid + flow = yellow) | depth, |flow|: TURBO, invalid black",
-                 x + 8, y, DIM, width - x - 12)
-    return band
+@dataclass(frozen=True)
+class Page:
+    """One PNG of a batch's sheet: ``image`` (h, w, 3) RGB uint8, ``rows`` the (sample, view) of each row,
+    ``texts`` every text drawn (:class:`datagen.inspect.sheet.TextBox`), and the geometry: the header band
+    height, the tile size, the row pitch; :meth:`tile_origin` gives a tile's top-left (y, x)."""
+
+    image: np.ndarray
+    rows: tuple[tuple[int, int], ...]
+    texts: tuple[TextBox, ...]
+    header_h: int
+    tile_h: int
+    tile_w: int
+    row_h: int
+    columns: tuple[str, ...]
+
+    def tile_origin(self, row: int, col: int) -> tuple[int, int]:
+        return self.header_h + row * (self.row_h + GAP), LABEL_W + col * (self.tile_w + GAP)
+
+    def tile(self, row: int, col: int) -> np.ndarray:
+        y, x = self.tile_origin(row, col)
+        return self.image[y:y + self.tile_h, x:x + self.tile_w]
 
 
 def _radial(doppler: np.ndarray, rays: np.ndarray) -> np.ndarray:
@@ -99,25 +124,72 @@ def _radial(doppler: np.ndarray, rays: np.ndarray) -> np.ndarray:
     return (doppler * rays).sum(0)
 
 
-def _sensor_tiles(a: dict[str, np.ndarray], b: int, v: int) -> list[np.ndarray]:
-    """Exact and simulated depth and radial-velocity inputs of one view (the same colour range per pair)."""
-    tiles = []
-    for key in ("cond_depth_along_ray", "cond_doppler"):
-        ex, sim = a[f"exact_{key}"][b, v], a[key][b, v]
-        if key == "cond_doppler":
-            ex, sim = _radial(ex, a["gt_ray_dirs"][b, v]), _radial(sim, a["gt_ray_dirs"][b, v])
-            given_ex, given_sim = np.abs(a[f"exact_{key}"][b, v]).sum(0) > 0, np.abs(a[key][b, v]).sum(0) > 0
-        else:
-            ex, sim = ex[0], sim[0]
-            given_ex, given_sim = ex > 0, sim > 0
-        both = np.concatenate([ex[given_ex], sim[given_sim]])
-        lo, hi = (float(both.min()), float(both.max())) if both.size else (0.0, 1.0)
-        for x, g in ((ex, given_ex), (sim, given_sim)):
-            u8 = np.clip((x - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
-            rgb = cv2.applyColorMap(u8, cv2.COLORMAP_TURBO)[..., ::-1].copy()
-            rgb[~g] = 0
-            tiles.append(rgb)
-    return tiles
+def _dense(rgb: np.ndarray, th: int, tw: int, smooth: bool = False) -> np.ndarray:
+    interp = cv2.INTER_AREA if smooth and rgb.shape[1] > tw else cv2.INTER_NEAREST
+    return cv2.resize(rgb, (tw, th), interpolation=interp)
+
+
+def _dots(colours: np.ndarray, given: np.ndarray, th: int, tw: int) -> np.ndarray:
+    """Sparse returns (pixels where ``given``) as filled discs of radius >= 2 tile pixels on black, centred on
+    their scaled pixel centres (later returns in row-major order drawn over earlier ones): single pixels
+    would vanish or be invisible at sheet scale."""
+    H, W = given.shape
+    out = np.zeros((th, tw, 3), np.uint8)
+    r = max(2, round(tw / W / 2))
+    v, u = np.nonzero(given)
+    cy, cx = ((v + 0.5) * th / H).astype(int), ((u + 0.5) * tw / W).astype(int)
+    col = colours[v, u]
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if dy * dy + dx * dx <= r * r + r:  # a disc (the +r rounds its outline)
+                y, x = cy + dy, cx + dx
+                ok = (y >= 0) & (y < th) & (x >= 0) & (x < tw)
+                out[y[ok], x[ok]] = col[ok]
+    return out
+
+
+def _range(*values: np.ndarray) -> tuple[float, float]:
+    v = np.concatenate([x.ravel() for x in values])
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return 0.0, 1.0
+    lo, hi = float(v.min()), float(v.max())
+    return (lo, hi) if hi > lo else (lo, lo + max(abs(lo), 1e-6))
+
+
+def _view_tiles(a: dict[str, np.ndarray], b: int, v: int, th: int, tw: int, sensors: bool):
+    """The tiles of one view, left to right, and its colour bars: (first column, columns spanned, lut, lo, hi,
+    name, unit)."""
+    unit = "m" if bool(a["is_metric"][b]) else "units"
+    img = (a["images"][b, v].transpose(1, 2, 0) * 255 + 0.5).astype(np.uint8)
+    valid, fv = a["gt_valid"][b, v], a["gt_flow_valid"][b, v]
+    depth = a["gt_depth_along_ray"][b, v, 0]
+    flow = np.linalg.norm(a["gt_scene_flow"][b, v], axis=0)
+    turbo, viridis = cmap_lut(cv2.COLORMAP_TURBO), cmap_lut(cv2.COLORMAP_VIRIDIS)
+    dlo, dhi = _range(depth[valid])
+    fhi = _range(np.zeros(1), flow[fv])[1]
+    tiles = [_dense(img, th, tw, smooth=True),
+             _dense(IC.depth_colors(np.where(valid, depth, 0), dlo, dhi), th, tw),
+             _dense(IC.flow_magnitude_colors(flow, fv, fhi), th, tw),
+             _dense(np.stack([valid, fv, a["gt_dynamic"][b, v]], -1).astype(np.uint8) * 255, th, tw)]
+    bars = [(1, 1, turbo, dlo, dhi, "depth", unit), (2, 1, viridis, 0.0, fhi, "|flow|", unit)]
+    if sensors:
+        ex, sim = a["exact_cond_depth_along_ray"][b, v, 0], a["cond_depth_along_ray"][b, v, 0]
+        lo, hi = _range(ex[ex > 0], sim[sim > 0])  # one scale for exact and sensor
+        tiles += [_dense(IC.depth_colors(ex, lo, hi), th, tw), _dots(IC.depth_colors(sim, lo, hi), sim > 0, th, tw)]
+        bars.append((4, 2, turbo, lo, hi, "depth input, exact | sensor", unit))
+        rays = a["gt_ray_dirs"][b, v]
+        # exact: every valid pixel of a view given Doppler (its v_r may be exactly 0: a static scene point)
+        g_ex = bool(a["has_doppler"][b, v]) & (valid | (np.abs(a["exact_cond_doppler"][b, v]).sum(0) > 0))
+        g_sim = np.abs(a["cond_doppler"][b, v]).sum(0) > 0
+        vr_ex, vr_sim = _radial(a["exact_cond_doppler"][b, v], rays), _radial(a["cond_doppler"][b, v], rays)
+        vmax = max(abs(x) for x in _range(np.zeros(1), vr_ex[g_ex], vr_sim[g_sim]))
+        dense_ex = IC.doppler_colors(vr_ex, vmax)
+        dense_ex[~g_ex] = 0
+        tiles += [_dense(dense_ex, th, tw), _dots(IC.doppler_colors(vr_sim, vmax), g_sim, th, tw)]
+        bars.append((6, 2, IC.doppler_colors(np.linspace(-vmax, vmax, 256), vmax), -vmax, vmax,
+                     "radial velocity v_r, exact | sensor", f"{unit}/s"))
+    return tiles, bars
 
 
 def _pose_ray_error(a: dict[str, np.ndarray], b: int, v: int) -> tuple[str, str]:
@@ -128,45 +200,119 @@ def _pose_ray_error(a: dict[str, np.ndarray], b: int, v: int) -> tuple[str, str]
     r, r0 = a["cond_ray_dirs"][b, v], a["exact_cond_ray_dirs"][b, v]
     cos = np.clip((r * r0).sum(0), -1.0, 1.0)
     dr = float(np.degrees(np.arccos(cos)).max()) if np.any(r) and np.any(r0) else 0.0
-    return f"dt {dt:.3f} dR {dq:.2f}", f"ray {dr:.2f} deg"
+    return f"pose error {dt:.3f} m, {dq:.2f} deg", f"ray error max {dr:.2f} deg"
 
 
-def contact_sheet(a: dict[str, np.ndarray], scale: int = 2) -> np.ndarray:
-    """(rows, cols, 3) uint8 RGB sheet of one batch: a header band (:data:`HEADER_H` rows: column
-    headers, mask legend), then one row of tiles per sample x view (with the exact and simulated inputs
-    when the batch holds ``exact_cond_*``)."""
+def _wrap_key(key: str, width: int) -> list[str]:
+    """A frame key split at '/' into lines no wider than ``width`` (a part wider than that keeps its line)."""
+    lines, cur = [], ""
+    for part in key.split("/"):
+        cand = f"{cur}/{part}" if cur else part
+        if cur and text_width(cand) > width:
+            lines.append(cur + "/")
+            cur = part
+        else:
+            cur = cand
+    return lines + ([cur] if cur else [])
+
+
+def _row_label(a: dict[str, np.ndarray], b: int, v: int, sensors: bool) -> list[tuple[str, tuple]]:
+    """(text, colour) lines of one row's label: dataset, the frame key, sample and view (the reference is
+    view 0), each modality given (green) or dropped (dim), and with sensors the simulated pose / ray errors."""
+    lines = [(str(a["dataset"][b]), TEXT)]
+    lines += [(t, DIM) for t in _wrap_key(str(a["key"][b, v]), LABEL_W - 10)]
+    lines.append((f"sample {b}, view {v}" + (" (reference)" if v == 0 else ""), TEXT))
+    for m in MODALITIES:
+        on = bool(a[f"has_{m}"][b, v])
+        lines.append((f"+ {m}" if on else f"- {m} (dropped)", (80, 230, 80) if on else DIM))
+    if sensors:
+        lines += [(t, (230, 200, 80)) for t in _pose_ray_error(a, b, v)]
+    return lines
+
+
+def contact_sheets(a: dict[str, np.ndarray], notes: tuple[str, ...] = (), scale: int = 2,
+                   max_width: int = MAX_WIDTH, max_height: int = MAX_HEIGHT) -> list[Page]:
+    """The sheet of one batch as pages no wider than ``max_width`` and, unless one row is taller, no higher
+    than ``max_height``: a header band (``notes``, one line each, then the column headers, the mask legend
+    and the colour notes), then one row per sample x view: its label, the tiles at ``scale`` x the batch
+    resolution (smaller where the width demands; sensor returns drawn as dots), a colour bar with range and
+    units under each colour-mapped tile (one shared bar under each exact | sensor pair)."""
     B, V, _, H, W = a["images"].shape
-    text_w = TEXT_W
     sensors = "exact_cond_depth_along_ray" in a
-    headers = COLUMN_HEADERS[:4] + (SENSOR_HEADERS if sensors else ()) + COLUMN_HEADERS[4:]
-    rows = []
-    for b in range(B):
-        for v in range(V):
-            img = (a["images"][b, v].transpose(1, 2, 0) * 255 + 0.5).astype(np.uint8)
-            depth = _colorize(a["gt_depth_along_ray"][b, v, 0], a["gt_valid"][b, v])
-            fv = a["gt_flow_valid"][b, v]
-            flow = _colorize(np.linalg.norm(a["gt_scene_flow"][b, v], axis=0), fv)
-            masks = np.stack([a["gt_valid"][b, v], fv, a["gt_dynamic"][b, v]], -1).astype(np.uint8) * 255
-            tiles = [img, depth, flow, masks] + (_sensor_tiles(a, b, v) if sensors else [])
-            tiles = [cv2.resize(t, (W * scale, H * scale), interpolation=cv2.INTER_NEAREST) for t in tiles]
-            label = np.zeros((H * scale, text_w, 3), np.uint8)
-            for k, m in enumerate(MODALITIES):
-                on = bool(a[f"has_{m}"][b, v])
-                txt = m[:7].upper() if on else m[:7]
-                cv2.putText(label, txt, (2, 10 + 11 * k), cv2.FONT_HERSHEY_PLAIN, 0.7,
-                            (80, 255, 80) if on else (110, 110, 110), 1, cv2.LINE_8)
-            if sensors:
-                for k, txt in enumerate(_pose_ray_error(a, b, v)):
-                    cv2.putText(label, txt, (2, 10 + 11 * (len(MODALITIES) + k)), cv2.FONT_HERSHEY_PLAIN, 0.7,
-                                (230, 200, 80), 1, cv2.LINE_8)
-            rows.append(np.concatenate(tiles + [label], 1))
-    n_tiles = len(headers) - 1
-    return np.concatenate([_header(n_tiles * W * scale + text_w, W * scale, headers)] + rows, 0)
+    headers = COLUMN_HEADERS + (SENSOR_HEADERS if sensors else ())
+    n = len(headers)
+    tw = min(W * scale, (max_width - LABEL_W - (n - 1) * GAP) // n)
+    th = max(1, round(H * tw / W))
+    width = LABEL_W + n * tw + (n - 1) * GAP
+    labels = {(b, v): _row_label(a, b, v, sensors) for b in range(B) for v in range(V)}
+    row_h = max(th + GAP + CBAR_H, max(len(x) for x in labels.values()) * ROW_LINE_H + 6)
+    head = [line for note in notes for line in wrap_text(note, width - 8)]
+    col_lines = [wrap_text(h, tw - 4) for h in headers]
+    legend = legend_rows(MASK_COLOURS, "masks:", width - 8)
+    note = wrap_text(LEGEND_NOTE, width - 8)
+    header_h = (len(head) + max(map(len, col_lines)) + len(legend) + len(note)) * LINE_H + 8
+    per_page = max(1, (max_height - header_h) // (row_h + GAP))
+    order = sorted(labels)
+    if len(order) > per_page:  # paged: a header line more ("page k of n")
+        header_h += LINE_H
+        per_page = max(1, (max_height - header_h) // (row_h + GAP))
+    n_pages = -(-len(order) // per_page)
+    pages = []
+    for p0 in range(0, len(order), per_page):
+        rows = tuple(order[p0:p0 + per_page])
+        texts: list[TextBox] = []
+        page_head = head + ([f"page {len(pages) + 1} of {n_pages}: rows {p0 + 1}-{p0 + len(rows)} of {len(order)}"]
+                            if n_pages > 1 else [])
+        img = np.full((header_h + len(rows) * (row_h + GAP), width, 3), BG, np.uint8)
+        page = Page(img, rows, (), header_h, th, tw, row_h, headers)
+        y = 0
+        for line in page_head:
+            y += LINE_H
+            put_text(img, line, 4, y, TEXT, width - 8, texts)
+        for c, lines in enumerate(col_lines):
+            x = page.tile_origin(0, c)[1]
+            for k, line in enumerate(lines):
+                put_text(img, line, x + 2, y + LINE_H * (k + 1), TEXT, tw - 4, texts)
+        y += LINE_H * max(map(len, col_lines))
+        for k, entries in enumerate(legend):
+            y += LINE_H
+            draw_legend(img, 4, y, entries, "masks:" if k == 0 else "", texts)
+        for line in note:
+            y += LINE_H
+            put_text(img, line, 4, y, DIM, width - 8, texts)
+        for r, (b, v) in enumerate(rows):
+            tiles, bars = _view_tiles(a, b, v, th, tw, sensors)
+            y0, _ = page.tile_origin(r, 0)
+            for c, t in enumerate(tiles):
+                yy, xx = page.tile_origin(r, c)
+                img[yy:yy + th, xx:xx + tw] = t
+            for c, span, lut, lo, hi, name, unit in bars:
+                yy, xx = page.tile_origin(r, c)
+                draw_colorbar(img, xx + 2, yy + th + GAP, span * tw + (span - 1) * GAP - 4, lut, lo, hi, name, unit,
+                              texts)
+            for k, (line, colour) in enumerate(labels[(b, v)]):
+                put_text(img, line, 4, y0 + 11 + k * ROW_LINE_H, colour, LABEL_W - 8, texts)
+        pages.append(dataclasses.replace(page, texts=tuple(texts)))
+    return pages
+
+
+def page_names(batch: int, pages: int) -> list[str]:
+    """PNG names of a batch's pages: ``batch_%04d.png``, then ``batch_%04d_page2.png``, ..."""
+    return [f"batch_{batch:04d}.png"] + [f"batch_{batch:04d}_page{k}.png" for k in range(2, pages + 1)]
+
+
+def dropout_note(cfg, off: bool) -> str:
+    """The header's line on modality dropout: off, or the configured probabilities."""
+    if off:
+        return "modality dropout: OFF (--dropout off: every modality given to every view)"
+    c = cfg.conditioning
+    keep = ", ".join(f"{m} {p:g}" for m, p in zip(MODALITIES, c.keep_probabilities()))
+    return (f"modality dropout: as configured (any conditioning p={c.any_probability:g}; keep {keep}; "
+            f"per view {c.view_dropout:g})")
 
 
 def main(argv: list[str] | None = None) -> int:
-    import dataclasses
-
+    from .config import ConditioningConfig
     from .expand import expand_batch
     from .pipeline import build_loader
     from .sensors import SUITES
@@ -179,6 +325,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--sensors", choices=sorted(SUITES), default=None,
                    help="simulate this sensor suite (loaders.sensors.SUITES) for every dataset")
+    p.add_argument("--dropout", choices=("config", "off"), default="config",
+                   help="modality dropout as the mixture configures it, or off (every modality given to every view)")
     args = p.parse_args(argv)
     if args.batches < 1:
         p.error("--batches must be >= 1")
@@ -195,6 +343,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.sensors is not None:
             cfg = dataclasses.replace(cfg, datasets=tuple(dataclasses.replace(d, sensors=SUITES[args.sensors])
                                                           for d in cfg.datasets))
+        if args.dropout == "off":
+            keep = {f"keep_{m}": 1.0 for m in MODALITIES}
+            cfg = dataclasses.replace(cfg, conditioning=ConditioningConfig(
+                any_probability=1.0, view_dropout=0.0, sparse_depth_probability=0.0, **keep))
         loader = build_loader(cfg, packed=True)  # opens every dataset's index: a missing one fails here
     except (OSError, ValueError, KeyError, TypeError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
@@ -205,10 +357,19 @@ def main(argv: list[str] | None = None) -> int:
         batch = expand_batch(packed, exact_inputs=simulated)
         a = batch_arrays(batch)
         save_npz(args.out / f"batch_{i:04d}.npz", a)
-        ok, png = cv2.imencode(".png", cv2.cvtColor(contact_sheet(a), cv2.COLOR_RGB2BGR))
-        (args.out / f"batch_{i:04d}.png").write_bytes(png.tobytes())
         B, V = a["images"].shape[:2]
-        print(f"batch {i}: {B} x {V} views at {a['images'].shape[-1]}x{a['images'].shape[-2]}, datasets {sorted(set(batch['dataset']))}")
+        datasets = sorted(set(batch["dataset"]))
+        title = f"batch {i}: {B} samples x {V} views at {a['images'].shape[-1]}x{a['images'].shape[-2]}, datasets {datasets}"
+        notes = (title, dropout_note(cfg, args.dropout == "off"))
+        if simulated:
+            notes += ((f"simulated sensors: {args.sensors or 'per dataset'}; exact input | sensor input side by "
+                       "side, one colour scale per pair"),)
+        pages = contact_sheets(a, notes)
+        for page, name in zip(pages, page_names(i, len(pages))):
+            _ok, png = cv2.imencode(".png", cv2.cvtColor(page.image, cv2.COLOR_RGB2BGR))
+            (args.out / name).write_bytes(png.tobytes())
+        print(f"batch {i}: {B} x {V} views at {a['images'].shape[-1]}x{a['images'].shape[-2]}, datasets {datasets}; "
+              f"sheet {', '.join(page_names(i, len(pages)))}")
     return 0
 
 
