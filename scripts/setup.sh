@@ -20,16 +20,22 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
 py="$venv/bin/python"
-# A stamp of what was installed: skip pip entirely when pyproject.toml has not changed since.
+# A stamp of what was installed (pyproject.toml's hash, then the extras): pip is skipped when pyproject.toml has
+# not changed and the extras asked for (ANY4D_EXTRAS, comma-separated, default "test") were installed already;
+# otherwise the union of the installed and the asked-for extras is installed, so that the demo (test,viz) and the
+# tests (test) do not reinstall each other's.
 stamp="$venv/.any4d-installed"
-want="$(sha256sum pyproject.toml | cut -d' ' -f1) ${ANY4D_EXTRAS:-test}"
-if [ -f "$stamp" ] && { [ "$(cat "$stamp")" != "$want" ] || \
-   ! (cd /tmp && "$OLDPWD/$py" -c "import torch, datagen, loaders, model, train") 2>/dev/null; }; then
-  rm -f "$stamp"
+hash="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+want="${ANY4D_EXTRAS:-test}"
+have=""
+if [ -f "$stamp" ] && [ "$(cut -d' ' -f1 "$stamp")" = "$hash" ] && \
+   (cd /tmp && "$OLDPWD/$py" -c "import torch, datagen, loaders, model, train") 2>/dev/null; then
+  have="$(cut -s -d' ' -f2 "$stamp")"
 fi
-if [ ! -f "$stamp" ]; then
+union="$(printf '%s\n' ${have//,/ } ${want//,/ } | sort -u | paste -sd, -)"
+if [ -z "$have" ] || [ "$union" != "$have" ]; then
   # torch first, pinned to the CPU build on this machine's disk, so no dependency can pull another one.
   "$py" -m pip install -q torch==2.13.0
-  "$py" -m pip install -q -e ".[${ANY4D_EXTRAS:-test}]"
-  echo "$want" > "$stamp"
+  "$py" -m pip install -q -e ".[$union]"
+  echo "$hash $union" > "$stamp"
 fi
