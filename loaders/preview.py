@@ -92,8 +92,8 @@ COLUMN_HEADERS = ("image", "depth along ray (target)", "|scene flow| on the ref 
 SENSOR_HEADERS = ("depth input: exact", "depth input: sensor (LiDAR)", "v_r input: exact", "v_r input: sensor (radar)")
 #: The masks tile's channels: (name, RGB colour); overlapping bits add their colours.
 MASK_COLOURS = (("valid", (255, 0, 0)), ("flow valid (ref grid)", (0, 255, 0)), ("dynamic", (0, 0, 255)))
-LEGEND_NOTE = ("overlaps add (valid + flow valid = yellow); depth, |flow|: TURBO / VIRIDIS, v_r: blue < 0 < red; "
-               "black: no value; sensor returns drawn as dots")
+LEGEND_NOTE = "overlaps add (valid + flow valid = yellow); depth, |flow|: TURBO / VIRIDIS; black: no value"
+SENSOR_NOTE = "; v_r: blue < 0 < red; LiDAR and radar returns drawn as dots"
 
 
 @dataclass(frozen=True)
@@ -249,7 +249,7 @@ def contact_sheets(a: dict[str, np.ndarray], notes: tuple[str, ...] = (), scale:
     head = [line for note in notes for line in wrap_text(note, width - 8)]
     col_lines = [wrap_text(h, tw - 4) for h in headers]
     legend = legend_rows(MASK_COLOURS, "masks:", width - 8)
-    note = wrap_text(LEGEND_NOTE, width - 8)
+    note = wrap_text(LEGEND_NOTE + (SENSOR_NOTE if sensors else ""), width - 8)
     header_h = (len(head) + max(map(len, col_lines)) + len(legend) + len(note)) * LINE_H + 8
     per_page = max(1, (max_height - header_h) // (row_h + GAP))
     order = sorted(labels)

@@ -73,7 +73,9 @@ def test_preview_is_deterministic_and_complete(data_root, tmp_path):
                and page.tile_origin(r, 1)[1] <= t.x0 and t.x1 <= page.tile_origin(r, 2)[1]]
         assert bar == [f"{depth.min():.3g}", f"{depth.max():.3g} m", "depth [m]"], bar
     for name, color in MASK_COLOURS:  # the mask legend: each colour's swatch in the header
-        assert (np.all(sheet[:page.header_h] == color, -1)).sum() >= 50, name
+        assert (np.all(page.image[:page.header_h] == color, -1)).sum() >= 50, name
+    rows_h = page.image.shape[0] - page.header_h  # the PNG's rows are these (its header has other notes)
+    np.testing.assert_array_equal(sheet[-rows_h:], page.image[-rows_h:])
     # a different seed gives different batches; a single dataset folder works as --data too
     assert main(["--data", str(data_root / "synthetic"), "--batches", "1", "--seed", "4", "--out", str(tmp_path / "c")]) == 0
     assert (tmp_path / "c" / "batch_0000.npz").read_bytes() != (tmp_path / "a" / "batch_0000.npz").read_bytes()
