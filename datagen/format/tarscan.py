@@ -89,6 +89,41 @@ def iter_local_members(path: str | Path) -> Iterator[tuple[str, memoryview]]:
         yield from _scan(f.fileno(), size, buf, where)
 
 
+class _Span:
+    """Where a member's bytes lie in the file (``offset``, ``size``); ``bytes()`` reads them (PAX and GNU long-name
+    headers only: :func:`iter_member_spans` never reads a regular member)."""
+
+    __slots__ = ("fd", "offset", "size")
+
+    def __init__(self, fd: int, offset: int, size: int):
+        self.fd, self.offset, self.size = fd, offset, size
+
+    def __bytes__(self) -> bytes:
+        return os.pread(self.fd, self.size, self.offset)
+
+
+class _SpanBuffer:
+    """Stands in for the mapped file in :func:`_scan`: a slice is a :class:`_Span`, not the bytes."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    def __getitem__(self, s: slice) -> _Span:
+        return _Span(self.fd, s.start, s.stop - s.start)
+
+
+def iter_member_spans(path: str | Path) -> Iterator[tuple[str, int, int]]:
+    """(member name, data offset, size) of the regular files of a local tar, in order, reading headers only
+    (the same parsing and checks as :func:`iter_local_members`): an index for random access to members."""
+    where = str(path)
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        if size == 0:
+            raise TarScanError(f"{where}: empty file, not a tar")
+        for name, span in _scan(f.fileno(), size, _SpanBuffer(f.fileno()), where):
+            yield name, span.offset, span.size
+
+
 def _scan(fd: int, size: int, buf: memoryview, where: str) -> Iterator[tuple[str, memoryview]]:
     # headers are read with pread (a page fault per header through the mapping costs ~10x more)
     pos = 0

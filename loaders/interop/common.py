@@ -1,0 +1,179 @@
+"""What every interop adapter shares: the view choice, the principal-point crop of the DUSt3R family, the
+resampling of a frame's fields through one :class:`loaders.crop.CropBox`, and the 4D extras (dynamic mask,
+scene flow to the reference frame, tracks), each read with the shard reader's own functions.
+
+The crop (DUSt3R ``dust3r/datasets/base/base_stereo_view_dataset.py`` ``_crop_resize_if_necessary``,
+lines 137-181 at naver/dust3r 4c24a6e; MapAnything's and VGGT's crops centre on the principal point the
+same way):
+
+1. a window centred on the rounded principal point, as large as the image allows: half-sizes
+   ``min(cx, W - cx)``, ``min(cy, H - cy)`` (line 148-155);
+2. (``orient``) the requested resolution (W >= H, asserted at their line 160) is transposed for a
+   portrait window (h > 1.1 w), and at random (``rng.integers(2)``) for a near-square one
+   (0.9 < h / w < 1.1) when W != H (lines 161-168);
+3. the window is scaled to cover the resolution and centre-cropped to it (lines 170-179: ``rescale``
+   then ``camera_matrix_of_crop(offset_factor=0.5)``): here the equivalent aspect-matching box inside the
+   window, centred on it, is cut out at integer pixels and resized in one step, so K follows exactly
+   from ``CropBox.K`` (``geometry.crop_K`` then ``resize_K``: c -> (c - x0 + 0.5) s - 0.5). The
+   principal point stays at the centre of the output, as they expect. (Their K after the rescale uses
+   one factor for both axes and a half-margin offset, off from the resampling by under a pixel/width;
+   this one is the resampling's own.)
+
+RGB is resampled with PIL (Lanczos when shrinking, bicubic when enlarging, as their ``cropping.py``
+``rescale_image_depthmap`` line 75), every other field with centre-aligned nearest neighbour through the
+same source-pixel map (``loaders.crop.resize_nearest``), so depth, masks and flow at an output pixel all
+come from one source pixel. A crop to exactly the box's size (no resampling) keeps every value exactly.
+Enlarging is refused unless asked for (``allow_upscale``): a resolution the clip cannot give is an error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image
+
+from datagen.format import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_SKY, MASK_VALID, Clip
+from loaders.crop import CropBox, resize_nearest
+
+#: Optional 4D keys a view can carry, by request name -> the coverage quantity it needs.
+EXTRAS = {"dynamic_mask": "dynamic_mask", "scene_flow": "scene_flow", "tracks": "tracks"}
+
+
+class InteropError(ValueError):
+    """A request the data cannot serve (resolution, view count, a quantity the dataset lacks)."""
+
+
+def where(clip: Clip, i: int | None = None) -> str:
+    return f"{clip.shard}: {clip.keys[i] if i is not None else f'{clip.dataset}/{clip.scene}/c{clip.clip_id:05d}'}"
+
+
+def check_rng(rng) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator (seeded by the caller), got {type(rng).__name__}")
+    return rng
+
+
+def choose_frames(clip: Clip, num_views: int, rng: np.random.Generator, frames=None) -> list[int]:
+    """``frames`` as given (positions in the clip), or ``num_views`` distinct positions drawn with ``rng``,
+    in clip order (time order for video clips); view 0 is the reference."""
+    n = len(clip)
+    if frames is not None:
+        frames = [int(f) for f in frames]
+        bad = [f for f in frames if not 0 <= f < n]
+        if bad or len(set(frames)) != len(frames) or not frames:
+            raise InteropError(f"{where(clip)}: frames {frames} are not distinct positions of this {n}-frame clip")
+        return frames
+    if not (isinstance(num_views, (int, np.integer)) and num_views >= 1):
+        raise InteropError(f"num_views must be a positive int, got {num_views!r}")
+    if num_views > n:
+        raise InteropError(f"{where(clip)}: {num_views} views asked, the clip has {n} frames")
+    return sorted(check_rng(rng).choice(n, size=int(num_views), replace=False).tolist())
+
+
+def check_resolution(resolution, orient: bool) -> tuple[int, int]:
+    if isinstance(resolution, (int, np.integer)):
+        resolution = (int(resolution), int(resolution))
+    try:
+        w, h = resolution
+    except (TypeError, ValueError):
+        raise InteropError(f"resolution must be (W, H) ints, got {resolution!r}") from None
+    if not all(isinstance(x, (int, np.integer)) and x > 0 for x in (w, h)):
+        raise InteropError(f"resolution must be (W, H) positive ints, got {resolution!r}")
+    if orient and w < h:
+        raise InteropError(f"resolution {resolution}: W >= H, as the DUSt3R family asks (portrait is chosen per image)")
+    return int(w), int(h)
+
+
+def principal_point_box(clip: Clip, i: int, resolution, rng: np.random.Generator | None, orient: bool = True,
+                        allow_upscale: bool = False) -> CropBox:
+    """The crop of frame i for ``resolution`` (W, H), as in this module's docstring."""
+    m = clip.meta(i)
+    W0, H0 = m["width"], m["height"]
+    w_res, h_res = check_resolution(resolution, orient)
+    cx, cy = np.round(m["K"][:2, 2]).astype(int).tolist()
+    mx, my = min(cx, W0 - cx), min(cy, H0 - cy)
+    if mx <= 0 or my <= 0:
+        raise InteropError(f"{where(clip, i)}: principal point ({m['K'][0, 2]:.1f}, {m['K'][1, 2]:.1f}) on or outside "
+                           f"the {W0}x{H0} image: no window is centred on it")
+    wx0, wy0, ww, wh = cx - mx, cy - my, 2 * mx, 2 * my
+    if orient:
+        if wh > 1.1 * ww:
+            w_res, h_res = h_res, w_res
+        elif 0.9 < wh / ww < 1.1 and w_res != h_res and check_rng(rng).integers(2):
+            w_res, h_res = h_res, w_res
+    if ww * h_res > wh * w_res:  # window wider than the output aspect
+        bw, bh = max(1, round(wh * w_res / h_res)), wh
+    else:
+        bw, bh = ww, max(1, round(ww * h_res / w_res))
+    if (bw < w_res or bh < h_res) and not allow_upscale:
+        raise InteropError(f"{where(clip, i)}: resolution {w_res}x{h_res} needs enlarging: the window centred on the "
+                           f"principal point gives {bw}x{bh} pixels of that aspect (allow_upscale=True to enlarge)")
+    return CropBox(wx0 + (ww - bw) // 2, wy0 + (wh - bh) // 2, bw, bh, w_res, h_res)
+
+
+def resample_rgb(rgb: np.ndarray, box: CropBox) -> Image.Image:
+    """(H0, W0, 3) uint8 -> PIL RGB image of the box's output size."""
+    img = Image.fromarray(rgb, "RGB")
+    area = (box.x0, box.y0, box.x0 + box.cw, box.y0 + box.ch)
+    if (box.cw, box.ch) == (box.width, box.height):
+        return img.crop(area)
+    shrink = box.width < box.cw and box.height < box.ch
+    return img.resize((box.width, box.height), Image.Resampling.LANCZOS if shrink else Image.Resampling.BICUBIC, box=area)
+
+
+def require(clip: Clip, quantity: str, why: str) -> None:
+    """Fail unless the dataset's coverage has ``quantity`` (not absent)."""
+    kind = clip.meta(0)["coverage"].get(quantity).kind
+    if kind == "absent":
+        raise InteropError(f"{where(clip)}: dataset {clip.dataset!r} has no {quantity} (coverage 'absent'); {why}")
+
+
+def check_extras(clip: Clip, extras) -> tuple[str, ...]:
+    extras = tuple(extras)
+    unknown = [e for e in extras if e not in EXTRAS]
+    if unknown:
+        raise InteropError(f"unknown extras {unknown}; known: {sorted(EXTRAS)}")
+    for e in extras:
+        require(clip, EXTRAS[e], f"extra {e!r} cannot be given")
+        if e == "tracks" and not clip.has("tracks"):
+            raise InteropError(f"{where(clip)}: dataset {clip.dataset!r} has no tracks.npz")
+    return extras
+
+
+def geometry_view(clip: Clip, i: int, box: CropBox) -> dict:
+    """Frame i through ``box``: rgb (PIL), depth_z (H, W) float32 with 0 wherever the valid bit is not set,
+    mask (H, W) uint8 bit field, K_pix (3, 3) float64 of the output, world_from_cam (4, 4) float64."""
+    m = clip.meta(i)
+    if not clip.has("depth"):
+        raise InteropError(f"{where(clip, i)}: dataset {clip.dataset!r} has no depth.exr (views need a depthmap)")
+    require(clip, "pose", "views need camera poses")
+    f = clip.frame(i, ("rgb", "depth", "mask"))
+    depth = np.where(f["mask"] & MASK_VALID, f["depth"], np.float32(0)).astype(np.float32)
+    return {"rgb": resample_rgb(f["rgb"], box), "depth_z": resize_nearest(depth, box),
+            "mask": resize_nearest(f["mask"], box), "K_pix": box.K(m["K"]), "world_from_cam": m["cam2world"]}
+
+
+def dynamic_mask(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: mask bit 2 (the surface moves in the world)."""
+    return (mask & MASK_DYNAMIC).astype(bool)
+
+
+def non_ambiguous_mask(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: neither sky/far (bit 4) nor invalid image content (bit 8)."""
+    return ~((mask & (MASK_SKY | MASK_IMAGE_INVALID)).astype(bool))
+
+
+def scene_flow_to(clip: Clip, i: int, ref: int, box: CropBox) -> tuple[np.ndarray, np.ndarray]:
+    """Allocentric flow of frame i's pixels from i's time to frame ``ref``'s (world, X(t_ref) - X(t_i)), from
+    ``Clip.scene_flow`` on the native grid, through the box's nearest map: (H, W, 3) float32, valid (H, W)."""
+    flow, valid = clip.scene_flow(i, ref)
+    return resize_nearest(flow, box).astype(np.float32), resize_nearest(valid, box)
+
+
+def tracks_view(clip: Clip, i: int, box: CropBox) -> dict:
+    """Frame i's clip-aligned tracks with uv on the output grid; ``visible`` also requires uv inside it."""
+    t = clip.frame(i, ("tracks",))["tracks"]
+    uv = box.map_uv(t["uv"]).astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        inside = (uv[:, 0] >= -0.5) & (uv[:, 0] < box.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < box.height - 0.5)
+    return {"track_uv": uv, "track_xyz": t["xyz"].astype(np.float32), "track_visible": t["visible"] & inside,
+            "track_valid": t["valid"].copy()}
