@@ -35,6 +35,8 @@ REGISTRY: dict[str, Callable[[], type[Converter]]] = {
     "lsfodyssey": _lazy("lsfodyssey", "LSFOdysseyConverter"),
     "sintel": _lazy("sintel", "SintelConverter"),
     "bonn": _lazy("bonn", "BonnConverter"),
+    "paralleldomain4d": _lazy("paralleldomain4d", "ParallelDomain4DConverter"),
+    "sailvos3d": _lazy("sailvos3d", "SailVos3DConverter"),
 }
 
 
