@@ -21,6 +21,7 @@ PRESETS: dict[str, Path] = {
     "paper": MIXTURES_DIR / "paper.yaml",
     "synthetic": MIXTURES_DIR / "synthetic.yaml",
     "paper_sensors": MIXTURES_DIR / "paper_sensors.yaml",
+    "paper_full": MIXTURES_DIR / "paper_full.yaml",
 }
 
 

@@ -1,0 +1,22 @@
+# SAIL-VOS 3D (GTA-V video): source and licence, as data (read by datagen/converters/sailvos3d.py).
+# --root holds one folder per sequence (images/, depth/, camera/, rage_matrices/); every folder with
+# an images/ folder is converted.
+
+dataset: sailvos3d
+source:
+  name: SAIL-VOS 3D
+  version: "SAIL-VOS 3D (CVPR 2021 release)"
+  homepage: https://sailvos.web.illinois.edu/_site/_site/index.html
+  paper: "Hu, Wang, Yeh, Schwing. SAIL-VOS 3D: A Synthetic Dataset and Baselines for Object Detection and 3D Mesh Reconstruction from Video Data. CVPR 2021"
+  licence: "non-commercial research only, no redistribution, requires owning GTA V (unverified: as a third-party dataset inventory quotes the website)"
+  release_code: "none public (the same inventory: 'Repository: None'); conventions from the loaders of MapAnything and MVSAnywhere"
+  frame_size: [1280, 800]                        # verified as used: nianticlabs/mvsanywhere src/mvsanywhere/datasets/sailvos3d.py (original_width, original_height)
+  metric: true                                   # as MapAnything declares it (scale_type "metric")
+  depth: "npy, 6 * (NDC z + 4e-5); sky = 24e-5; NDC z -> camera z through rage_matrices P_inv"   # verified as used by MapAnything and MVSAnywhere
+  frame_rate_hz: null                            # not stated by the sources reached; timestamps are written null
+
+splits: {}
+
+known_issues:
+  - "the principal point: the camera yaml's K holds cx, cy relative to the image centre (MapAnything adds W/2, H/2); taken here as the raster centre (OpenCV c = K + W/2 - 0.5, --pixel-center raster); MVSAnywhere derives K from P with c = W/2; half a pixel is unverified"
+  - "frames missing a camera, depth or rage_matrices file are skipped and counted (as both loaders do)"
