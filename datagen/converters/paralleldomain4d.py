@@ -90,10 +90,12 @@ def dgp_pose(path: Path, pose: dict, what: str) -> np.ndarray:
         t = [float(pose["translation"][k]) for k in ("x", "y", "z")]
         q = [float(pose["rotation"][k]) for k in ("qx", "qy", "qz", "qw")]
     except (KeyError, TypeError, ValueError) as e:
-        raise ConversionError(path, f"{what}: not a DGP pose {{translation {{x,y,z}}, rotation {{qw,qx,qy,qz}}}} ({e!r})") from e
+        raise ConversionError(path, f"{what}: not a DGP pose {{translation {{x,y,z}}, rotation {{qw,qx,qy,qz}}}} "
+                                    f"({e!r})") from e
     q = np.asarray(q, np.float64)
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))) or abs(np.linalg.norm(q) - 1) > 1e-3:
-        raise ConversionError(path, f"{what}: non-finite pose or quaternion not of unit norm (|q| = {np.linalg.norm(q):.6g})")
+        raise ConversionError(path, f"{what}: non-finite pose or quaternion not of unit norm "
+                                    f"(|q| = {np.linalg.norm(q):.6g})")
     M = np.eye(4)
     M[:3, :3] = geometry.quat_to_rotmat(q / np.linalg.norm(q), order="xyzw")
     M[:3, 3] = t
@@ -108,7 +110,8 @@ def dgp_intrinsics(path: Path, d: dict, camera: str) -> np.ndarray:
         raise ConversionError(path, f"intrinsics of {camera!r}: need fx, fy, cx, cy ({e!r})") from e
     bad = {k: d[k] for k in _NON_PINHOLE if k in d and float(d[k]) != 0.0}
     if bad or d.get("fisheye") not in (None, 0, False):
-        raise ConversionError(path, f"intrinsics of {camera!r}: not a pinhole camera ({bad or {'fisheye': d.get('fisheye')}}); "
+        what = bad or {"fisheye": d.get("fisheye")}
+        raise ConversionError(path, f"intrinsics of {camera!r}: not a pinhole camera ({what}); "
                                     "only undistorted pinhole cameras are converted")
     if not (fx > 0 and fy > 0 and np.isfinite([cx, cy]).all()):
         raise ConversionError(path, f"intrinsics of {camera!r}: fx {fx}, fy {fy}, cx {cx}, cy {cy}")
@@ -158,7 +161,8 @@ class ParallelDomain4DConverter(Converter):
         try:
             Ks = {n: dgp_intrinsics(calib_json, k, n) for n, k in zip(calib["names"], calib["intrinsics"], strict=True)}
         except (KeyError, TypeError, ValueError) as e:
-            raise ConversionError(calib_json, f"calibration: expected lists 'names' and 'intrinsics' of one length ({e!r})") from e
+            raise ConversionError(calib_json, "calibration: expected lists 'names' and 'intrinsics' of one length "
+                                              f"({e!r})") from e
         meta = read_json(scene_json, "DGP scene")
         if not isinstance(meta, dict) or not isinstance(meta.get("data"), list):
             raise ConversionError(scene_json, "DGP scene: no 'data' list of datums")
@@ -186,7 +190,8 @@ class ParallelDomain4DConverter(Converter):
                 continue
             if cam not in Ks:
                 raise ConversionError(calib_json, f"no intrinsics for camera {cam!r} (has {sorted(Ks)})")
-            cams.setdefault(cam, []).append((frame, rgb, depth, dgp_pose(scene_json, image.get("pose"), f"datum {k} pose")))
+            c2w = dgp_pose(scene_json, image.get("pose"), f"datum {k} pose")
+            cams.setdefault(cam, []).append((frame, rgb, depth, c2w))
         if wanted is not None and wanted - set(cams):
             raise ConversionError(scene_json, f"cameras {sorted(wanted - set(cams))} have no frame here")
         for cam, rows in cams.items():
@@ -218,7 +223,8 @@ class ParallelDomain4DConverter(Converter):
             z = np.where(valid, z, 0.0).astype(np.float32)
             size = target_size(W, H, o.max_side)
             mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=geometry.resize_K(info["K"][cam], *scale_factors((W, H), size)),
+            K = geometry.resize_K(info["K"][cam], *scale_factors((W, H), size))
+            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=K,
                                world_from_cam=c2w, frame_index=num, timestamp=None, depth_z=resize_nearest(z, size),
                                mask=resize_nearest(mask, size),
                                source_files=[f"{rel}/{rgb_rel}", f"{rel}/{depth_rel}"], extra={"camera": cam})
@@ -226,7 +232,8 @@ class ParallelDomain4DConverter(Converter):
         n = n_frames = 0
         for cam in sorted(info["cams"]):
             rows = info["cams"][cam]
-            for clip in video_clips(f"{scene}_{cam}", LazyFrames(len(rows), lambda t, c=cam, r=rows: frame(c, r[t])), o):
+            frames = LazyFrames(len(rows), lambda t, c=cam, r=rows: frame(c, r[t]))
+            for clip in video_clips(f"{scene}_{cam}", frames, o):
                 clip.clip_id = n
                 writer.add_clip(set_covisibility(clip))
                 n += 1
@@ -239,7 +246,8 @@ class ParallelDomain4DConverter(Converter):
                     rows_at.setdefault(row[0], []).append((cam, row))
             for num in sorted(rows_at)[::o.multiview_stride]:  # every stride-th frame number of the scene
                 if len(rows_at[num]) > 1:
-                    writer.add_clip(set_covisibility(ClipSample(n, [frame(c, r) for c, r in rows_at[num]], kind="multiview")))
+                    views = [frame(c, r) for c, r in rows_at[num]]
+                    writer.add_clip(set_covisibility(ClipSample(n, views, kind="multiview")))
                     n += 1
                     n_multi += 1
         return {"cameras": sorted(info["cams"]), "frames": sum(len(r) for r in info["cams"].values()),

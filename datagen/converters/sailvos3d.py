@@ -86,7 +86,8 @@ def read_camera_yaml(path: Path) -> tuple[np.ndarray, np.ndarray]:
     except yaml.YAMLError as e:
         raise ConversionError(path, f"corrupt camera yaml ({e})") from e
     if not isinstance(d, dict) or "K" not in d or "Rt" not in d:
-        raise ConversionError(path, f"camera yaml: expected keys K and Rt, got {sorted(d) if isinstance(d, dict) else type(d).__name__}")
+        got = sorted(d) if isinstance(d, dict) else type(d).__name__
+        raise ConversionError(path, f"camera yaml: expected keys K and Rt, got {got}")
     out = []
     for key, shape in (("K", (3, 3)), ("Rt", (3, 4))):
         try:
@@ -98,7 +99,8 @@ def read_camera_yaml(path: Path) -> tuple[np.ndarray, np.ndarray]:
         out.append(a)
     K, Rt = out
     if not (K[0, 0] > 0 and K[1, 1] > 0 and K[0, 1] == 0 and np.allclose(K[2], [0, 0, 1])):
-        raise ConversionError(path, f"camera yaml K is not a pinhole [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]: {K.tolist()}")
+        raise ConversionError(path, f"camera yaml K is not a pinhole [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]: "
+                                    f"{K.tolist()}")
     try:
         geometry.check_rigid(np.vstack([Rt, [0, 0, 0, 1]]), "Rt", atol=1e-4)
     except ValueError as e:
@@ -150,7 +152,8 @@ class SailVos3DConverter(Converter):
         imgs = {p.stem for p in (d / "images").glob("*.bmp")}
         cams = {p.stem for p in (d / "camera").glob("*.yaml")} if (d / "camera").is_dir() else set()
         both = imgs & cams
-        complete = sorted(s for s in both if (d / "depth" / f"{s}.npy").is_file() and (d / "rage_matrices" / f"{s}.npz").is_file())
+        complete = sorted(s for s in both
+                          if (d / "depth" / f"{s}.npy").is_file() and (d / "rage_matrices" / f"{s}.npz").is_file())
         skipped = {"images_without_camera": len(imgs - cams), "cameras_without_image": len(cams - imgs),
                    "frames_without_depth_or_matrices": len(both) - len(complete)}
         if not complete:
@@ -175,7 +178,8 @@ class SailVos3DConverter(Converter):
             except Exception as e:
                 raise ConversionError(files["depth"], f"unreadable depth npy ({type(e).__name__}: {e})") from e
             if raw.shape != (H, W) or raw.dtype.kind != "f":
-                raise ConversionError(files["depth"], f"depth: {raw.dtype} {raw.shape}, expected float {(H, W)} (the image's size)")
+                raise ConversionError(files["depth"], f"depth: {raw.dtype} {raw.shape}, expected float {(H, W)} "
+                                                      "(the image's size)")
             mats = read_npz(files["rage"], ["P_inv"], what="rage matrices", optional=["P"])
             P_inv = np.asarray(mats["P_inv"], np.float64)
             if P_inv.shape != (4, 4) or not np.all(np.isfinite(P_inv)):
@@ -187,8 +191,9 @@ class SailVos3DConverter(Converter):
                 want = np.array([W / 2 * P[0, 0], H / 2 * P[1, 1]])
                 rel = np.abs(np.array([K[0, 0], K[1, 1]]) - want) / np.abs(want)
                 if not np.all(rel <= o.projection_check_rel):
-                    raise ConversionError(files["cam"], f"yaml fx, fy {K[0, 0]:.6g}, {K[1, 1]:.6g} disagree with the projection "
-                                                        f"P of {files['rage'].name} (W/2 P00, H/2 P11 = {want[0]:.6g}, {want[1]:.6g})")
+                    raise ConversionError(files["cam"], f"yaml fx, fy {K[0, 0]:.6g}, {K[1, 1]:.6g} disagree with the "
+                                                        f"projection P of {files['rage'].name} (W/2 P00, H/2 P11 = "
+                                                        f"{want[0]:.6g}, {want[1]:.6g})")
             sky = raw == raw.dtype.type(SKY_RAW)
             z = ndc_depth_to_z(raw, P_inv)
             valid = ~sky & np.isfinite(z) & (z > 0)

@@ -36,7 +36,8 @@ def test_native_layout(conv):
     meta = json.loads(next(d.glob("scene_*.json")).read_text())
     images = [e["datum"]["image"] for e in meta["data"] if "image" in e["datum"]]
     assert len(images) == 2 * T and len(meta["data"]) == 2 * T + 1
-    assert images[0]["filename"] == f"rgb/camera0/{5:018d}.png" and images[0]["annotations"]["6"].startswith("depth/camera0/")
+    assert images[0]["filename"] == f"rgb/camera0/{5:018d}.png"
+    assert images[0]["annotations"]["6"].startswith("depth/camera0/")
     assert set(images[0]["pose"]["rotation"]) == {"qw", "qx", "qy", "qz"}
     z = np.load(d / images[0]["annotations"]["6"])["data"]
     assert z.dtype == np.float32 and z.shape == (H, W) and z.max() == 1e5
@@ -64,7 +65,8 @@ def test_geometry_matches_truth(conv):
         np.testing.assert_array_equal(f["rgb"], truth.rgb[t])  # lossless PNG in and out
         seen.add((cam, t, m["clip_kind"]))
     videos = {(cam, t) for cam, t, kind in seen if kind == "video"}
-    assert videos == {(cam, t) for cam in cams for t in range(T)} - {("camera1", DROP[1]), ("camera1", 3)}  # 3 left over
+    # camera1 keeps frames 0, 1, 3: one clip of 2, frame 3 left over
+    assert videos == {(cam, t) for cam in cams for t in range(T)} - {("camera1", DROP[1]), ("camera1", 3)}
     multi = sorted((t, cam) for cam, t, kind in seen if kind == "multiview")
     assert multi == [(0, "camera0"), (0, "camera1")]  # frame numbers 5, 25 (stride 2); 25 only in camera0
 

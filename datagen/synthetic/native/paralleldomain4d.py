@@ -23,7 +23,7 @@ import numpy as np
 from datagen import geometry
 from datagen.synthetic.native import CameraTruth, scene_camera, shifted_camera, write_image
 
-__all__ = ["write_paralleldomain4d", "SKY_DEPTH", "frame_number"]
+__all__ = ["SKY_DEPTH", "frame_number", "write_paralleldomain4d"]
 
 #: Depth written where the synthetic scene has no surface (the release's sky holds such huge values).
 SKY_DEPTH = 1.0e5
@@ -71,7 +71,8 @@ def write_paralleldomain4d(scene, root: str | Path, index: int = 0, num_cameras:
             num = frame_number(t)
             rgb_rel, depth_rel = f"rgb/{name}/{num:018d}.png", f"depth/{name}/{num:018d}.npz"
             if (k, t) not in drop:
-                rgba = np.concatenate([cv2.cvtColor(cam.rgb[t], cv2.COLOR_RGB2BGR), np.full((H, W, 1), 255, np.uint8)], -1)
+                bgr = cv2.cvtColor(cam.rgb[t], cv2.COLOR_RGB2BGR)
+                rgba = np.concatenate([bgr, np.full((H, W, 1), 255, np.uint8)], -1)
                 write_image(d / rgb_rel, rgba)
             z = np.where(cam.depth_z[t] > 0, cam.depth_z[t], SKY_DEPTH).astype(np.float32)
             (d / depth_rel).parent.mkdir(parents=True, exist_ok=True)
