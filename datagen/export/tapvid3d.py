@@ -31,7 +31,6 @@ lists the files with the clip key each came from, the policy and the counts.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -51,8 +50,12 @@ class ExportError(ValueError):
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("shards_dir", type=Path, help="converted dataset folder (index.json, shards/)")
     p.add_argument("out_dir", type=Path, help="folder for the .npz files (created)")
-    p.add_argument("--incomplete-tracks", choices=POLICIES, default="drop",
-                   help="tracks whose 3D position is unknown in some frame: drop them, or write NaN there")
+    p.add_argument(
+        "--incomplete-tracks",
+        choices=POLICIES,
+        default="drop",
+        help="tracks whose 3D position is unknown in some frame: drop them, or write NaN there",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace .npz files already in OUT_DIR")
 
 
@@ -114,7 +117,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except ValueError as e:
         parser.error(str(e))
     if "tracks.npz" not in info["fields"]:
-        parser.error(f"{src}: dataset {info['dataset']!r} has no tracks.npz (fields {info['fields']}): nothing to export")
+        parser.error(
+            f"{src}: dataset {info['dataset']!r} has no tracks.npz (fields {info['fields']}): nothing to export"
+        )
     if info["coverage"]["pose"]["kind"] == "absent":
         parser.error(f"{src}: dataset {info['dataset']!r} has no camera poses (extrinsics_w2c cannot be written)")
     if out.exists() and not out.is_dir():
@@ -126,8 +131,14 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             key = f"{clip.dataset}/{clip.scene}/c{clip.clip_id:05d}"
             arrays, counts = clip_arrays(clip, args.incomplete_tracks)
             if counts["tracks"] == 0:
-                skipped.append({"clip": key, "reason": "no track visible in a frame of the clip"
-                                + (" and valid in all" if args.incomplete_tracks == "drop" else ""), **counts})
+                skipped.append(
+                    {
+                        "clip": key,
+                        "reason": "no track visible in a frame of the clip"
+                        + (" and valid in all" if args.incomplete_tracks == "drop" else ""),
+                        **counts,
+                    }
+                )
                 continue
             path = out / file_name(clip)
             if path.exists() and not args.overwrite:
@@ -136,10 +147,22 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             np.savez(tmp, **arrays)
             tmp.replace(path)
             files.append({"file": path.name, "clip": key, "frames": len(clip), **counts})
-    write_json_atomic(out / "export.json", {
-        "format": "tapvid3d", "source": str(src), "dataset": info["dataset"], "metric": info["coverage"]["tracks"]["metric"],
-        "incomplete_tracks": args.incomplete_tracks, "pixel_centres": "integer (OpenCV)",
-        "tracks_XYZ": "each frame's camera, OpenCV axes", "files": files, "skipped": skipped})
-    print(f"tapvid3d: {len(files)} files written to {out}, {len(skipped)} clips skipped "
-          f"({sum(f['dropped_incomplete'] for f in files)} incomplete tracks dropped)")
+    write_json_atomic(
+        out / "export.json",
+        {
+            "format": "tapvid3d",
+            "source": str(src),
+            "dataset": info["dataset"],
+            "metric": info["coverage"]["tracks"]["metric"],
+            "incomplete_tracks": args.incomplete_tracks,
+            "pixel_centres": "integer (OpenCV)",
+            "tracks_XYZ": "each frame's camera, OpenCV axes",
+            "files": files,
+            "skipped": skipped,
+        },
+    )
+    print(
+        f"tapvid3d: {len(files)} files written to {out}, {len(skipped)} clips skipped "
+        f"({sum(f['dropped_incomplete'] for f in files)} incomplete tracks dropped)"
+    )
     return 0

@@ -3,7 +3,7 @@ resampling of a frame's fields through one :class:`loaders.crop.CropBox`, and th
 scene flow to the reference frame, tracks), each read with the shard reader's own functions.
 
 The crop (DUSt3R ``dust3r/datasets/base/base_stereo_view_dataset.py`` ``_crop_resize_if_necessary``,
-lines 137-181 at naver/dust3r 4c24a6e; MapAnything's and VGGT's crops centre on the principal point the
+lines 137-181 at naver/dust3r 971df0a; MapAnything's and VGGT's crops centre on the principal point the
 same way):
 
 1. a window centred on the rounded principal point, as large as the image allows: half-sizes
@@ -83,8 +83,9 @@ def check_resolution(resolution, orient: bool) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def principal_point_box(clip: Clip, i: int, resolution, rng: np.random.Generator | None, orient: bool = True,
-                        allow_upscale: bool = False) -> CropBox:
+def principal_point_box(
+    clip: Clip, i: int, resolution, rng: np.random.Generator | None, orient: bool = True, allow_upscale: bool = False
+) -> CropBox:
     """The crop of frame i for ``resolution`` (W, H), as in this module's docstring."""
     m = clip.meta(i)
     W0, H0 = m["width"], m["height"]
@@ -92,21 +93,24 @@ def principal_point_box(clip: Clip, i: int, resolution, rng: np.random.Generator
     cx, cy = np.round(m["K"][:2, 2]).astype(int).tolist()
     mx, my = min(cx, W0 - cx), min(cy, H0 - cy)
     if mx <= 0 or my <= 0:
-        raise InteropError(f"{where(clip, i)}: principal point ({m['K'][0, 2]:.1f}, {m['K'][1, 2]:.1f}) on or outside "
-                           f"the {W0}x{H0} image: no window is centred on it")
+        raise InteropError(
+            f"{where(clip, i)}: principal point ({m['K'][0, 2]:.1f}, {m['K'][1, 2]:.1f}) on or outside "
+            f"the {W0}x{H0} image: no window is centred on it"
+        )
     wx0, wy0, ww, wh = cx - mx, cy - my, 2 * mx, 2 * my
     if orient:
-        if wh > 1.1 * ww:
-            w_res, h_res = h_res, w_res
-        elif 0.9 < wh / ww < 1.1 and w_res != h_res and check_rng(rng).integers(2):
+        portrait = wh > 1.1 * ww
+        if portrait or (0.9 < wh / ww < 1.1 and w_res != h_res and check_rng(rng).integers(2)):
             w_res, h_res = h_res, w_res
     if ww * h_res > wh * w_res:  # window wider than the output aspect
         bw, bh = max(1, round(wh * w_res / h_res)), wh
     else:
         bw, bh = ww, max(1, round(ww * h_res / w_res))
     if (bw < w_res or bh < h_res) and not allow_upscale:
-        raise InteropError(f"{where(clip, i)}: resolution {w_res}x{h_res} needs enlarging: the window centred on the "
-                           f"principal point gives {bw}x{bh} pixels of that aspect (allow_upscale=True to enlarge)")
+        raise InteropError(
+            f"{where(clip, i)}: resolution {w_res}x{h_res} needs enlarging: the window centred on the "
+            f"principal point gives {bw}x{bh} pixels of that aspect (allow_upscale=True to enlarge)"
+        )
     return CropBox(wx0 + (ww - bw) // 2, wy0 + (wh - bh) // 2, bw, bh, w_res, h_res)
 
 
@@ -117,7 +121,9 @@ def resample_rgb(rgb: np.ndarray, box: CropBox) -> Image.Image:
     if (box.cw, box.ch) == (box.width, box.height):
         return img.crop(area)
     shrink = box.width < box.cw and box.height < box.ch
-    return img.resize((box.width, box.height), Image.Resampling.LANCZOS if shrink else Image.Resampling.BICUBIC, box=area)
+    return img.resize(
+        (box.width, box.height), Image.Resampling.LANCZOS if shrink else Image.Resampling.BICUBIC, box=area
+    )
 
 
 def require(clip: Clip, quantity: str, why: str) -> None:
@@ -148,8 +154,13 @@ def geometry_view(clip: Clip, i: int, box: CropBox) -> dict:
     require(clip, "pose", "views need camera poses")
     f = clip.frame(i, ("rgb", "depth", "mask"))
     depth = np.where(f["mask"] & MASK_VALID, f["depth"], np.float32(0)).astype(np.float32)
-    return {"rgb": resample_rgb(f["rgb"], box), "depth_z": resize_nearest(depth, box),
-            "mask": resize_nearest(f["mask"], box), "K_pix": box.K(m["K"]), "world_from_cam": m["cam2world"]}
+    return {
+        "rgb": resample_rgb(f["rgb"], box),
+        "depth_z": resize_nearest(depth, box),
+        "mask": resize_nearest(f["mask"], box),
+        "K_pix": box.K(m["K"]),
+        "world_from_cam": m["cam2world"],
+    }
 
 
 def dynamic_mask(mask: np.ndarray) -> np.ndarray:
@@ -175,5 +186,9 @@ def tracks_view(clip: Clip, i: int, box: CropBox) -> dict:
     uv = box.map_uv(t["uv"]).astype(np.float32)
     with np.errstate(invalid="ignore"):
         inside = (uv[:, 0] >= -0.5) & (uv[:, 0] < box.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < box.height - 0.5)
-    return {"track_uv": uv, "track_xyz": t["xyz"].astype(np.float32), "track_visible": t["visible"] & inside,
-            "track_valid": t["valid"].copy()}
+    return {
+        "track_uv": uv,
+        "track_xyz": t["xyz"].astype(np.float32),
+        "track_visible": t["visible"] & inside,
+        "track_valid": t["valid"].copy(),
+    }

@@ -1,7 +1,7 @@
 """Views for the DUSt3R family (DUSt3R, MASt3R, MonST3R, CUT3R, St4RTrack) from our shards.
 
 Their datasets subclass ``BaseStereoViewDataset`` and implement ``_get_views(idx, resolution, rng)``
-returning a list of view dicts (naver/dust3r 4c24a6e, ``dust3r/datasets/base/base_stereo_view_dataset.py``
+returning a list of view dicts (naver/dust3r 971df0a, ``dust3r/datasets/base/base_stereo_view_dataset.py``
 line 60; an example, ``dust3r/datasets/co3d.py`` lines 129-137)::
 
     class OurShards(BaseStereoViewDataset):
@@ -50,13 +50,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (check_extras, choose_frames, dynamic_mask, geometry_view, principal_point_box, scene_flow_to,
-                     tracks_view)
+from .common import (
+    check_extras,
+    choose_frames,
+    dynamic_mask,
+    geometry_view,
+    principal_point_box,
+    scene_flow_to,
+    tracks_view,
+)
 from .index import ClipIndex
 
 
-def clip_views(clip, frames: list[int], resolution, rng: np.random.Generator | None, extras=(),
-               allow_upscale: bool = False) -> tuple[list[dict], list[dict]]:
+def clip_views(
+    clip, frames: list[int], resolution, rng: np.random.Generator | None, extras=(), allow_upscale: bool = False
+) -> tuple[list[dict], list[dict]]:
     """The DUSt3R view dicts of ``frames`` (view 0 = reference) of one clip, plus per view the geometry in
     float64 (``K_pix``, ``world_from_cam``, ``mask``) that MapAnything's and VGGT's adapters also use."""
     extras = check_extras(clip, extras)
@@ -64,9 +72,15 @@ def clip_views(clip, frames: list[int], resolution, rng: np.random.Generator | N
     for i in frames:
         box = principal_point_box(clip, i, resolution, rng, orient=True, allow_upscale=allow_upscale)
         g = geometry_view(clip, i, box)
-        v = {"img": g["rgb"], "depthmap": g["depth_z"], "camera_pose": g["world_from_cam"].astype(np.float32),
-             "camera_intrinsics": g["K_pix"].astype(np.float32), "dataset": clip.dataset, "label": clip.scene,
-             "instance": clip.keys[i]}
+        v = {
+            "img": g["rgb"],
+            "depthmap": g["depth_z"],
+            "camera_pose": g["world_from_cam"].astype(np.float32),
+            "camera_intrinsics": g["K_pix"].astype(np.float32),
+            "dataset": clip.dataset,
+            "label": clip.scene,
+            "instance": clip.keys[i],
+        }
         if "dynamic_mask" in extras:
             v["dynamic_mask"] = dynamic_mask(g["mask"])
         if "scene_flow" in extras:
@@ -97,11 +111,13 @@ class ClipViews:
     def clip(self, idx: int):
         return self.index.clip(idx)
 
-    def get_views(self, idx: int, resolution, num_views: int = 2, rng: np.random.Generator | None = None,
-                  frames=None, extras=None) -> list[dict]:
+    def get_views(
+        self, idx: int, resolution, num_views: int = 2, rng: np.random.Generator | None = None, frames=None, extras=None
+    ) -> list[dict]:
         """Views of ``num_views`` distinct frames of clip ``idx`` drawn with ``rng`` (in clip order; or the
         clip positions ``frames``), cropped and resized to ``resolution`` (W, H), W >= H."""
         clip = self.index.clip(idx)
         chosen = choose_frames(clip, num_views, rng, frames)
-        return clip_views(clip, chosen, resolution, rng, self.extras if extras is None else extras,
-                          self.allow_upscale)[0]
+        return clip_views(clip, chosen, resolution, rng, self.extras if extras is None else extras, self.allow_upscale)[
+            0
+        ]

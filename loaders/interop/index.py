@@ -66,8 +66,11 @@ class ClipIndex:
 
         def close():
             if current is not None:
-                self.entries.append(ClipEntry(k, current[1], current[2], len(frames), tuple(names),
-                                              np.asarray(spans, np.int64).reshape(-1, 2)))
+                self.entries.append(
+                    ClipEntry(
+                        k, current[1], current[2], len(frames), tuple(names), np.asarray(spans, np.int64).reshape(-1, 2)
+                    )
+                )
 
         for name, offset, size in iter_member_spans(path):
             head, _, last = name.rpartition("/")
@@ -77,7 +80,9 @@ class ClipIndex:
             except ValueError as e:
                 raise FormatError(f"{path}: {e}") from None
             if dataset != self.dataset:
-                raise FormatError(f"{path}: member {name!r} belongs to dataset {dataset!r}, index.json says {self.dataset!r}")
+                raise FormatError(
+                    f"{path}: member {name!r} belongs to dataset {dataset!r}, index.json says {self.dataset!r}"
+                )
             if current != (dataset, scene, clip_id):
                 close()
                 current, names, spans, frames = (dataset, scene, clip_id), [], [], set()
@@ -115,7 +120,7 @@ class ClipIndex:
         """The idx-th clip (members are views of the mapped shard; decode with ``clip.frame``)."""
         e = self.entry(idx)
         buf = self._buffer(e.shard)
-        members = [(n, buf[o:o + s]) for n, (o, s) in zip(e.names, e.spans.tolist())]
+        members = [(n, buf[o : o + s]) for n, (o, s) in zip(e.names, e.spans.tolist())]
         clips = list(iter_clips(self.shards[e.shard], members=members))
         if len(clips) != 1 or len(clips[0]) != e.num_frames:
             raise FormatError(f"{self.shards[e.shard]}: clip {e.scene}/c{e.clip_id:05d} did not read back as one clip")

@@ -36,9 +36,20 @@ from .index import ClipIndex
 #: Rendered / simulated datasets (True) and captured ones (False), by shard dataset name. BlendedMVS
 #: counts as real, as MapAnything's own BlendedMVS class says (``wai/blendedmvs.py`` line 57).
 SYNTHETIC = {
-    "synthetic": True, "pointodyssey": True, "dynamicreplica": True, "kubric": True, "vkitti2": True, "sintel": True,
-    "lsfodyssey": True, "blendedmvs": False, "megadepth": False, "scannetpp": False, "bonn": False, "kitti_depth": False,
-    "waymo_drivetrack": False, "tapvid3d": False,
+    "synthetic": True,
+    "pointodyssey": True,
+    "dynamicreplica": True,
+    "kubric": True,
+    "vkitti2": True,
+    "sintel": True,
+    "lsfodyssey": True,
+    "blendedmvs": False,
+    "megadepth": False,
+    "scannetpp": False,
+    "bonn": False,
+    "kitti_depth": False,
+    "waymo_drivetrack": False,
+    "tapvid3d": False,
 }
 PRIORS = ("depth",)
 
@@ -49,8 +60,14 @@ class MapAnythingViews:
     ``is_synthetic``: None = look the dataset up in :data:`SYNTHETIC` (an unknown name fails); ``priors``:
     prior inputs to add (``"depth"`` -> ``prior_depth_z``)."""
 
-    def __init__(self, dataset_dir: str | Path, extras=(), priors=(), is_synthetic: bool | None = None,
-                 allow_upscale: bool = False):
+    def __init__(
+        self,
+        dataset_dir: str | Path,
+        extras=(),
+        priors=(),
+        is_synthetic: bool | None = None,
+        allow_upscale: bool = False,
+    ):
         self.index = ClipIndex(dataset_dir)
         self.extras, self.allow_upscale = tuple(extras), allow_upscale
         unknown = [p for p in priors if p not in PRIORS]
@@ -60,8 +77,10 @@ class MapAnythingViews:
         name = self.index.dataset
         if is_synthetic is None:
             if name not in SYNTHETIC:
-                raise InteropError(f"{self.index.root}: dataset {name!r} is not in loaders.interop.mapanything.SYNTHETIC; "
-                                   "pass is_synthetic=True/False")
+                raise InteropError(
+                    f"{self.index.root}: dataset {name!r} is not in loaders.interop.mapanything.SYNTHETIC; "
+                    "pass is_synthetic=True/False"
+                )
             is_synthetic = SYNTHETIC[name]
         self.is_synthetic = bool(is_synthetic)
         cov = self.index.info["coverage"]["depth"]

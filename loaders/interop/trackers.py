@@ -32,8 +32,16 @@ import numpy as np
 
 from datagen import geometry
 
-from .common import (InteropError, check_extras, check_rng, geometry_view, principal_point_box, resample_rgb,
-                     tracks_view, where)
+from .common import (
+    InteropError,
+    check_extras,
+    check_rng,
+    geometry_view,
+    principal_point_box,
+    resample_rgb,
+    tracks_view,
+    where,
+)
 from .index import ClipIndex
 
 
@@ -47,15 +55,23 @@ class TrackerClips:
     def __len__(self) -> int:
         return len(self.index)
 
-    def get_sample(self, idx: int, rng: np.random.Generator, num_frames: int | None = None, resolution=None,
-                   num_tracks: int | None = None) -> dict:
+    def get_sample(
+        self,
+        idx: int,
+        rng: np.random.Generator,
+        num_frames: int | None = None,
+        resolution=None,
+        num_tracks: int | None = None,
+    ) -> dict:
         """``num_frames`` consecutive frames (all when None) from a random start, at ``resolution`` (W, H)
         (the principal-point crop; None keeps the native size), ``num_tracks`` rows (all when None)."""
         clip = self.index.clip(idx)
         check_extras(clip, ("tracks",))
         m0 = clip.meta(0)
         if m0["clip_kind"] != "video":
-            raise InteropError(f"{where(clip)}: a {m0['clip_kind']} clip is not a video (trackers need frames in time order)")
+            raise InteropError(
+                f"{where(clip)}: a {m0['clip_kind']} clip is not a video (trackers need frames in time order)"
+            )
         n = len(clip)
         T = n if num_frames is None else num_frames
         if not (isinstance(T, (int, np.integer)) and 1 <= T <= n):
@@ -87,8 +103,10 @@ class TrackerClips:
         rows = np.nonzero(s["visibility"].any(0))[0]
         if num_tracks is not None:
             if len(rows) < num_tracks:
-                raise InteropError(f"{where(clip)}: {num_tracks} tracks asked, {len(rows)} are visible in frames "
-                                   f"{frames[0]}-{frames[-1]}")
+                raise InteropError(
+                    f"{where(clip)}: {num_tracks} tracks asked, {len(rows)} are visible in frames "
+                    f"{frames[0]}-{frames[-1]}"
+                )
             rows = np.sort(rng.choice(rows, size=num_tracks, replace=False))
         for k in ("trajs_2d", "visibility", "trajs_3d", "valid"):
             s[k] = s[k][:, rows]

@@ -36,7 +36,7 @@ import numpy as np
 
 from datagen import geometry
 
-from .common import (InteropError, check_extras, choose_frames, geometry_view, principal_point_box, tracks_view, where)
+from .common import InteropError, check_extras, choose_frames, geometry_view, principal_point_box, tracks_view, where
 from .index import ClipIndex
 
 
@@ -50,14 +50,16 @@ class VGGTSequences:
     def __len__(self) -> int:
         return len(self.index)
 
-    def get_data(self, idx: int, num_images: int, resolution, rng: np.random.Generator, frames=None,
-                 tracks: bool = False) -> dict:
+    def get_data(
+        self, idx: int, num_images: int, resolution, rng: np.random.Generator, frames=None, tracks: bool = False
+    ) -> dict:
         clip = self.index.clip(idx)
         chosen = choose_frames(clip, num_images, rng, frames)
         if tracks:
             check_extras(clip, ("tracks",))
-        out = {k: [] for k in ("images", "depths", "extrinsics", "intrinsics", "cam_points", "world_points",
-                               "point_masks")}
+        out = {
+            k: [] for k in ("images", "depths", "extrinsics", "intrinsics", "cam_points", "world_points", "point_masks")
+        }
         trk, vis = [], []
         cam0_from_world = None
         for i in chosen:
@@ -66,7 +68,9 @@ class VGGTSequences:
             if cam0_from_world is None:
                 cam0_from_world = geometry.invert_rigid(g["world_from_cam"])
             # frame 0 exactly [I|0], not the rounding of T^-1 T
-            cam_from_cam0 = np.eye(4) if i == chosen[0] else geometry.invert_rigid(cam0_from_world @ g["world_from_cam"])
+            cam_from_cam0 = (
+                np.eye(4) if i == chosen[0] else geometry.invert_rigid(cam0_from_world @ g["world_from_cam"])
+            )
             depth = g["depth_z"]
             X_cam = geometry.unproject_depth_z(depth, g["K_pix"])
             cam0_from_cam = np.eye(4) if i == chosen[0] else cam0_from_world @ g["world_from_cam"]

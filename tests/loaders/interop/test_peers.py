@@ -1,0 +1,95 @@
+"""MapAnything, VGGT and point-tracker adapters: their keys, dtypes and conventions, a geometric round trip
+against the synthetic ground truth computed independently here, and clear errors for bad requests."""
+
+import numpy as np
+import pytest
+from interop_testlib import REL, peer_unproject
+
+from loaders.interop import InteropError
+from loaders.interop.mapanything import MapAnythingViews
+from loaders.interop.trackers import TrackerClips
+from loaders.interop.vggt import VGGTSequences
+
+
+def test_mapanything_views(data_root, native_root):
+    ds = MapAnythingViews(data_root / "synthetic", priors=("depth",))
+    v = ds.get_views(0, 2, (48, 32), np.random.default_rng(0))
+    assert ds.is_metric_scale is True and ds.is_synthetic is True
+    for x in v:
+        assert x["non_ambiguous_mask"].dtype == bool and x["non_ambiguous_mask"].shape == (32, 48)
+        assert x["is_metric_scale"] is True and x["is_synthetic"] is True
+        np.testing.assert_array_equal(x["prior_depth_z"], x["depthmap"])
+    bm = MapAnythingViews(native_root / "blendedmvs")
+    assert bm.is_metric_scale is False and bm.is_synthetic is False
+    with pytest.raises(InteropError, match="is_synthetic"):
+        MapAnythingViews(data_root / "static")  # a dataset name the table does not know
+    st = MapAnythingViews(data_root / "static", is_synthetic=True)
+    assert st.get_views(0, 2, (32, 24), np.random.default_rng(0))[0]["is_metric_scale"] is False
+    with pytest.raises(InteropError, match="unknown priors"):
+        MapAnythingViews(data_root / "synthetic", priors=("rays",))
+
+
+def test_vggt_first_frame_world_and_truth(data_root, synth_scenes):
+    ds = VGGTSequences(data_root / "synthetic")
+    b = ds.get_data(2, 3, (48, 48), np.random.default_rng(3), tracks=True)
+    S = 3
+    shapes = {
+        "images": (S, 3, 48, 48),
+        "depths": (S, 48, 48),
+        "extrinsics": (S, 3, 4),
+        "intrinsics": (S, 3, 3),
+        "cam_points": (S, 48, 48, 3),
+        "world_points": (S, 48, 48, 3),
+        "point_masks": (S, 48, 48),
+    }
+    for k, shp in shapes.items():
+        assert b[k].shape == shp and b[k].dtype == (bool if k == "point_masks" else np.float32), k
+    assert 0 <= b["images"].min() and b["images"].max() <= 1
+    np.testing.assert_array_equal(b["extrinsics"][0], np.eye(4)[:3])
+    assert b["tracks"].shape[:2] == b["track_masks"].shape and b["tracks"].shape[0] == S
+    clip = ds.index.clip(2)
+    truth = synth_scenes[clip.scene]
+    t0 = clip.meta(int(b["ids"][0]))["frame_index"]
+    cam0_from_world = np.linalg.inv(truth.world_from_cam[t0])
+    for s in range(S):
+        t = clip.meta(int(b["ids"][s]))["frame_index"]
+        K = truth.K_pix[t] - np.array([[0, 0, 8], [0, 0, 0], [0, 0, 0]])  # hand crop: columns 8..55
+        Xw, ok = peer_unproject(truth.depth_z[t][:, 8:56], K, truth.world_from_cam[t])
+        X0 = Xw @ cam0_from_world[:3, :3].T + cam0_from_world[:3, 3]  # first camera as world
+        np.testing.assert_array_equal(b["point_masks"][s], ok)
+        scale = np.abs(X0[ok]).max()
+        assert np.abs(b["world_points"][s][ok] - X0[ok]).max() <= REL * scale
+        # extrinsics map the world points onto the cam points
+        E = b["extrinsics"][s].astype(np.float64)
+        cam = b["world_points"][s][ok].astype(np.float64) @ E[:, :3].T + E[:, 3]
+        assert np.abs(cam - b["cam_points"][s][ok]).max() <= REL * scale
+    with pytest.raises(InteropError, match="no tracks"):
+        VGGTSequences(data_root / "static").get_data(0, 2, (32, 24), np.random.default_rng(0), tracks=True)
+
+
+def test_tracker_sample(data_root, synth_scenes):
+    ds = TrackerClips(data_root / "synthetic")
+    s = ds.get_sample(1, np.random.default_rng(4), num_frames=3, num_tracks=20)
+    T, N = 3, 20
+    assert s["video"].shape == (T, 3, 48, 64) and s["video"].dtype == np.float32 and s["video"].max() > 1.5
+    assert s["trajs_2d"].shape == (T, N, 2) and s["trajs_3d"].shape == (T, N, 3)
+    assert s["visibility"].shape == (T, N) == s["valid"].shape and s["visibility"].dtype == bool
+    assert s["visibility"].any(0).all()
+    clip = ds.index.clip(1)
+    truth = synth_scenes[clip.scene]
+    start = next(k for k in range(len(clip)) if clip.meta(k)["frame_index"] == clip.meta(0)["frame_index"])
+    # the 3D tracks project, through the sample's cameras, onto its 2D tracks where visible
+    for t in range(T):
+        E, K = s["extrinsics"][t].astype(np.float64), s["intrinsics"][t].astype(np.float64)
+        cam = s["trajs_3d"][t].astype(np.float64) @ E[:3, :3].T + E[:3, 3]
+        uv = cam @ K.T
+        uv = uv[:, :2] / uv[:, 2:]
+        vis = s["visibility"][t]
+        np.testing.assert_allclose(uv[vis], s["trajs_2d"][t][vis], atol=1e-3)
+    assert start == 0 and truth is not None
+    with pytest.raises(InteropError, match="tracks asked"):
+        ds.get_sample(1, np.random.default_rng(4), num_frames=3, num_tracks=100000)
+    with pytest.raises(InteropError, match="num_frames"):
+        ds.get_sample(1, np.random.default_rng(4), num_frames=9)
+    with pytest.raises(InteropError, match="no tracks"):
+        TrackerClips(data_root / "static").get_sample(0, np.random.default_rng(0))
