@@ -23,3 +23,18 @@ def frame_of(ds, idx, view):
 
 def close(a, b, scale):
     return np.abs(a - b).max() <= REL * scale
+
+
+def shard_crop_points(clip, pos, K_out, width, height):
+    """The shards' own world points of frame ``pos`` under a pure crop to (width, height) whose output
+    intrinsics are ``K_out`` (the offset is the principal points' difference): the frame's depth (0 where
+    mask bit 1 is unset), K and cam2world read with the format reader, unprojected the peer's way.
+    Returns (X (H, W, 3) float64 world, valid (H, W) bool, mask (H, W) uint8, (x0, y0))."""
+    m = clip.meta(pos)
+    f = clip.frame(pos, ("depth", "mask"))
+    x0, y0 = np.round(m["K"][:2, 2] - np.asarray(K_out, np.float64)[:2, 2]).astype(int)
+    depth = np.where(f["mask"] & 1, f["depth"], 0)[y0 : y0 + height, x0 : x0 + width]
+    K = m["K"].copy()
+    K[:2, 2] -= (x0, y0)
+    X, ok = peer_unproject(depth, K, m["cam2world"])
+    return X, ok, f["mask"][y0 : y0 + height, x0 : x0 + width], (x0, y0)

@@ -3,7 +3,7 @@ against the synthetic ground truth computed independently here, and clear errors
 
 import numpy as np
 import pytest
-from interop_testlib import REL, peer_unproject
+from interop_testlib import REL, close, peer_unproject, shard_crop_points
 
 from loaders.interop import InteropError
 from loaders.interop.mapanything import MapAnythingViews
@@ -93,3 +93,79 @@ def test_tracker_sample(data_root, synth_scenes):
         ds.get_sample(1, np.random.default_rng(4), num_frames=9)
     with pytest.raises(InteropError, match="no tracks"):
         TrackerClips(data_root / "static").get_sample(0, np.random.default_rng(0))
+
+
+def dataset_dir(name, data_root, native_root):
+    return data_root / "synthetic" if name == "synthetic" else native_root / name
+
+
+@pytest.mark.parametrize("name", ["synthetic", "blendedmvs", "pointodyssey"])
+def test_vggt_and_mapanything_reproduce_shard_points(name, data_root, native_root):
+    """Pure 48x48 crops: VGGT's world points are the shards' world points (peer unprojection of the shards'
+    depth, K, cam2world) moved into camera 0's frame; MapAnything's views unproject (their way) onto the
+    shards' world points, and their non-ambiguous mask is the crop of mask bits 4 and 8 being clear."""
+    root = dataset_dir(name, data_root, native_root)
+    vg, ma = VGGTSequences(root), MapAnythingViews(root)
+    for idx in range(min(3, len(vg))):
+        clip = vg.index.clip(idx)
+        b = vg.get_data(idx, 3, (48, 48), np.random.default_rng(idx))
+        cam0_from_world = np.linalg.inv(clip.meta(int(b["ids"][0]))["cam2world"])
+        for s, pos in enumerate(b["ids"].tolist()):
+            Xs, oks, _, _ = shard_crop_points(clip, pos, b["intrinsics"][s], 48, 48)
+            X0 = Xs @ cam0_from_world[:3, :3].T + cam0_from_world[:3, 3]
+            np.testing.assert_array_equal(b["point_masks"][s], oks)
+            assert oks.sum() > 0.5 * oks.size
+            assert close(b["world_points"][s][oks], X0[oks], np.abs(X0[oks]).max())
+        for v in ma.get_views(idx, 3, (48, 48), np.random.default_rng(idx)):
+            pos = clip.keys.index(v["instance"])
+            Xs, oks, mask, _ = shard_crop_points(clip, pos, v["camera_intrinsics"], 48, 48)
+            X, ok = peer_unproject(v["depthmap"], v["camera_intrinsics"], v["camera_pose"])
+            np.testing.assert_array_equal(ok, oks)
+            assert close(X[ok], Xs[ok], np.abs(Xs[oks]).max())
+            np.testing.assert_array_equal(v["non_ambiguous_mask"], (mask & 12) == 0)
+            assert v["is_metric_scale"] is (name != "blendedmvs")
+
+
+def test_tracker_sample_on_native_dynamic_fixture(native_root):
+    """PointOdyssey fixture (tracks from the native annotations): the sample's 2D tracks are the shards'
+    uv where visible, its cameras the inverse of the shards' cam2world, and its 3D tracks project onto its
+    2D tracks (pinhole written here) to the source's float16 precision."""
+    ds = TrackerClips(native_root / "pointodyssey")
+    s = ds.get_sample(0, np.random.default_rng(1), num_frames=3)
+    clip = ds.index.clip(0)
+    assert s["video"].shape[0] == 3
+    offset = next(
+        o
+        for o in range(len(clip) - 2)
+        if np.allclose(s["extrinsics"][0], np.linalg.inv(clip.meta(o)["cam2world"]), atol=1e-6)
+    )
+    for t in range(3):
+        tr = clip.frame(offset + t, ("tracks",))["tracks"]
+        rows = s["track_rows"]
+        vis = s["visibility"][t]
+        np.testing.assert_array_equal(vis, tr["visible"][rows])  # native size: inside the image = visible
+        np.testing.assert_allclose(s["trajs_2d"][t][vis], tr["uv"][rows][vis], atol=1e-6)
+        E, K = s["extrinsics"][t].astype(np.float64), s["intrinsics"][t].astype(np.float64)
+        cam = s["trajs_3d"][t].astype(np.float64) @ E[:3, :3].T + E[:3, 3]
+        uv = cam[:, :2] / cam[:, 2:] * K[[0, 1], [0, 1]] + K[:2, 2]
+        # PointOdyssey's anno.npz is float16 (datagen/synthetic/native/pointodyssey.py): uv and xyz carry
+        # its rounding (a uv step of 1/32 px at 32-64 px; xyz to 2^-11 relative), hence 0.1 px here
+        np.testing.assert_allclose(uv[vis], s["trajs_2d"][t][vis], atol=0.1)
+    assert s["visibility"].sum() > 0
+
+
+def test_peer_bad_requests_fail_clearly(data_root):
+    rng = np.random.default_rng(0)
+    vg, ma = VGGTSequences(data_root / "synthetic"), MapAnythingViews(data_root / "synthetic")
+    with pytest.raises(InteropError, match="5 views asked, the clip has 4 frames"):
+        vg.get_data(0, 5, (48, 48), rng)
+    with pytest.raises(InteropError, match="needs enlarging"):
+        vg.get_data(0, 2, (64, 64), rng)
+    with pytest.raises(InteropError, match="5 views asked"):
+        ma.get_views(0, 5, (32, 24), rng)
+    with pytest.raises(InteropError, match="needs enlarging"):
+        ma.get_views(0, 2, (96, 64), rng)
+    with pytest.raises(InteropError, match="no dynamic_mask"):
+        MapAnythingViews(data_root / "static", is_synthetic=True, extras=("dynamic_mask",)).get_views(0, 2, 24, rng)
+    with pytest.raises(InteropError, match="needs enlarging"):
+        TrackerClips(data_root / "synthetic").get_sample(0, rng, num_frames=2, resolution=(96, 72))
