@@ -20,7 +20,10 @@ TAPVid-3D trajectories are complete: a position in every frame. Tracks come from
 visible in at least one frame of the clip, so each has a query); a row whose 3D position is unknown
 (``valid`` False) in some frame is, by ``--incomplete-tracks``: ``drop`` (default) left out, or ``nan``
 kept with NaN there (tapnet's metrics then see NaN; our converter reads it with ``--nonfinite-tracks drop``).
-Nothing else is dropped: a clip with no track left is listed as skipped with the reason.
+Nothing else is dropped: a clip with no track left is listed as skipped with the reason. The layout has
+no 2D tracks: a reader's pixels are the projection of ``tracks_XYZ`` through ``fx_fy_cx_cy``, equal to the
+shards' ``uv`` as far as the source's uv and xyz agree (exactly for the synthetic data; PointOdyssey's
+float16 annotations disagree by up to ~0.03 px); ``queries_xyt`` carries the shards' own uv.
 
 Read back with our converter (the round trip the tests run): ``python -m datagen.convert --dataset tapvid3d
 --root OUT_DIR --subset drivetrack --clip-length T --track-cap 0 --max-side 0`` (``drivetrack``: the subset
