@@ -3,8 +3,8 @@ resampling of a frame's fields through one :class:`loaders.crop.CropBox`, and th
 scene flow to the reference frame, tracks), each read with the shard reader's own functions.
 
 The crop (DUSt3R ``dust3r/datasets/base/base_stereo_view_dataset.py`` ``_crop_resize_if_necessary``,
-lines 137-181 at naver/dust3r 971df0a; MapAnything's and VGGT's crops centre on the principal point the
-same way):
+lines 137-181 at naver/dust3r 971df0a; MapAnything's and VGGT's adapters use the same crop without step 2,
+``orient=False``: MapAnything's base dataset has no portrait swap, see :mod:`loaders.interop.mapanything`):
 
 1. a window centred on the rounded principal point, as large as the image allows: half-sizes
    ``min(cx, W - cx)``, ``min(cy, H - cy)`` (line 148-155);

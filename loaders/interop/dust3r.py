@@ -63,14 +63,21 @@ from .index import ClipIndex
 
 
 def clip_views(
-    clip, frames: list[int], resolution, rng: np.random.Generator | None, extras=(), allow_upscale: bool = False
+    clip,
+    frames: list[int],
+    resolution,
+    rng: np.random.Generator | None,
+    extras=(),
+    allow_upscale: bool = False,
+    orient: bool = True,
 ) -> tuple[list[dict], list[dict]]:
     """The DUSt3R view dicts of ``frames`` (view 0 = reference) of one clip, plus per view the geometry in
-    float64 (``K_pix``, ``world_from_cam``, ``mask``) that MapAnything's and VGGT's adapters also use."""
+    float64 (``K_pix``, ``world_from_cam``, ``mask``) that MapAnything's and VGGT's adapters also use.
+    ``orient``: the DUSt3R family's W >= H rule and portrait swap (MapAnything has neither)."""
     extras = check_extras(clip, extras)
     views, raw = [], []
     for i in frames:
-        box = principal_point_box(clip, i, resolution, rng, orient=True, allow_upscale=allow_upscale)
+        box = principal_point_box(clip, i, resolution, rng, orient=orient, allow_upscale=allow_upscale)
         g = geometry_view(clip, i, box)
         v = {
             "img": g["rgb"],

@@ -17,6 +17,12 @@ resolution)`` (line 172) returning view dicts as the DUSt3R family's (``img``, `
 ``is_synthetic``         bool: from :data:`SYNTHETIC` by dataset name (or given)
 =======================  ========================================================================
 
+The crop is the principal-point crop of :mod:`loaders.interop.common` at exactly the requested (W, H),
+portrait or landscape: MapAnything's ``_set_resolutions`` has no W >= H assertion and its
+``_crop_resize_if_necessary`` no portrait swap (base_dataset.py, facebookresearch/map-anything 93a9724;
+that version also skips the centred crop when the window is not larger than the resolution, which
+this adapter does not: its window is always centred on the principal point).
+
 Their ``__getitem__`` overwrites ``is_metric_scale`` / ``is_synthetic`` from the dataset class's attributes
 (lines 492-493), so a subclass sets ``self.is_metric_scale = views.is_metric_scale`` and
 ``self.is_synthetic = views.is_synthetic`` in its ``__init__``; the views carry the same values for
@@ -94,7 +100,7 @@ class MapAnythingViews:
     def get_views(self, idx: int, num_views: int, resolution, rng: np.random.Generator, frames=None) -> list[dict]:
         clip = self.index.clip(idx)
         chosen = choose_frames(clip, num_views, rng, frames)
-        views, raw = clip_views(clip, chosen, resolution, rng, self.extras, self.allow_upscale)
+        views, raw = clip_views(clip, chosen, resolution, rng, self.extras, self.allow_upscale, orient=False)
         for v, g in zip(views, raw):
             v["non_ambiguous_mask"] = non_ambiguous_mask(g["mask"])
             v["is_metric_scale"] = self.is_metric_scale

@@ -169,3 +169,11 @@ def test_peer_bad_requests_fail_clearly(data_root):
         MapAnythingViews(data_root / "static", is_synthetic=True, extras=("dynamic_mask",)).get_views(0, 2, 24, rng)
     with pytest.raises(InteropError, match="needs enlarging"):
         TrackerClips(data_root / "synthetic").get_sample(0, rng, num_frames=2, resolution=(96, 72))
+
+
+def test_mapanything_takes_portrait_resolutions(data_root):
+    """MapAnything's resolutions may be portrait (no W >= H rule, no swap): the view is exactly (W, H)."""
+    v = MapAnythingViews(data_root / "synthetic").get_views(0, 2, (24, 32), np.random.default_rng(0))
+    assert all(x["img"].size == (24, 32) and x["depthmap"].shape == (32, 24) for x in v)
+    K = v[0]["camera_intrinsics"]
+    assert abs(K[0, 2] - 11.5) < 1e-4 and abs(K[1, 2] - 15.5) < 1e-4  # principal point at the output's centre
