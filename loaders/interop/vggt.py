@@ -23,6 +23,12 @@ camera 0's). :func:`VGGTSequences.get_data` returns that already:
 ``seq_name``, ``ids``  str ``dataset/scene/cNNNNN``, (S,) int64 positions in the clip
 ==================  ================================================================================
 
+With ``layout="base"`` the same sequence comes as a VGGT base dataset's ``get_data`` returns it, for a
+subclass of their ``BaseDataset`` listed in ``dataset_configs``: their ``ComposedDataset.__getitem__``
+(``training/data/composed_dataset.py``, facebookresearch/vggt e701e5e) stacks every key, permutes
+``images`` from (S, H, W, 3) and divides by 255, reads ``batch["tracks"]`` (None: no tracks) and
+``batch["track_masks"]`` and samples ``track_num`` of them into ``track_vis_mask``.
+
 Scale normalisation (their ``scale_by_points``) stays in their trainer. Arrays are numpy; wrap with
 ``torch.from_numpy`` where a tensor is wanted. The crop is the principal-point crop of
 :mod:`loaders.interop.common` at the given (W, H) without the DUSt3R portrait swap.
@@ -39,6 +45,9 @@ from datagen import geometry
 from .common import InteropError, check_extras, choose_frames, geometry_view, principal_point_box, tracks_view, where
 from .index import ClipIndex
 
+#: Output layouts of :meth:`VGGTSequences.get_data`.
+LAYOUTS = ("composed", "base")
+
 
 class VGGTSequences:
     """Map-style over the clips of one converted dataset folder: ``get_data(idx, num_images, resolution, rng)``."""
@@ -51,8 +60,20 @@ class VGGTSequences:
         return len(self.index)
 
     def get_data(
-        self, idx: int, num_images: int, resolution, rng: np.random.Generator, frames=None, tracks: bool = False
+        self,
+        idx: int,
+        num_images: int,
+        resolution,
+        rng: np.random.Generator,
+        frames=None,
+        tracks: bool = False,
+        layout: str = "composed",
     ) -> dict:
+        """``layout``: ``"composed"`` (the module docstring's table: what ComposedDataset hands the trainer)
+        or ``"base"`` (what a VGGT base dataset's ``get_data`` returns for ComposedDataset to convert:
+        ``images`` (S, H, W, 3) float32 in [0, 255], ``tracks`` / ``track_masks`` None unless asked)."""
+        if layout not in LAYOUTS:
+            raise InteropError(f"layout {layout!r} not in {LAYOUTS}")
         clip = self.index.clip(idx)
         chosen = choose_frames(clip, num_images, rng, frames)
         if tracks:
@@ -74,7 +95,8 @@ class VGGTSequences:
             depth = g["depth_z"]
             X_cam = geometry.unproject_depth_z(depth, g["K_pix"])
             cam0_from_cam = np.eye(4) if i == chosen[0] else cam0_from_world @ g["world_from_cam"]
-            out["images"].append(np.asarray(g["rgb"], np.float32).transpose(2, 0, 1) / np.float32(255))
+            rgb = np.asarray(g["rgb"], np.float32)
+            out["images"].append(rgb if layout == "base" else rgb.transpose(2, 0, 1) / np.float32(255))
             out["depths"].append(depth)
             out["extrinsics"].append(cam_from_cam0[:3].astype(np.float32))
             out["intrinsics"].append(g["K_pix"].astype(np.float32))
@@ -89,6 +111,8 @@ class VGGTSequences:
         if tracks:
             batch["tracks"] = np.stack(trk)
             batch["track_masks"] = np.stack(vis)
+        elif layout == "base":  # ComposedDataset reads batch["tracks"] (None: none given)
+            batch["tracks"] = batch["track_masks"] = None
         batch["seq_name"] = f"{clip.dataset}/{clip.scene}/c{clip.clip_id:05d}"
         batch["ids"] = np.asarray(chosen, np.int64)
         batch["frame_num"] = len(chosen)

@@ -177,3 +177,19 @@ def test_mapanything_takes_portrait_resolutions(data_root):
     assert all(x["img"].size == (24, 32) and x["depthmap"].shape == (32, 24) for x in v)
     K = v[0]["camera_intrinsics"]
     assert abs(K[0, 2] - 11.5) < 1e-4 and abs(K[1, 2] - 15.5) < 1e-4  # principal point at the output's centre
+
+
+def test_vggt_base_layout_composes_to_the_composed_layout(data_root):
+    """``layout="base"`` through ComposedDataset's conversion (composed_dataset.py, facebookresearch/vggt
+    e701e5e: np.stack, images permute(0, 3, 1, 2) / 255), written here, gives the composed layout."""
+    ds = VGGTSequences(data_root / "synthetic")
+    c = ds.get_data(1, 2, (48, 48), np.random.default_rng(7), tracks=True)
+    b = ds.get_data(1, 2, (48, 48), np.random.default_rng(7), tracks=True, layout="base")
+    assert b["images"].shape == (2, 48, 48, 3) and b["images"].max() > 1.5
+    np.testing.assert_allclose(np.stack(b["images"]).transpose(0, 3, 1, 2) / 255, c["images"], rtol=1e-6)
+    for k in ("depths", "extrinsics", "intrinsics", "cam_points", "world_points", "point_masks", "ids", "tracks"):
+        np.testing.assert_array_equal(np.stack(b[k]), c[k])
+    plain = ds.get_data(1, 2, (48, 48), np.random.default_rng(7), layout="base")
+    assert plain["tracks"] is None and plain["track_masks"] is None
+    with pytest.raises(InteropError, match="layout"):
+        ds.get_data(1, 2, (48, 48), np.random.default_rng(7), layout="hwc")
