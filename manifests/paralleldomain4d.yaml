@@ -14,7 +14,7 @@ source:
             camera11, camera12, camera13, camera14, camera15, yaw-0, yaw-60, yaw-neg-60]   # verified: convert_pcl_pardom.py comment "Typically camera0 - camera15, yaw-0, yaw-60, and yaw-neg-60"
   frame_numbers: "t * 10 + 5, %018d"            # verified: convert_pcl_pardom.py process_example
   depth: "npz key 'data', float planar depth (m)"   # verified: convert_pcl_pardom.py + data_utils.unproject_pixels_to_points (used as z)
-  frame_rate_hz: null                            # not stated by the sources reached; timestamps are written null
+  frame_rate_hz: 10                              # verified: basilevh/gcd gcd-model/sgm/data/pardom_arbit.py (self.avail_fps = 10)
 
 # GCD's own train/val/test split is eval/list/pardom_datasplit.json in basilevh/gcd (not copied here:
 # the Any4D paper trains on ParallelDomain-4D for geometry only and evaluates nothing on it).
@@ -23,4 +23,4 @@ splits: {}
 known_issues:
   - "not every datum's files exist in the release (GCD convert_pcl_pardom.py: '40 out of 50 means at least 80% of PD data is available'); --missing-files skip (default) counts and skips them"
   - "camera axes of datum.image.pose taken as OpenCV (as GCD's unprojection and MapAnything's converter use them); not checked on a real scene here"
-  - "frame rate unknown: no timestamps, so no Doppler or time-based sampling"
+  - "no scene flow, tracks or instance motion are converted (the paper uses the set for geometry only), so no Doppler either"

@@ -17,7 +17,9 @@ Conventions and their sources (search look-ups, file and line as retrieved):
 * scene JSON: every datum with ``datum.image`` is a camera frame; ``datum.image.filename`` is
   ``rgb/<camera>/<frame>.png``, ``datum.image.annotations["6"]`` its depth file (TRI-ML/dgp
   ``dgp/proto/annotations.proto``: ``DEPTH = 6;  // depth``), ``datum.image.pose`` = {translation {x, y, z},
-  rotation {qw, qx, qy, qz}} (``dgp/proto/image.proto`` ``Pose pose = 7``; facebookresearch/map-anything
+  rotation {qw, qx, qy, qz}} (``dgp/proto/image.proto`` ``Pose pose = 7``, "Ego-pose of this datum with respect
+  to the first sample in the scene"; ``dgp/proto/geometry.proto`` ``Pose``: ``Vector3 translation``,
+  unit ``Quaternion rotation`` {qx, qy, qz, qw}; facebookresearch/map-anything
   ``data_processing/wai_processing/scripts/conversion/paralleldomain4d.py`` ``process_paralleldomain4d_scene``
   reads exactly these keys, and skips datums whose rgb or depth file is absent);
 * pose: camera-to-world with OpenCV camera axes. MapAnything builds the 4x4 from that quaternion
@@ -30,12 +32,17 @@ Conventions and their sources (search look-ups, file and line as retrieved):
 * intrinsics: ``calibration/*.json`` ``intrinsics[i]`` for ``names[i]``, fx, fy, cx, cy in pixels ("Unlike
   Kubric, the intrinsics matrix is already unnormalized", ``convert_pcl_pardom.py`` ``process_example``),
   used with the pixel grid ``u = 0..W-1`` (``unproject_pixels_to_points``), i.e. OpenCV centres.
-  Non-zero skew or distortion fields fail the scene (pinhole only);
+  A non-zero skew, fisheye flag or distortion field of DGP's ``CameraIntrinsics`` (``dgp/proto/geometry.proto``:
+  skew, fisheye, k1..k6, p1, p2, s1..s4, taux, tauy, alpha, beta, w, xi, equirectangular) fails the scene;
 * depth: ``np.load(...)['data']`` used as planar z (``unproject_pixels_to_points``); sky and far pixels
   hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``), MapAnything keeps ``depth < 500``: values at or
   beyond ``--max-depth`` (default 500 m) or non-finite -> 0 + the sky bit;
-* frames: 50 per camera, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py``: ``f'{t * 10 + 5:018d}'``),
-  written as ``frame_index``; the frame rate is not stated by either source, so ``timestamp`` is null.
+* frames: 50 per camera at 10 fps, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py``:
+  ``f'{t * 10 + 5:018d}'``; ``gcd-model/sgm/data/pardom_arbit.py`` ``ParallelDomainSynthViewDataset``:
+  ``self.avail_frames = 50``, ``self.avail_fps = 10``); ``frame_index`` is the file number and
+  ``timestamp`` = (number - 5) / 10 / ``--fps`` seconds (frame t at t / 10 s);
+* calibration ``names`` also list the lidar (GCD's ``get_pardom_camera_matrices_torch`` skips names
+  containing "velodyne"): only cameras with image datums have their intrinsics read.
 
 Clips: each camera's frames form ``video`` clips (clip_length at clip_stride); every ``--multiview-stride``
 frames the cameras that have that frame form a ``multiview`` clip (one time, covisibility filled), as the
@@ -61,8 +68,9 @@ from .native_io import read_json, read_npz, read_png_rgb
 DGP_DEPTH = "6"
 _SCENE_DIR = re.compile(r"^scene_\d+$")
 _RGB_PATH = re.compile(r"^rgb/([^/]+)/(\d+)\.png$")
-#: DGP CameraIntrinsics fields that must be zero for a pinhole camera.
-_NON_PINHOLE = ("skew", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "xi", "alpha", "beta")
+#: DGP CameraIntrinsics fields (dgp/proto/geometry.proto) that must be zero for an undistorted pinhole camera.
+_NON_PINHOLE = ("skew", "fisheye", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "s1", "s2", "s3", "s4",
+                "taux", "tauy", "alpha", "beta", "w", "xi", "equirectangular")
 
 
 @dataclass(frozen=True)
@@ -75,11 +83,13 @@ class ParallelDomain4DOptions(ConvertOptions):
     """A multiview clip of the cameras at every this many-th frame number of the scene (0 = none)."""
     missing_files: str = "skip"
     """A datum whose rgb or depth file is absent: 'skip' it (counted) or 'fail' the scene."""
+    fps: float = 10.0
+    """Frames per second; file numbers advance by 10 per frame (GCD: ``avail_fps = 10``, ``t * 10 + 5``)."""
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.max_depth > 0 or self.multiview_stride < 0:
-            raise ValueError("paralleldomain4d options: need max_depth > 0 and multiview_stride >= 0")
+        if not self.max_depth > 0 or self.multiview_stride < 0 or not self.fps > 0:
+            raise ValueError("paralleldomain4d options: need max_depth > 0, multiview_stride >= 0 and fps > 0")
         if self.missing_files not in ("skip", "fail"):
             raise ValueError(f"option missing_files must be 'skip' or 'fail', got {self.missing_files!r}")
 
@@ -108,10 +118,12 @@ def dgp_intrinsics(path: Path, d: dict, camera: str) -> np.ndarray:
         fx, fy, cx, cy = (float(d[k]) for k in ("fx", "fy", "cx", "cy"))
     except (KeyError, TypeError, ValueError) as e:
         raise ConversionError(path, f"intrinsics of {camera!r}: need fx, fy, cx, cy ({e!r})") from e
-    bad = {k: d[k] for k in _NON_PINHOLE if k in d and float(d[k]) != 0.0}
-    if bad or d.get("fisheye") not in (None, 0, False):
-        what = bad or {"fisheye": d.get("fisheye")}
-        raise ConversionError(path, f"intrinsics of {camera!r}: not a pinhole camera ({what}); "
+    try:
+        bad = {k: d[k] for k in _NON_PINHOLE if k in d and float(d[k]) != 0.0}
+    except (TypeError, ValueError) as e:
+        raise ConversionError(path, f"intrinsics of {camera!r}: non-numeric model field ({e!r})") from e
+    if bad:
+        raise ConversionError(path, f"intrinsics of {camera!r}: not a pinhole camera ({bad}); "
                                     "only undistorted pinhole cameras are converted")
     if not (fx > 0 and fy > 0 and np.isfinite([cx, cy]).all()):
         raise ConversionError(path, f"intrinsics of {camera!r}: fx {fx}, fy {fy}, cx {cx}, cy {cy}")
@@ -158,8 +170,8 @@ class ParallelDomain4DConverter(Converter):
         scene_json = _single(d, "scene_*.json", "DGP scene JSON")
         calib_json = _single(d / "calibration", "*.json", "calibration JSON")
         calib = read_json(calib_json, "calibration")
-        try:
-            Ks = {n: dgp_intrinsics(calib_json, k, n) for n, k in zip(calib["names"], calib["intrinsics"], strict=True)}
+        try:  # parsed only for the cameras that have image datums (the list also holds the lidar, "velodyne")
+            intr = dict(zip(calib["names"], calib["intrinsics"], strict=True))
         except (KeyError, TypeError, ValueError) as e:
             raise ConversionError(calib_json, "calibration: expected lists 'names' and 'intrinsics' of one length "
                                               f"({e!r})") from e
@@ -188,8 +200,8 @@ class ParallelDomain4DConverter(Converter):
                     raise ConversionError(d / (rgb if not (d / rgb).is_file() else depth), "missing file of a datum")
                 skipped += 1
                 continue
-            if cam not in Ks:
-                raise ConversionError(calib_json, f"no intrinsics for camera {cam!r} (has {sorted(Ks)})")
+            if cam not in intr:
+                raise ConversionError(calib_json, f"no intrinsics for camera {cam!r} (has {sorted(intr)})")
             c2w = dgp_pose(scene_json, image.get("pose"), f"datum {k} pose")
             cams.setdefault(cam, []).append((frame, rgb, depth, c2w))
         if wanted is not None and wanted - set(cams):
@@ -200,7 +212,7 @@ class ParallelDomain4DConverter(Converter):
                 raise ConversionError(scene_json, f"camera {cam!r} lists a frame twice")
         if not cams:
             raise ConversionError(scene_json, f"no camera datum with its files ({skipped} skipped for missing files)")
-        return {"cams": cams, "K": Ks}, skipped
+        return {"cams": cams, "K": {c: dgp_intrinsics(calib_json, intr[c], c) for c in cams}}, skipped
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         o = self.options
@@ -224,8 +236,8 @@ class ParallelDomain4DConverter(Converter):
             size = target_size(W, H, o.max_side)
             mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
             K = geometry.resize_K(info["K"][cam], *scale_factors((W, H), size))
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=K,
-                               world_from_cam=c2w, frame_index=num, timestamp=None, depth_z=resize_nearest(z, size),
+            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=K, world_from_cam=c2w, frame_index=num,
+                               timestamp=(num - 5) / 10 / o.fps, depth_z=resize_nearest(z, size),
                                mask=resize_nearest(mask, size),
                                source_files=[f"{rel}/{rgb_rel}", f"{rel}/{depth_rel}"], extra={"camera": cam})
 

@@ -51,7 +51,7 @@ def test_geometry_matches_truth(conv):
     for c, i in iter_frames(conv["clips"]):
         m = c.meta(i)
         cam, t = m["camera"], (m["frame_index"] - 5) // 10
-        assert m["frame_index"] == frame_number(t) and m["timestamp"] is None
+        assert m["frame_index"] == frame_number(t) and m["timestamp"] == pytest.approx(t / 10.0)  # 10 fps
         truth = cams[cam]
         np.testing.assert_allclose(m["cam2world"], truth.world_from_cam[t], atol=1e-6)
         np.testing.assert_allclose(m["K"], truth.K_pix, atol=1e-9)

@@ -2,7 +2,8 @@
 (test fixture of the ParallelDomain-4D converter; sources in datagen/converters/paralleldomain4d.py)::
 
     <root>/scene_%06d/scene_<hash>.json          DGP Scene: ``data`` = camera datums (+ one lidar datum, skipped)
-                      calibration/<hash>.json    names, intrinsics {fx, fy, cx, cy, skew, ...}, extrinsics
+                      calibration/<hash>.json    names (cameras + "velodyne"), intrinsics {fx, fy, cx, cy, skew, ...},
+                                                 extrinsics
                       rgb/<camera>/%018d.png     RGBA PNG
                       depth/<camera>/%018d.npz   ``data``: float32 planar depth (m); no surface = SKY_DEPTH
                       ontology/<hash>.json       placeholder (not read)
@@ -56,8 +57,10 @@ def write_paralleldomain4d(scene, root: str | Path, index: int = 0, num_cameras:
     intr = {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]), "skew": 0.0,
             "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0, "fisheye": 0}
     ego_from_world = geometry.invert_rigid(cam0.world_from_cam[0])
-    calib = {"names": names, "intrinsics": [intr] * len(names),
-             "extrinsics": [_pose_dict(ego_from_world @ truths[n].world_from_cam[0]) for n in names]}
+    lidar = {"fx": 0.0, "fy": 0.0, "cx": 0.0, "cy": 0.0, "skew": 0.0}  # the lidar has no pinhole model
+    calib = {"names": names + ["velodyne"], "intrinsics": [intr] * len(names) + [lidar],
+             "extrinsics": [_pose_dict(ego_from_world @ truths[n].world_from_cam[0]) for n in names]
+             + [_pose_dict(np.eye(4))]}
     (d / "calibration").mkdir(parents=True, exist_ok=True)
     (d / "calibration" / "7c1e9a.json").write_text(json.dumps(calib))
     (d / "ontology").mkdir(exist_ok=True)
