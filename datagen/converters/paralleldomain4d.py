@@ -12,37 +12,45 @@ K and the camera-to-world pose. No flow, tracks, Doppler or dynamic mask (docs/d
               depth/<camera>/%018d.npz              key ``data``: (H, W) float planar depth, metres
               semantic_segmentation_2d/, ontology/, ...   (not read)
 
-Conventions and their sources (search look-ups, file and line as retrieved):
+Conventions and their sources, confirmed in the release code through the search tools (repository at
+commit, file:line): TRI-ML/dgp @1e06dc9 (the DGP format of the release), basilevh/gcd @761569f (GCD's own
+ParallelDomain-4D readers) and facebookresearch/map-anything @f7ebafb (the Any4D authors' preprocessing,
+``data_processing/wai_processing/scripts/conversion/paralleldomain4d.py``, below "MA pd4d.py"):
 
-* scene JSON: every datum with ``datum.image`` is a camera frame; ``datum.image.filename`` is
-  ``rgb/<camera>/<frame>.png``, ``datum.image.annotations["6"]`` its depth file (TRI-ML/dgp
-  ``dgp/proto/annotations.proto``: ``DEPTH = 6;  // depth``), ``datum.image.pose`` = {translation {x, y, z},
-  rotation {qw, qx, qy, qz}} (``dgp/proto/image.proto`` ``Pose pose = 7``, "Ego-pose of this datum with respect
-  to the first sample in the scene"; ``dgp/proto/geometry.proto`` ``Pose``: ``Vector3 translation``,
-  unit ``Quaternion rotation`` {qx, qy, qz, qw}; facebookresearch/map-anything
-  ``data_processing/wai_processing/scripts/conversion/paralleldomain4d.py`` ``process_paralleldomain4d_scene``
-  reads exactly these keys, and skips datums whose rgb or depth file is absent);
-* pose: camera-to-world with OpenCV camera axes. MapAnything builds the 4x4 from that quaternion
-  (``Rotation.from_quat([qx, qy, qz, qw])``) and only left-multiplies a fixed axis permutation
-  (``pose_rdf = lfu_to_rdf @ pose_lfu``), which re-orients the *world*, not the camera; GCD's
-  ``data-gen/data_utils.py`` ``unproject_pixels_to_points`` unprojects depth with OpenCV axes
-  (``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``) through the calibration extrinsics of the same
-  quaternion layout (``data-gen/convert_pcl_pardom.py`` ``get_extrinsics_matrix``:
-  ``Quaternion(qw, qx, qy, qz)``). The world frame is kept as DGP gives it (no permutation);
-* intrinsics: ``calibration/*.json`` ``intrinsics[i]`` for ``names[i]``, fx, fy, cx, cy in pixels ("Unlike
-  Kubric, the intrinsics matrix is already unnormalized", ``convert_pcl_pardom.py`` ``process_example``),
-  used with the pixel grid ``u = 0..W-1`` (``unproject_pixels_to_points``), i.e. OpenCV centres.
-  A non-zero skew, fisheye flag or distortion field of DGP's ``CameraIntrinsics`` (``dgp/proto/geometry.proto``:
-  skew, fisheye, k1..k6, p1, p2, s1..s4, taux, tauy, alpha, beta, w, xi, equirectangular) fails the scene;
-* depth: ``np.load(...)['data']`` used as planar z (``unproject_pixels_to_points``); sky and far pixels
-  hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``), MapAnything keeps ``depth < 500``: values at or
+* scene JSON: every datum with ``datum.image`` is a camera frame (MA pd4d.py:90-91); ``datum.image.filename``
+  is ``rgb/<camera>/<frame>.png`` (MA pd4d.py:93, 104), ``datum.image.annotations["6"]`` its depth file
+  (MA pd4d.py:96; dgp ``dgp/proto/annotations.proto:42`` ``DEPTH = 6``); datums whose rgb or depth file is
+  absent are skipped (MA pd4d.py:98-102);
+* pose: ``datum.image.pose`` = {translation {x, y, z}, rotation {qw, qx, qy, qz}} is the pose of the sensor in
+  the scene's world frame (dgp ``dgp/proto/image.proto:31-32`` "Ego-pose of this datum with respect to the
+  first sample in the scene"; ``dgp/datasets/base_dataset.py:1665-1667, 1685`` "Pose of sensor with respect to
+  the world/global/local frame", ``pose_WC``), i.e. camera-to-world: ``x_ref = rotation . x_pose +
+  translation`` (``dgp/proto/geometry.proto:32-39``), a unit quaternion {qx, qy, qz, qw}
+  (``geometry.proto:22-29``). Camera axes are OpenCV's: DGP projects with ``cv2.projectPoints``
+  (``dgp/utils/camera.py:270``) and GCD unprojects ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``
+  (``data-gen/data_utils.py:103-126``); MapAnything builds the 4x4 with ``Rotation.from_quat([qx, qy, qz,
+  qw])`` and only left-multiplies a fixed permutation (``lfu_to_rdf @ pose_lfu``, MA pd4d.py:131-155), which
+  re-orients the *world*, not the camera. The world frame is kept as DGP gives it (no permutation);
+* intrinsics: ``calibration/*.json`` ``intrinsics[i]`` for ``names[i]`` (MA pd4d.py:82-87; GCD
+  ``data-gen/convert_pcl_pardom.py:119-126``), fx, fy, cx, cy in pixels ("Unlike Kubric, the intrinsics
+  matrix is already unnormalized", ``convert_pcl_pardom.py:126``) on the pixel grid ``u = 0..W-1``
+  (``data_utils.py:116-126``), i.e. OpenCV centres. A non-zero skew, fisheye flag or distortion field of
+  DGP's ``CameraIntrinsics`` (``geometry.proto:42-87``: skew, fisheye, k1..k6, p1, p2, s1..s4, taux, tauy,
+  alpha, beta, w, xi, equirectangular) fails the scene;
+* calibration ``names`` also list the lidar (GCD ``gcd-model/sgm/data/geometry.py:110`` skips names
+  containing "velodyne"): only cameras with image datums have their intrinsics read;
+* depth: ``np.load(...)['data']`` (``convert_pcl_pardom.py:164``; MA pd4d.py:113-114) used as planar z
+  (``data_utils.py:122-126``); sky and far pixels hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``,
+  ``convert_pcl_pardom.py:51, 166``), MapAnything keeps ``depth < 500`` (MA pd4d.py:117-118): values at or
   beyond ``--max-depth`` (default 500 m) or non-finite -> 0 + the sky bit;
-* frames: 50 per camera at 10 fps, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py``:
-  ``f'{t * 10 + 5:018d}'``; ``gcd-model/sgm/data/pardom_arbit.py`` ``ParallelDomainSynthViewDataset``:
-  ``self.avail_frames = 50``, ``self.avail_fps = 10``); ``frame_index`` is the file number and
-  ``timestamp`` = (number - 5) / 10 / ``--fps`` seconds (frame t at t / 10 s);
-* calibration ``names`` also list the lidar (GCD's ``get_pardom_camera_matrices_torch`` skips names
-  containing "velodyne"): only cameras with image datums have their intrinsics read.
+* frames: 50 per camera at 10 fps, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py:150-151``:
+  ``f'{t * 10 + 5:018d}'``; ``gcd-model/sgm/data/pardom_arbit.py:127-128``: ``self.avail_frames = 50``,
+  ``self.avail_fps = 10``); ``frame_index`` is the file number and ``timestamp`` = (number - 5) / 10 /
+  ``--fps`` seconds (frame t at t / 10 s). DGP datums also carry ``id.timestamp`` (``base_dataset.py:1699``);
+  the fixture has none and it is not read here (not established on a real scene).
+
+Not established from a primary source: that the release's camera ``pose`` has OpenCV axes is inferred from
+DGP's and GCD's projection code above, not stated in the data; not checked on a real scene here.
 
 Clips: each camera's frames form ``video`` clips (clip_length at clip_stride); every ``--multiview-stride``
 frames the cameras that have that frame form a ``multiview`` clip (one time, covisibility filled), as the

@@ -12,32 +12,38 @@ camera-to-world pose. No flow, tracks, Doppler or dynamic mask (docs/datasets.md
           rage_matrices/<frame>.npz     ``P_inv`` (4 x 4, row-vector convention), ``P``
           (other modalities: not read)
 
-The dataset has no public release code; its conventions come from the two loaders the search look-ups
-reach, which agree on every point used here (file and function as retrieved):
-facebookresearch/map-anything ``data_processing/wai_processing/scripts/conversion/sailvos3d.py``
-(``process_sailvos3d_scene``, ``convert_ndc_depth_to_cam``; it cites MVSAnywhere as its reference) and
-nianticlabs/mvsanywhere ``src/mvsanywhere/datasets/sailvos3d.py`` (``load_pose``,
-``load_target_size_depth_and_mask``, ``convert_ndc_depth_to_cam``, ``compute_intrinsics_from_P``):
+No primary source: the dataset has no public release code that the search look-ups reach (no repository
+named sailvos / sail-vos is indexed), so every convention below is taken from the two loaders that do
+reach, which agree on every point used here (repository at commit, file:line): facebookresearch/map-anything
+@f7ebafb ``data_processing/wai_processing/scripts/conversion/sailvos3d.py`` (below "MA sv3d.py"; it cites
+MVSAnywhere as its reference, line 30) and nianticlabs/mvsanywhere @202865c
+``src/mvsanywhere/datasets/sailvos3d.py`` (below "MVSA sv3d.py"). None of it is confirmed against the
+dataset's authors or a real sequence here:
 
 * frames: the stems present in ``images/*.bmp`` and ``camera/*.yaml`` (MapAnything skips the others with a
-  warning; MVSAnywhere drops frames whose files fail to load); a frame lacking its depth or rage_matrices
-  file is skipped too. Every skip is counted in the stats;
+  warning, MA sv3d.py:158-170; MVSAnywhere returns a NaN pose for a missing camera file, MVSA
+  sv3d.py:601-602); a frame lacking its depth or rage_matrices file is skipped too. Every skip is counted in the stats;
 * pose: ``Rt`` is world-to-camera with OpenGL camera axes (x right, y up, looking down -z): both invert it
-  and flip y and z (MapAnything ``gl2cv``; MVSAnywhere ``ChangeOfBasis.convert_matrix_to_vision_convention``),
-  i.e. ``world_from_cam = inv([Rt; 0 0 0 1]) @ diag(1, -1, -1, 1)``;
-* depth: ``ndc = raw / 6 - 4e-5``; the point ``[x_ndc, y_ndc, ndc, 1] @ P_inv`` (row vector), divided by its
-  w, has camera z = -depth; ``raw == 24e-5`` is sky (both loaders' ``skymask``) -> 0 + the sky bit. The NDC
-  x, y of a pixel follow OpenGL's viewport (NDC -1..1 spans the image edges, pixel centres at +0.5); the
-  loaders use ``2 u / (W - 1) - 1``, which differs by under a pixel and does not change z for a projection
-  whose z row does not mix x, y;
-* intrinsics: MapAnything reads ``K`` from the yaml and adds ``W / 2``, ``H / 2`` to its principal point;
-  MVSAnywhere derives fx = W / 2 * P[0, 0] and cx = W / 2 from ``P``. Both put the principal point at the
-  raster centre ``W / 2``; in OpenCV's pixel convention (DESIGN.md) that is ``W / 2 - 0.5``, so with
-  ``--pixel-center raster`` (default) c = K + W / 2 - 0.5 (``opencv`` keeps MapAnything's + W / 2). When
-  ``P`` is present, fx and fy must agree with W / 2 * P[0, 0] and H / 2 * P[1, 1] within
-  ``--projection-check-rel`` (0 = no check), which would catch a yaml K in other units;
-* units: metres (MapAnything declares ``scale_type: metric``); no frame rate is given, so ``timestamp`` is
-  null and ``frame_index`` is the frame number of the file name.
+  and flip y and z (MA sv3d.py:225-227, ``gl2cv`` of ``mapanything/utils/wai/camera.py:294``; MVSA
+  sv3d.py:606-616, ``ChangeOfBasis.convert_matrix_to_vision_convention`` of
+  ``src/mvsanywhere/datasets/change_of_basis.py:51``), i.e.
+  ``world_from_cam = inv([Rt; 0 0 0 1]) @ diag(1, -1, -1, 1)``;
+* depth: ``ndc = raw / 6 - 4e-5`` (MA sv3d.py:71; MVSA sv3d.py:439); the point ``[x_ndc, y_ndc, ndc, 1] @
+  P_inv`` (row vector), divided by its w, has camera z = -depth (MA sv3d.py:86-98; MVSA sv3d.py:452-463);
+  ``raw == 24e-5`` is sky (MA sv3d.py:207, 234; MVSA sv3d.py:490) -> 0 + the sky bit. The NDC x, y of a
+  pixel follow OpenGL's viewport here (NDC -1..1 spans the image edges, pixel centres at +0.5); the loaders
+  use ``2 u / (W - 1) - 1`` (MA sv3d.py:27-48; MVSA sv3d.py:523-550), which differs by under a pixel and
+  does not change z for a projection whose z row does not mix x, y;
+* intrinsics: MapAnything reads ``K`` from the yaml and adds ``W / 2``, ``H / 2`` to its principal point
+  (MA sv3d.py:212-217); MVSAnywhere derives fx = W / 2 / tan(fov_x / 2) = W / 2 * P[0, 0] and cx = W / 2
+  from ``P`` (MVSA sv3d.py:625-655), on 1280 x 800 frames (MVSA sv3d.py:126). Both put the principal point
+  at the raster centre ``W / 2``; in OpenCV's pixel convention (DESIGN.md) that is ``W / 2 - 0.5``, so with
+  ``--pixel-center raster`` (default) c = K + W / 2 - 0.5 (``opencv`` keeps MapAnything's + W / 2): the
+  half pixel is our reading, not a source's. When ``P`` is present, fx and fy must agree with
+  W / 2 * P[0, 0] and H / 2 * P[1, 1] within ``--projection-check-rel`` (0 = no check), which would catch a
+  yaml K in other units;
+* units: metres (MapAnything declares ``scale_type: metric``, MA sv3d.py:268); no frame rate is given by
+  either loader, so ``timestamp`` is null and ``frame_index`` is the frame number of the file name.
 """
 
 from __future__ import annotations
