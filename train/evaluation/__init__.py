@@ -1,0 +1,1 @@
+"""Evaluation package (train.evaluation)."""
