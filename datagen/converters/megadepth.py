@@ -1,4 +1,4 @@
-"""MegaDepth v1 (Li and Snavely, CVPR 2018) -> shard format v1.
+"""MegaDepth v1 (Li and Snavely, CVPR 2018) -> shard format v2.
 
 Internet photos of landmarks with MVS depth and COLMAP SfM cameras; static multi-view, SfM scale (not
 metric). See docs/datasets.md (MegaDepth).
@@ -108,7 +108,8 @@ class MegaDepthOptions(ConvertOptions):
         if self.ordinal_max_levels < 1 or not 0 <= self.min_covisibility < 1 or not self.max_aspect_change >= 0:
             raise ValueError("options: need ordinal_max_levels >= 1, 0 <= min_covisibility < 1, max_aspect_change >= 0")
         if self.covisibility not in ("auto", *COVISIBILITY_SOURCES):
-            raise ValueError(f"option covisibility must be 'auto' or one of {sorted(COVISIBILITY_SOURCES)}, got {self.covisibility!r}")
+            raise ValueError(f"option covisibility must be 'auto' or one of {sorted(COVISIBILITY_SOURCES)}, "
+                             f"got {self.covisibility!r}")
         if not 0 <= self.sfm_covisible_fraction <= 1:
             raise ValueError(f"option sfm_covisible_fraction must be in [0, 1], got {self.sfm_covisible_fraction}")
 
@@ -389,70 +390,113 @@ class MegaDepthConverter(Converter):
                 "intrinsics_source": "COLMAP UndistortCamera of the SfM camera, rescaled to the dense image size"}
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
-        o = self.options
+        """One dense reconstruction, in named steps (:class:`_DenseScene`): dense views, covisibility, clips."""
         name, dense = scene.split("/")
+        return _DenseScene(self.root, name, dense, self.options).convert(writer)
+
+
+class _DenseScene:
+    """One MegaDepth dense reconstruction ``<scene>/dense<N>`` with its SfM model, converted in steps:
+    :meth:`_dense_views` (registered images with dense files), :meth:`_covisibility` (SfM points or depth
+    reprojection -> neighbour lists -> view groups), :meth:`_write_clips` (one multiview clip per group).
+    Per-view readers (:meth:`depth_of`, :meth:`dense_K`, :meth:`load`) record ordinal maps and dense sizes
+    that are not COLMAP's into :attr:`ordinal` / :attr:`not_colmap_size` for the stats."""
+
+    def __init__(self, root: Path, name: str, dense: str, o: MegaDepthOptions):
+        self.o, self.name = o, name
         n = DENSE_RE.match(dense).group(1)
-        sd = self.root / name
-        dd = sd / dense
-        model = sd / "sparse" / "manhattan" / n
-        cameras = read_cameras(model / "cameras.txt", CAMERA_MODELS)
-        images = read_images(model / "images.txt")
-        read_colmap_text(model / "points3D.txt")  # header and count only: covisibility comes from images.txt
+        self.sd = root / name
+        self.dd = self.sd / dense
+        self.n = n
+        self.model = self.sd / "sparse" / "manhattan" / n
+        self.cameras = read_cameras(self.model / "cameras.txt", CAMERA_MODELS)
+        self.images = read_images(self.model / "images.txt")
+        read_colmap_text(self.model / "points3D.txt")  # header and count only: covisibility comes from images.txt
+        self.ordinal: dict[str, str] = {}
+        self.undistorted: dict[int, PinholeCamera] = {}
+        self.not_colmap_size: set[int] = set()
+        self.cov_extra: dict = {}
+        self.views, self.not_dense = self._dense_views()
+
+    # -- step 1: which registered images belong to this dense reconstruction ------------------------------
+    def _dense_views(self) -> tuple[dict[int, tuple[Path, Path]], list[str]]:
+        """{image id: (jpg, h5)} of the images with both dense files, and the names with neither."""
         views, not_dense = {}, []
-        for iid in sorted(images):
-            im = images[iid]
-            jpg = dd / "imgs" / im.name
-            h5 = dd / "depths" / (Path(im.name).stem + ".h5")
-            if im.camera_id not in cameras:
-                raise ConversionError(model / "images.txt", f"image {iid} uses camera {im.camera_id}, not in cameras.txt")
+        for iid in sorted(self.images):
+            im = self.images[iid]
+            jpg = self.dd / "imgs" / im.name
+            h5 = self.dd / "depths" / (Path(im.name).stem + ".h5")
+            if im.camera_id not in self.cameras:
+                raise ConversionError(self.model / "images.txt",
+                                      f"image {iid} uses camera {im.camera_id}, not in cameras.txt")
             if not jpg.is_file() and not h5.is_file():
                 not_dense.append(im.name)  # registered in SfM but not part of this dense reconstruction
                 continue
             if not h5.is_file():
-                raise ConversionError(h5, f"missing depth of image {im.name} (the image is in dense{n}/imgs)")
+                raise ConversionError(h5, f"missing depth of image {im.name} (the image is in dense{self.n}/imgs)")
             if not jpg.is_file():
-                raise ConversionError(jpg, f"missing image {im.name} (its depth is in dense{n}/depths)")
+                raise ConversionError(jpg, f"missing image {im.name} (its depth is in dense{self.n}/depths)")
             views[iid] = (jpg, h5)
-        ordinal: dict[str, str] = {}
-        undistorted: dict[int, PinholeCamera] = {}
-        not_colmap_size: set[int] = set()
+        return views, not_dense
 
-        def depth_of(iid: int) -> np.ndarray | None:
-            """The view's depth (invalid = 0), or None for an ordinal map (recorded, or the scene fails)."""
-            h5 = views[iid][1]
-            raw = read_depth_h5(h5)
-            why = ordinal_reason(raw, o.ordinal_max_levels)
-            if why is not None:
-                msg = f"ordinal/semantic map, not depth: {why}"
-                if o.ordinal_maps == "fail":
-                    raise ConversionError(h5, msg)
-                ordinal[f"{name}/{h5.relative_to(sd)}"] = msg
-                return None
-            return np.where(np.isfinite(raw), raw, 0).astype(np.float32)
+    # -- per-view readers ----------------------------------------------------------------------------
+    def depth_of(self, iid: int) -> np.ndarray | None:
+        """The view's depth (invalid = 0), or None for an ordinal map (recorded, or the scene fails)."""
+        h5 = self.views[iid][1]
+        raw = read_depth_h5(h5)
+        why = ordinal_reason(raw, self.o.ordinal_max_levels)
+        if why is not None:
+            msg = f"ordinal/semantic map, not depth: {why}"
+            if self.o.ordinal_maps == "fail":
+                raise ConversionError(h5, msg)
+            self.ordinal[f"{self.name}/{h5.relative_to(self.sd)}"] = msg
+            return None
+        return np.where(np.isfinite(raw), raw, 0).astype(np.float32)
 
-        def undistorted_of(iid: int) -> PinholeCamera:
-            cid = images[iid].camera_id
-            if cid not in undistorted:
-                try:
-                    undistorted[cid] = undistort_camera(cameras[cid])
-                except ValueError as e:
-                    raise ConversionError(model / "cameras.txt", f"camera {cid}: {e}") from None
-            return undistorted[cid]
-
-        def dense_K(iid: int, W: int, H: int) -> np.ndarray:
-            und = undistorted_of(iid)
+    def undistorted_of(self, iid: int) -> PinholeCamera:
+        cid = self.images[iid].camera_id
+        if cid not in self.undistorted:
             try:
-                K, _ = dense_camera(cameras[images[iid].camera_id], W, H, o.max_aspect_change, und)
+                self.undistorted[cid] = undistort_camera(self.cameras[cid])
             except ValueError as e:
-                raise ConversionError(views[iid][0], str(e)) from None
-            if not is_max_image_size_rescale(und, W, H):
-                not_colmap_size.add(iid)
-            return K
+                raise ConversionError(self.model / "cameras.txt", f"camera {cid}: {e}") from None
+        return self.undistorted[cid]
 
-        def cam2world(iid: int) -> np.ndarray:
-            return geometry.invert_rigid(images[iid].cam_from_world)
+    def dense_K(self, iid: int, W: int, H: int) -> np.ndarray:
+        und = self.undistorted_of(iid)
+        try:
+            K, _ = dense_camera(self.cameras[self.images[iid].camera_id], W, H, self.o.max_aspect_change, und)
+        except ValueError as e:
+            raise ConversionError(self.views[iid][0], str(e)) from None
+        if not is_max_image_size_rescale(und, W, H):
+            self.not_colmap_size.add(iid)
+        return K
 
-        cov = shared_point_covisibility({i: images[i].point3d_ids for i in views})
+    def cam2world(self, iid: int) -> np.ndarray:
+        return geometry.invert_rigid(self.images[iid].cam_from_world)
+
+    def load(self, iid: int) -> FrameSample | None:
+        jpg, h5 = self.views[iid]
+        depth = self.depth_of(iid)
+        if depth is None:
+            return None
+        rgb = read_jpg(jpg)
+        cam = self.cameras[self.images[iid].camera_id]
+        und = self.undistorted_of(iid)
+        model_file = f"{self.name}/{(self.model / 'images.txt').relative_to(self.sd)}"
+        return static_view(rgb, depth, h5, lambda W, H: self.dense_K(iid, W, H), self.cam2world(iid), self.o.max_side,
+                           frame_index=iid,
+                           source_files=[f"{self.name}/{p.relative_to(self.sd)}" for p in (jpg, h5)] + [model_file],
+                           extra={"image_id": iid, "image_name": self.images[iid].name, "sfm_camera_model": cam.model,
+                                  "sfm_distortion_dropped": cam.distortion(),
+                                  "sfm_undistorted_size": [und.width, und.height], **self.cov_extra})
+
+    # -- step 2: covisibility and view groups ---------------------------------------------------------
+    def _covisibility(self) -> tuple[str, dict, list, int]:
+        """(source, scores {a: {b: score}}, view groups, views with an SfM neighbour); source is
+        'sfm_points' or 'depth_reprojection' (``--covisibility auto``: SfM unless too few views have one)."""
+        o, views = self.o, self.views
+        cov = shared_point_covisibility({i: self.images[i].point3d_ids for i in views})
         neighbours = neighbours_from_scores(cov, o.min_covisibility)
         sfm_covisible = sum(1 for v in views if neighbours.get(v))
         source = o.covisibility
@@ -462,34 +506,22 @@ class MegaDepthConverter(Converter):
         if source == "depth_reprojection":
             coarse = {}
             for iid in views:
-                d = depth_of(iid)
+                d = self.depth_of(iid)
                 if d is None:
                     continue
                 H, W = d.shape
                 size = target_size(W, H, COARSE_SIDE)
-                coarse[iid] = (resize_nearest(d, size), geometry.resize_K(dense_K(iid, W, H), *scale_factors((W, H), size)),
-                               cam2world(iid))
+                K = geometry.resize_K(self.dense_K(iid, W, H), *scale_factors((W, H), size))
+                coarse[iid] = (resize_nearest(d, size), K, self.cam2world(iid))
             cov = depth_reprojection_scores(coarse)
             neighbours = neighbours_from_scores(cov, o.min_covisibility)
         groups = covisible_groups(neighbours, o.clip_length, cover=o.cover, min_views=2)
-        cov_extra = {"covisibility_source": COVISIBILITY_SOURCES[source]}
+        return source, cov, groups, sfm_covisible
 
-        def load(iid: int) -> FrameSample | None:
-            jpg, h5 = views[iid]
-            depth = depth_of(iid)
-            if depth is None:
-                return None
-            rgb = read_jpg(jpg)
-            cam = cameras[images[iid].camera_id]
-            und = undistorted_of(iid)
-            return static_view(rgb, depth, h5, lambda W, H: dense_K(iid, W, H), cam2world(iid), o.max_side,
-                               frame_index=iid,
-                               source_files=[f"{name}/{p.relative_to(sd)}" for p in (jpg, h5)] + [f"{name}/{(model / 'images.txt').relative_to(sd)}"],
-                               extra={"image_id": iid, "image_name": images[iid].name, "sfm_camera_model": cam.model,
-                                      "sfm_distortion_dropped": cam.distortion(),
-                                      "sfm_undistorted_size": [und.width, und.height], **cov_extra})
-
-        cache = ViewCache(load, maxsize=4 * o.clip_length)
+    # -- step 3: clips -----------------------------------------------------------------------------------
+    def _write_clips(self, writer: SceneWriter, groups: list, cov: dict, source: str) -> tuple[int, set, int]:
+        """One multiview clip per group with >= 2 loadable views; (clips, views written, views loaded)."""
+        cache = ViewCache(self.load, maxsize=4 * self.o.clip_length)
         clip_id, written = 0, set()
         for group in groups:
             frames = [(v, cache[v]) for v in group]
@@ -504,9 +536,16 @@ class MegaDepthConverter(Converter):
             writer.add_clip(clip)
             written.update(ids)
             clip_id += 1
-        return {"images_in_model": len(images), "views": len(views), "source_frames": len(views),
-                "not_in_dense": len(not_dense), "covisibility_source": source, "sfm_covisible_views": sfm_covisible,
-                "clips": clip_id, "views_written": len(written), "views_in_no_clip": len(set(views) - written),
-                "ordinal_maps_skipped": ordinal, "views_loaded": cache.loads,
-                "views_dense_size_not_colmap": len(not_colmap_size),
-                "views_dense_size_not_colmap_examples": [images[i].name for i in sorted(not_colmap_size)[:10]]}
+        return clip_id, written, cache.loads
+
+    def convert(self, writer: SceneWriter) -> dict:
+        source, cov, groups, sfm_covisible = self._covisibility()
+        self.cov_extra = {"covisibility_source": COVISIBILITY_SOURCES[source]}
+        clips, written, loads = self._write_clips(writer, groups, cov, source)
+        views, odd = self.views, sorted(self.not_colmap_size)
+        return {"images_in_model": len(self.images), "views": len(views), "source_frames": len(views),
+                "not_in_dense": len(self.not_dense), "covisibility_source": source,
+                "sfm_covisible_views": sfm_covisible, "clips": clips, "views_written": len(written),
+                "views_in_no_clip": len(set(views) - written), "ordinal_maps_skipped": self.ordinal,
+                "views_loaded": loads, "views_dense_size_not_colmap": len(self.not_colmap_size),
+                "views_dense_size_not_colmap_examples": [self.images[i].name for i in odd[:10]]}
