@@ -65,8 +65,16 @@ from ..format import Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
 from .colmap import SfMCamera, SfMImage, read_cameras, read_colmap_text, read_images  # noqa: F401 (SfM* re-exported)
 from .common import resize_nearest, scale_factors, set_covisibility, target_size
-from .multiview import (ViewCache, covisible_groups, group_scores, multiview_clip, neighbours_from_scores,
-                        shared_point_covisibility, static_coverage, static_view)
+from .multiview import (
+    ViewCache,
+    covisible_groups,
+    group_scores,
+    multiview_clip,
+    neighbours_from_scores,
+    shared_point_covisibility,
+    static_coverage,
+    static_view,
+)
 from .native_io import read_jpg
 
 DENSE_RE = re.compile(r"^dense(\d+)$")
@@ -75,8 +83,10 @@ CAMERA_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV
 #: Longer side (pixels) of the depth maps reprojected to choose clips when covisibility falls back to depth.
 COARSE_SIDE = 64
 #: Values of ``covisibility_source`` in the scene stats, and what frame.json's ``covisibility_source`` says.
-COVISIBILITY_SOURCES = {"sfm_points": "shared SfM points |P_i & P_j| / |P_i|",
-                        "depth_reprojection": "depth reprojection (geometry.covisibility_score)"}
+COVISIBILITY_SOURCES = {
+    "sfm_points": "shared SfM points |P_i & P_j| / |P_i|",
+    "depth_reprojection": "depth reprojection (geometry.covisibility_score)",
+}
 
 
 @dataclass(frozen=True)
@@ -108,8 +118,10 @@ class MegaDepthOptions(ConvertOptions):
         if self.ordinal_max_levels < 1 or not 0 <= self.min_covisibility < 1 or not self.max_aspect_change >= 0:
             raise ValueError("options: need ordinal_max_levels >= 1, 0 <= min_covisibility < 1, max_aspect_change >= 0")
         if self.covisibility not in ("auto", *COVISIBILITY_SOURCES):
-            raise ValueError(f"option covisibility must be 'auto' or one of {sorted(COVISIBILITY_SOURCES)}, "
-                             f"got {self.covisibility!r}")
+            raise ValueError(
+                f"option covisibility must be 'auto' or one of {sorted(COVISIBILITY_SOURCES)}, "
+                f"got {self.covisibility!r}"
+            )
         if not 0 <= self.sfm_covisible_fraction <= 1:
             raise ValueError(f"option sfm_covisible_fraction must be in [0, 1], got {self.sfm_covisible_fraction}")
 
@@ -206,8 +218,12 @@ def cam_from_img(cam: SfMCamera, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarr
     return u, v, ok
 
 
-def undistort_camera(cam: SfMCamera, blank_pixels: float = UNDISTORT_BLANK_PIXELS,
-                     min_scale: float = UNDISTORT_MIN_SCALE, max_scale: float = UNDISTORT_MAX_SCALE) -> PinholeCamera:
+def undistort_camera(
+    cam: SfMCamera,
+    blank_pixels: float = UNDISTORT_BLANK_PIXELS,
+    min_scale: float = UNDISTORT_MIN_SCALE,
+    max_scale: float = UNDISTORT_MAX_SCALE,
+) -> PinholeCamera:
     """The PINHOLE camera COLMAP's image_undistorter gives an SfM camera (COLMAP
     ``src/colmap/image/undistortion.cc``, ``UndistortCamera``, no ROI, no max_image_size):
 
@@ -260,8 +276,9 @@ def is_max_image_size_rescale(und: PinholeCamera, width: int, height: int) -> bo
     return s < 1 and (round(s * und.width), round(s * und.height)) == (width, height)
 
 
-def dense_camera(cam: SfMCamera, width: int, height: int, max_aspect_change: float = 0.02,
-                 undistorted: PinholeCamera | None = None) -> tuple[np.ndarray, PinholeCamera]:
+def dense_camera(
+    cam: SfMCamera, width: int, height: int, max_aspect_change: float = 0.02, undistorted: PinholeCamera | None = None
+) -> tuple[np.ndarray, PinholeCamera]:
     """(OpenCV K of a dense image of ``width`` x ``height``, the COLMAP-undistorted camera of ``cam``):
     :func:`undistort_camera`, rescaled to the dense size (``PinholeCamera.rescale``), raster -> OpenCV
     centres. ValueError when the x and y factors from the undistorted size differ by more than
@@ -269,8 +286,10 @@ def dense_camera(cam: SfMCamera, width: int, height: int, max_aspect_change: flo
     und = undistort_camera(cam) if undistorted is None else undistorted
     sx, sy = scale_factors((und.width, und.height), (width, height))
     if abs(sx - sy) > max_aspect_change * max(sx, sy):
-        raise ValueError(f"dense image {width}x{height} does not have the aspect of its COLMAP-undistorted camera "
-                         f"{und.width}x{und.height} (SfM {cam.model} {cam.width}x{cam.height})")
+        raise ValueError(
+            f"dense image {width}x{height} does not have the aspect of its COLMAP-undistorted camera "
+            f"{und.width}x{und.height} (SfM {cam.model} {cam.width}x{cam.height})"
+        )
     return geometry.raster_to_opencv_K(und.rescale(width, height).K_raster()), und
 
 
@@ -311,8 +330,12 @@ def read_depth_h5(path: Path) -> np.ndarray:
 # -- covisibility by depth reprojection ------------------------------------------------------------------
 
 
-def depth_reprojection_scores(views: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], rel_tol: float = 0.02,
-                              max_points: int = 256, chunk: int = 256) -> dict[int, dict[int, float]]:
+def depth_reprojection_scores(
+    views: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]],
+    rel_tol: float = 0.02,
+    max_points: int = 256,
+    chunk: int = 256,
+) -> dict[int, dict[int, float]]:
     """``score[i][j]`` = fraction of view i's valid depth pixels covisible in view j, for views
     {id: (depth (H, W), OpenCV K without skew, world_from_cam)}: the rule of ``geometry.covisible_fraction``
     (in front, nearest pixel ``np.rint`` inside j, depth there > 0 and within ``rel_tol``), on at most
@@ -327,7 +350,7 @@ def depth_reprojection_scores(views: dict[int, tuple[np.ndarray, np.ndarray, np.
     stack = np.zeros((len(ids), Hm, Wm), np.float64)
     for n, v in enumerate(ids):
         d = views[v][0]
-        stack[n, :d.shape[0], :d.shape[1]] = d
+        stack[n, : d.shape[0], : d.shape[1]] = d
     size = np.array([[views[v][0].shape[1], views[v][0].shape[0]] for v in ids], dtype=np.float64)
     cfw = np.stack([geometry.invert_rigid(views[v][2]) for v in ids])
     K = np.stack([np.asarray(views[v][1], np.float64) for v in ids])
@@ -349,8 +372,11 @@ def depth_reprojection_scores(views: dict[int, tuple[np.ndarray, np.ndarray, np.
                 row = np.rint(K[sl, None, 1, 1] * (y / z) + K[sl, None, 1, 2])
             # NaN compares False: a point behind or at z = 0 fails one of these
             ok = (z > 0) & (col >= 0) & (col < size[sl, None, 0]) & (row >= 0) & (row < size[sl, None, 1])
-            at = (np.arange(lo, lo + len(z))[:, None] * (Hm * Wm) + np.where(ok, row, 0).astype(np.int64) * Wm
-                  + np.where(ok, col, 0).astype(np.int64))
+            at = (
+                np.arange(lo, lo + len(z))[:, None] * (Hm * Wm)
+                + np.where(ok, row, 0).astype(np.int64) * Wm
+                + np.where(ok, col, 0).astype(np.int64)
+            )
             zb = np.where(ok, flat[at], 0.0)
             counts[sl] = ((zb > 0) & (np.abs(z - zb) <= rel_tol * zb)).sum(axis=1)
         out[i] = {ids[b]: float(counts[b]) / len(P) for b in np.flatnonzero(counts) if b != a}
@@ -378,16 +404,22 @@ class MegaDepthConverter(Converter):
                 held = {x for k in spec.get("exclude_splits", []) for x in splits[k]["scenes"]}
                 out = [s for s in out if s.split("/")[0] not in held]
         if not out:
-            raise ValueError(f"no MegaDepth reconstructions under {self.root} (expected <root>/<scene>/dense<N>/"
-                             + (f", of split {self.options.split!r}" if self.options.split else "") + ")")
+            raise ValueError(
+                f"no MegaDepth reconstructions under {self.root} (expected <root>/<scene>/dense<N>/"
+                + (f", of split {self.options.split!r}" if self.options.split else "")
+                + ")"
+            )
         return out
 
     def coverage(self) -> Coverage:
         return static_coverage(metric=False)
 
     def extra_meta(self) -> dict:
-        return {"depth_units": "SfM units (per-reconstruction scale, not metric)", "source_version": "MegaDepth v1",
-                "intrinsics_source": "COLMAP UndistortCamera of the SfM camera, rescaled to the dense image size"}
+        return {
+            "depth_units": "SfM units (per-reconstruction scale, not metric)",
+            "source_version": "MegaDepth v1",
+            "intrinsics_source": "COLMAP UndistortCamera of the SfM camera, rescaled to the dense image size",
+        }
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         """One dense reconstruction, in named steps (:class:`_DenseScene`): dense views, covisibility, clips."""
@@ -427,8 +459,9 @@ class _DenseScene:
             jpg = self.dd / "imgs" / im.name
             h5 = self.dd / "depths" / (Path(im.name).stem + ".h5")
             if im.camera_id not in self.cameras:
-                raise ConversionError(self.model / "images.txt",
-                                      f"image {iid} uses camera {im.camera_id}, not in cameras.txt")
+                raise ConversionError(
+                    self.model / "images.txt", f"image {iid} uses camera {im.camera_id}, not in cameras.txt"
+                )
             if not jpg.is_file() and not h5.is_file():
                 not_dense.append(im.name)  # registered in SfM but not part of this dense reconstruction
                 continue
@@ -484,12 +517,24 @@ class _DenseScene:
         cam = self.cameras[self.images[iid].camera_id]
         und = self.undistorted_of(iid)
         model_file = f"{self.name}/{(self.model / 'images.txt').relative_to(self.sd)}"
-        return static_view(rgb, depth, h5, lambda W, H: self.dense_K(iid, W, H), self.cam2world(iid), self.o.max_side,
-                           frame_index=iid,
-                           source_files=[f"{self.name}/{p.relative_to(self.sd)}" for p in (jpg, h5)] + [model_file],
-                           extra={"image_id": iid, "image_name": self.images[iid].name, "sfm_camera_model": cam.model,
-                                  "sfm_distortion_dropped": cam.distortion(),
-                                  "sfm_undistorted_size": [und.width, und.height], **self.cov_extra})
+        return static_view(
+            rgb,
+            depth,
+            h5,
+            lambda W, H: self.dense_K(iid, W, H),
+            self.cam2world(iid),
+            self.o.max_side,
+            frame_index=iid,
+            source_files=[f"{self.name}/{p.relative_to(self.sd)}" for p in (jpg, h5)] + [model_file],
+            extra={
+                "image_id": iid,
+                "image_name": self.images[iid].name,
+                "sfm_camera_model": cam.model,
+                "sfm_distortion_dropped": cam.distortion(),
+                "sfm_undistorted_size": [und.width, und.height],
+                **self.cov_extra,
+            },
+        )
 
     # -- step 2: covisibility and view groups ---------------------------------------------------------
     def _covisibility(self) -> tuple[str, dict, list, int]:
@@ -543,9 +588,18 @@ class _DenseScene:
         self.cov_extra = {"covisibility_source": COVISIBILITY_SOURCES[source]}
         clips, written, loads = self._write_clips(writer, groups, cov, source)
         views, odd = self.views, sorted(self.not_colmap_size)
-        return {"images_in_model": len(self.images), "views": len(views), "source_frames": len(views),
-                "not_in_dense": len(self.not_dense), "covisibility_source": source,
-                "sfm_covisible_views": sfm_covisible, "clips": clips, "views_written": len(written),
-                "views_in_no_clip": len(set(views) - written), "ordinal_maps_skipped": self.ordinal,
-                "views_loaded": loads, "views_dense_size_not_colmap": len(self.not_colmap_size),
-                "views_dense_size_not_colmap_examples": [self.images[i].name for i in odd[:10]]}
+        return {
+            "images_in_model": len(self.images),
+            "views": len(views),
+            "source_frames": len(views),
+            "not_in_dense": len(self.not_dense),
+            "covisibility_source": source,
+            "sfm_covisible_views": sfm_covisible,
+            "clips": clips,
+            "views_written": len(written),
+            "views_in_no_clip": len(set(views) - written),
+            "ordinal_maps_skipped": self.ordinal,
+            "views_loaded": loads,
+            "views_dense_size_not_colmap": len(self.not_colmap_size),
+            "views_dense_size_not_colmap_examples": [self.images[i].name for i in odd[:10]],
+        }

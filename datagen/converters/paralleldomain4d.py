@@ -77,8 +77,29 @@ DGP_DEPTH = "6"
 _SCENE_DIR = re.compile(r"^scene_\d+$")
 _RGB_PATH = re.compile(r"^rgb/([^/]+)/(\d+)\.png$")
 #: DGP CameraIntrinsics fields (dgp/proto/geometry.proto) that must be zero for an undistorted pinhole camera.
-_NON_PINHOLE = ("skew", "fisheye", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "s1", "s2", "s3", "s4",
-                "taux", "tauy", "alpha", "beta", "w", "xi", "equirectangular")
+_NON_PINHOLE = (
+    "skew",
+    "fisheye",
+    "k1",
+    "k2",
+    "k3",
+    "k4",
+    "k5",
+    "k6",
+    "p1",
+    "p2",
+    "s1",
+    "s2",
+    "s3",
+    "s4",
+    "taux",
+    "tauy",
+    "alpha",
+    "beta",
+    "w",
+    "xi",
+    "equirectangular",
+)
 
 
 @dataclass(frozen=True)
@@ -108,12 +129,14 @@ def dgp_pose(path: Path, pose: dict, what: str) -> np.ndarray:
         t = [float(pose["translation"][k]) for k in ("x", "y", "z")]
         q = [float(pose["rotation"][k]) for k in ("qx", "qy", "qz", "qw")]
     except (KeyError, TypeError, ValueError) as e:
-        raise ConversionError(path, f"{what}: not a DGP pose {{translation {{x,y,z}}, rotation {{qw,qx,qy,qz}}}} "
-                                    f"({e!r})") from e
+        raise ConversionError(
+            path, f"{what}: not a DGP pose {{translation {{x,y,z}}, rotation {{qw,qx,qy,qz}}}} ({e!r})"
+        ) from e
     q = np.asarray(q, np.float64)
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))) or abs(np.linalg.norm(q) - 1) > 1e-3:
-        raise ConversionError(path, f"{what}: non-finite pose or quaternion not of unit norm "
-                                    f"(|q| = {np.linalg.norm(q):.6g})")
+        raise ConversionError(
+            path, f"{what}: non-finite pose or quaternion not of unit norm (|q| = {np.linalg.norm(q):.6g})"
+        )
     M = np.eye(4)
     M[:3, :3] = geometry.quat_to_rotmat(q / np.linalg.norm(q), order="xyzw")
     M[:3, 3] = t
@@ -131,8 +154,10 @@ def dgp_intrinsics(path: Path, d: dict, camera: str) -> np.ndarray:
     except (TypeError, ValueError) as e:
         raise ConversionError(path, f"intrinsics of {camera!r}: non-numeric model field ({e!r})") from e
     if bad:
-        raise ConversionError(path, f"intrinsics of {camera!r}: not a pinhole camera ({bad}); "
-                                    "only undistorted pinhole cameras are converted")
+        raise ConversionError(
+            path,
+            f"intrinsics of {camera!r}: not a pinhole camera ({bad}); only undistorted pinhole cameras are converted",
+        )
     if not (fx > 0 and fy > 0 and np.isfinite([cx, cy]).all()):
         raise ConversionError(path, f"intrinsics of {camera!r}: fx {fx}, fy {fy}, cx {cx}, cy {cy}")
     return geometry.make_K(fx, fy, cx, cy)
@@ -161,8 +186,9 @@ class ParallelDomain4DConverter(Converter):
     def scenes(self) -> list[str]:
         found = self.split_scenes(self._scene_dirs(self.base), self.options.split, self.base)
         if not found:
-            raise ValueError(f"no ParallelDomain-4D scenes under {self.root} (expected scene_%06d/ folders, "
-                             "directly or under data/)")
+            raise ValueError(
+                f"no ParallelDomain-4D scenes under {self.root} (expected scene_%06d/ folders, directly or under data/)"
+            )
         return found
 
     def coverage(self) -> Coverage:
@@ -181,8 +207,9 @@ class ParallelDomain4DConverter(Converter):
         try:  # parsed only for the cameras that have image datums (the list also holds the lidar, "velodyne")
             intr = dict(zip(calib["names"], calib["intrinsics"], strict=True))
         except (KeyError, TypeError, ValueError) as e:
-            raise ConversionError(calib_json, "calibration: expected lists 'names' and 'intrinsics' of one length "
-                                              f"({e!r})") from e
+            raise ConversionError(
+                calib_json, f"calibration: expected lists 'names' and 'intrinsics' of one length ({e!r})"
+            ) from e
         meta = read_json(scene_json, "DGP scene")
         if not isinstance(meta, dict) or not isinstance(meta.get("data"), list):
             raise ConversionError(scene_json, "DGP scene: no 'data' list of datums")
@@ -244,10 +271,17 @@ class ParallelDomain4DConverter(Converter):
             size = target_size(W, H, o.max_side)
             mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
             K = geometry.resize_K(info["K"][cam], *scale_factors((W, H), size))
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=K, world_from_cam=c2w, frame_index=num,
-                               timestamp=(num - 5) / 10 / o.fps, depth_z=resize_nearest(z, size),
-                               mask=resize_nearest(mask, size),
-                               source_files=[f"{rel}/{rgb_rel}", f"{rel}/{depth_rel}"], extra={"camera": cam})
+            return FrameSample(
+                rgb=resize_rgb(rgb, size),
+                K_pix=K,
+                world_from_cam=c2w,
+                frame_index=num,
+                timestamp=(num - 5) / 10 / o.fps,
+                depth_z=resize_nearest(z, size),
+                mask=resize_nearest(mask, size),
+                source_files=[f"{rel}/{rgb_rel}", f"{rel}/{depth_rel}"],
+                extra={"camera": cam},
+            )
 
         n = n_frames = 0
         for cam in sorted(info["cams"]):
@@ -264,12 +298,18 @@ class ParallelDomain4DConverter(Converter):
             for cam in sorted(info["cams"]):
                 for row in info["cams"][cam]:
                     rows_at.setdefault(row[0], []).append((cam, row))
-            for num in sorted(rows_at)[::o.multiview_stride]:  # every stride-th frame number of the scene
+            for num in sorted(rows_at)[:: o.multiview_stride]:  # every stride-th frame number of the scene
                 if len(rows_at[num]) > 1:
                     views = [frame(c, r) for c, r in rows_at[num]]
                     writer.add_clip(set_covisibility(ClipSample(n, views, kind="multiview")))
                     n += 1
                     n_multi += 1
-        return {"cameras": sorted(info["cams"]), "frames": sum(len(r) for r in info["cams"].values()),
-                "frames_written": n_frames, "clips": n, "multiview_clips": n_multi, "datums_missing_files": skipped,
-                "invalid_depth_values": invalid[0]}
+        return {
+            "cameras": sorted(info["cams"]),
+            "frames": sum(len(r) for r in info["cams"].values()),
+            "frames_written": n_frames,
+            "clips": n,
+            "multiview_clips": n_multi,
+            "datums_missing_files": skipped,
+            "invalid_depth_values": invalid[0],
+        }

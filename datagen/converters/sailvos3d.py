@@ -105,8 +105,9 @@ def read_camera_yaml(path: Path) -> tuple[np.ndarray, np.ndarray]:
         out.append(a)
     K, Rt = out
     if not (K[0, 0] > 0 and K[1, 1] > 0 and K[0, 1] == 0 and np.allclose(K[2], [0, 0, 1])):
-        raise ConversionError(path, f"camera yaml K is not a pinhole [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]: "
-                                    f"{K.tolist()}")
+        raise ConversionError(
+            path, f"camera yaml K is not a pinhole [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]: {K.tolist()}"
+        )
     try:
         geometry.check_rigid(np.vstack([Rt, [0, 0, 0, 1]]), "Rt", atol=1e-4)
     except ValueError as e:
@@ -130,8 +131,15 @@ def ndc_depth_to_z(raw: np.ndarray, P_inv: np.ndarray) -> np.ndarray:
     row-vector inverse projection ``P_inv`` (4, 4); non-finite where the inversion has no point."""
     H, W = raw.shape
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    ndc = np.stack([(u + 0.5) * 2.0 / W - 1.0, 1.0 - (v + 0.5) * 2.0 / H,
-                    raw.astype(np.float64) / DEPTH_SCALE - DEPTH_OFFSET, np.ones((H, W))], -1)
+    ndc = np.stack(
+        [
+            (u + 0.5) * 2.0 / W - 1.0,
+            1.0 - (v + 0.5) * 2.0 / H,
+            raw.astype(np.float64) / DEPTH_SCALE - DEPTH_OFFSET,
+            np.ones((H, W)),
+        ],
+        -1,
+    )
     cam = ndc @ np.asarray(P_inv, np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         return -cam[..., 2] / cam[..., 3]
@@ -158,10 +166,14 @@ class SailVos3DConverter(Converter):
         imgs = {p.stem for p in (d / "images").glob("*.bmp")}
         cams = {p.stem for p in (d / "camera").glob("*.yaml")} if (d / "camera").is_dir() else set()
         both = imgs & cams
-        complete = sorted(s for s in both
-                          if (d / "depth" / f"{s}.npy").is_file() and (d / "rage_matrices" / f"{s}.npz").is_file())
-        skipped = {"images_without_camera": len(imgs - cams), "cameras_without_image": len(cams - imgs),
-                   "frames_without_depth_or_matrices": len(both) - len(complete)}
+        complete = sorted(
+            s for s in both if (d / "depth" / f"{s}.npy").is_file() and (d / "rage_matrices" / f"{s}.npz").is_file()
+        )
+        skipped = {
+            "images_without_camera": len(imgs - cams),
+            "cameras_without_image": len(cams - imgs),
+            "frames_without_depth_or_matrices": len(both) - len(complete),
+        }
         if not complete:
             raise ConversionError(d, f"no frame with images/, camera/, depth/ and rage_matrices/ files ({skipped})")
         return complete, skipped
@@ -174,8 +186,12 @@ class SailVos3DConverter(Converter):
 
         def frame(k: int) -> FrameSample:
             s = stems[k]
-            files = {"rgb": d / "images" / f"{s}.bmp", "cam": d / "camera" / f"{s}.yaml",
-                     "depth": d / "depth" / f"{s}.npy", "rage": d / "rage_matrices" / f"{s}.npz"}
+            files = {
+                "rgb": d / "images" / f"{s}.bmp",
+                "cam": d / "camera" / f"{s}.yaml",
+                "depth": d / "depth" / f"{s}.npy",
+                "rage": d / "rage_matrices" / f"{s}.npz",
+            }
             rgb = read_bmp(files["rgb"])
             H, W = rgb.shape[:2]
             K_yaml, Rt = read_camera_yaml(files["cam"])
@@ -184,8 +200,9 @@ class SailVos3DConverter(Converter):
             except Exception as e:
                 raise ConversionError(files["depth"], f"unreadable depth npy ({type(e).__name__}: {e})") from e
             if raw.shape != (H, W) or raw.dtype.kind != "f":
-                raise ConversionError(files["depth"], f"depth: {raw.dtype} {raw.shape}, expected float {(H, W)} "
-                                                      "(the image's size)")
+                raise ConversionError(
+                    files["depth"], f"depth: {raw.dtype} {raw.shape}, expected float {(H, W)} (the image's size)"
+                )
             mats = read_npz(files["rage"], ["P_inv"], what="rage matrices", optional=["P"])
             P_inv = np.asarray(mats["P_inv"], np.float64)
             if P_inv.shape != (4, 4) or not np.all(np.isfinite(P_inv)):
@@ -197,9 +214,12 @@ class SailVos3DConverter(Converter):
                 want = np.array([W / 2 * P[0, 0], H / 2 * P[1, 1]])
                 rel = np.abs(np.array([K[0, 0], K[1, 1]]) - want) / np.abs(want)
                 if not np.all(rel <= o.projection_check_rel):
-                    raise ConversionError(files["cam"], f"yaml fx, fy {K[0, 0]:.6g}, {K[1, 1]:.6g} disagree with the "
-                                                        f"projection P of {files['rage'].name} (W/2 P00, H/2 P11 = "
-                                                        f"{want[0]:.6g}, {want[1]:.6g})")
+                    raise ConversionError(
+                        files["cam"],
+                        f"yaml fx, fy {K[0, 0]:.6g}, {K[1, 1]:.6g} disagree with the "
+                        f"projection P of {files['rage'].name} (W/2 P00, H/2 P11 = "
+                        f"{want[0]:.6g}, {want[1]:.6g})",
+                    )
             sky = raw == raw.dtype.type(SKY_RAW)
             z = ndc_depth_to_z(raw, P_inv)
             valid = ~sky & np.isfinite(z) & (z > 0)
@@ -211,15 +231,27 @@ class SailVos3DConverter(Converter):
             world_from_cam = geometry.invert_rigid(np.vstack([Rt, [0, 0, 0, 1]])) @ GL_TO_CV
             size = target_size(W, H, o.max_side)
             mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=geometry.resize_K(K, *scale_factors((W, H), size)),
-                               world_from_cam=world_from_cam, frame_index=int(s) if s.isdigit() else k, timestamp=None,
-                               depth_z=resize_nearest(z, size), mask=resize_nearest(mask, size),
-                               source_files=[str(p.relative_to(self.root)) for p in files.values()])
+            return FrameSample(
+                rgb=resize_rgb(rgb, size),
+                K_pix=geometry.resize_K(K, *scale_factors((W, H), size)),
+                world_from_cam=world_from_cam,
+                frame_index=int(s) if s.isdigit() else k,
+                timestamp=None,
+                depth_z=resize_nearest(z, size),
+                mask=resize_nearest(mask, size),
+                source_files=[str(p.relative_to(self.root)) for p in files.values()],
+            )
 
         n_clips = n_frames = 0
         for clip in video_clips(scene, LazyFrames(len(stems), frame), o):
             writer.add_clip(set_covisibility(clip, static_only=False))
             n_clips += 1
             n_frames += len(clip.frames)
-        return {"frames": len(stems), "frames_written": n_frames, "clips": n_clips, **skipped,
-                "sky_pixels": counts["sky"], "invalid_depth_values": counts["invalid"]}
+        return {
+            "frames": len(stems),
+            "frames_written": n_frames,
+            "clips": n_clips,
+            **skipped,
+            "sky_pixels": counts["sky"],
+            "invalid_depth_values": counts["invalid"],
+        }

@@ -26,8 +26,20 @@ def conv(tmp_path_factory):
     base = tmp_path_factory.mktemp("pd4d")
     scene = generate_scene(SceneConfig(seed=3, width=W, height=H, num_frames=T), "pd")
     truth = write_paralleldomain4d(scene, base / "root" / "data", drop=(DROP,))
-    assert run_convert("paralleldomain4d", base / "root", base / "out", "--max-side", "0", "--multiview-stride", "2",
-                       "--rgb-lossless", clip_length=L) == 0
+    assert (
+        run_convert(
+            "paralleldomain4d",
+            base / "root",
+            base / "out",
+            "--max-side",
+            "0",
+            "--multiview-stride",
+            "2",
+            "--rgb-lossless",
+            clip_length=L,
+        )
+        == 0
+    )
     return {"base": base, "truth": truth, "out": base / "out", "clips": read_clips(base / "out")}
 
 
@@ -42,6 +54,7 @@ def test_native_layout(conv):
     z = np.load(d / images[0]["annotations"]["6"])["data"]
     assert z.dtype == np.float32 and z.shape == (H, W) and z.max() == 1e5
     import cv2
+
     assert cv2.imread(str(d / images[0]["filename"]), cv2.IMREAD_UNCHANGED).shape == (H, W, 4)
 
 
@@ -109,6 +122,7 @@ def test_missing_files_fail_policy_and_distortion(conv, tmp_path):
     c["intrinsics"][1] = dict(c["intrinsics"][1], k1=0.1)
     root = tmp_path / "distorted"
     import shutil
+
     shutil.copytree(base / "scene_000000", root / "scene_000000")
     (root / "scene_000000" / "calibration" / calib.name).write_text(json.dumps(c))
     assert run_convert("paralleldomain4d", root, tmp_path / "o2", clip_length=L) == 1
@@ -117,6 +131,8 @@ def test_missing_files_fail_policy_and_distortion(conv, tmp_path):
 
 
 def test_camera_selection(conv, tmp_path):
-    assert run_convert("paralleldomain4d", conv["base"] / "root", tmp_path / "one", "--cameras", "camera1",
-                       clip_length=L) == 0
+    assert (
+        run_convert("paralleldomain4d", conv["base"] / "root", tmp_path / "one", "--cameras", "camera1", clip_length=L)
+        == 0
+    )
     assert {c.meta(i)["camera"] for c, i in iter_frames(read_clips(tmp_path / "one"))} == {"camera1"}

@@ -30,8 +30,9 @@ def scene():
 def conv(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("sailvos")
     truth = write_sailvos3d(scene, base / "root", "ah_3a_ext", drop_depth=(DROP,))
-    assert run_convert("sailvos3d", base / "root", base / "out", "--max-side", "0", "--rgb-lossless",
-                       clip_length=L) == 0
+    assert (
+        run_convert("sailvos3d", base / "root", base / "out", "--max-side", "0", "--rgb-lossless", clip_length=L) == 0
+    )
     return {"base": base, "truth": truth, "out": base / "out", "clips": read_clips(base / "out")}
 
 
@@ -85,8 +86,19 @@ def test_skips_counted_validate_and_coverage(conv):
 
 
 def test_pixel_center_option(conv, tmp_path):
-    assert run_convert("sailvos3d", conv["base"] / "root", tmp_path / "o", "--max-side", "0",
-                       "--pixel-center", "opencv", clip_length=L) == 0
+    assert (
+        run_convert(
+            "sailvos3d",
+            conv["base"] / "root",
+            tmp_path / "o",
+            "--max-side",
+            "0",
+            "--pixel-center",
+            "opencv",
+            clip_length=L,
+        )
+        == 0
+    )
     K = np.asarray(read_clips(tmp_path / "o")[0].meta(0)["K"])
     np.testing.assert_allclose(K[:2, 2], conv["truth"]["K"][:2, 2] + 0.5, atol=1e-9)
 

@@ -26,8 +26,7 @@ from train.evaluation.reference import ReferenceError, best_baseline, parse_refe
 REPO = Path(__file__).resolve().parents[2]
 PAPER_REL = Path("shared") / "paper" / "any4d_cvpr2026.tex"
 load_all = functools.cache(reference.load_all)
-RESULT_TABLES = ("tab:3d_tracking", "tab:dense_sf", "tab:video_depth", "tab:multi_modal",
-                 "tab:representation_ablation")
+RESULT_TABLES = ("tab:3d_tracking", "tab:dense_sf", "tab:video_depth", "tab:multi_modal", "tab:representation_ablation")
 
 
 def _paper_path() -> Path | None:
@@ -36,8 +35,13 @@ def _paper_path() -> Path | None:
     cands = [Path(os.environ["ANY4D_PAPER_TEX"])] if os.environ.get("ANY4D_PAPER_TEX") else []
     cands.append(REPO.parent / PAPER_REL)
     try:
-        common = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--path-format=absolute", "--git-common-dir"],
-                                capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        common = subprocess.run(
+            ["git", "-C", str(REPO), "rev-parse", "--path-format=absolute", "--git-common-dir"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
         cands.append(Path(common).parent.parent / PAPER_REL)
     except (OSError, subprocess.SubprocessError):
         pass
@@ -48,16 +52,23 @@ def _paper_path() -> Path | None:
 def paper() -> dict:
     p = _paper_path()
     if p is None:
-        pytest.skip(f"the paper's LaTeX is not here ({REPO.parent / PAPER_REL} nor $ANY4D_PAPER_TEX): "
-                    "the manifest cannot be checked against it")
+        pytest.skip(
+            f"the paper's LaTeX is not here ({REPO.parent / PAPER_REL} nor $ANY4D_PAPER_TEX): "
+            "the manifest cannot be checked against it"
+        )
     return parse_tables(p.read_text())
 
 
 # ----------------------------------------------------------------------------------------------
 # a small reader of the paper's booktabs tables
 
-_MACROS = {r"\threshI": "inliers@0.1m", r"\absrel": "AbsRel", r"\delinliers": "delta<1.25",
-           r"\coolname{}": "Any4D", r"\coolname": "Any4D"}
+_MACROS = {
+    r"\threshI": "inliers@0.1m",
+    r"\absrel": "AbsRel",
+    r"\delinliers": "delta<1.25",
+    r"\coolname{}": "Any4D",
+    r"\coolname": "Any4D",
+}
 
 
 def _clean(cell: str) -> str:
@@ -126,8 +137,12 @@ def paper_cells(t: dict) -> dict[tuple[str, str, str], float]:
 
 def manifest_cells(label: str) -> dict[tuple[str, str, str], float]:
     refs = [r for r in load_all().values() if r.label == label]
-    return {(r.paper_name, row, r.metrics[k].column): v for r in refs for row, vals in r.rows.items()
-            for k, v in vals.items()}
+    return {
+        (r.paper_name, row, r.metrics[k].column): v
+        for r in refs
+        for row, vals in r.rows.items()
+        for k, v in vals.items()
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -157,8 +172,11 @@ def test_row_order_groups_and_arrows_follow_the_paper(paper):
 
 
 def test_every_result_table_of_the_paper_is_in_the_manifest(paper):
-    numeric = {lab for lab, t in paper.items() if t["rows"] and all(
-        re.fullmatch(r"[0-9.]+", c) for row in t["rows"] for c in row[1:])}
+    numeric = {
+        lab
+        for lab, t in paper.items()
+        if t["rows"] and all(re.fullmatch(r"[0-9.]+", c) for row in t["rows"] for c in row[1:])
+    }
     assert numeric == set(RESULT_TABLES)
     assert {r.label for r in load_all().values()} == numeric
 
@@ -173,14 +191,25 @@ def test_benchmarks_are_ours_and_metrics_map_to_our_results():
         assert bench in ours or r.derived, f"{table}/{bench}: not a benchmark of manifests/benchmarks.yaml"
         if bench in ours and r.kind == "main":
             task = ours[bench]["task"]
-            assert task == ("video_depth" if table == "video_depth" else "tracking3d" if table == "3d_tracking"
-                            else "scene_flow"), (bench, task)
+            assert task == (
+                "video_depth" if table == "video_depth" else "tracking3d" if table == "3d_tracking" else "scene_flow"
+            ), (bench, task)
     reported = {m for b in ours.values() for m in b["metrics"]} | {"seconds_per_50_frames"}
     for m in next(iter(load_all().values())).metrics.values():
         assert m.ours is None or m.ours in reported, m
-    assert set(reference_benchmarks(refs=load_all())) == {"drivetrack", "dynamic_replica", "lsfodyssey", "pstudio",
-                                           "kubric4d_dynamic", "kubric4d_static", "vkitti2",
-                                           "video_depth_average", "bonn", "kitti", "sintel"}
+    assert set(reference_benchmarks(refs=load_all())) == {
+        "drivetrack",
+        "dynamic_replica",
+        "lsfodyssey",
+        "pstudio",
+        "kubric4d_dynamic",
+        "kubric4d_static",
+        "vkitti2",
+        "video_depth_average",
+        "bonn",
+        "kitti",
+        "sintel",
+    }
 
 
 def load_reference(benchmark: str, table: str | None = None):
@@ -234,13 +263,19 @@ def test_unknown_names_and_malformed_manifests_fail_loudly():
     bad_dir = {**ok, "metrics": {"e": {**metric, "direction": "down"}}}
     with pytest.raises(ReferenceError, match="direction must be one of"):
         parse_reference(bad_dir)
-    bad_metric = {**ok, "tables": {"x": {**table, "benchmarks": {"b": {"paper_name": "B",
-                                                                      "rows": {"Any4D": {"f": 1}}}}}}}
+    bad_metric = {
+        **ok,
+        "tables": {"x": {**table, "benchmarks": {"b": {"paper_name": "B", "rows": {"Any4D": {"f": 1}}}}}},
+    }
     with pytest.raises(ReferenceError, match="unknown metric 'f'"):
         parse_reference(bad_metric)
     no_any4d = {**ok, "tables": {"x": {**table, "benchmarks": {"b": {"paper_name": "B", "rows": {"X": {"e": 1}}}}}}}
     with pytest.raises(ReferenceError, match="needs the row 'Any4D'"):
         parse_reference(no_any4d)
     with pytest.raises(ReferenceError, match="expected a finite number"):
-        parse_reference({**ok, "tables": {"x": {**table, "benchmarks": {"b": {"paper_name": "B",
-                                                                             "rows": {"Any4D": {"e": "1.0"}}}}}}})
+        parse_reference(
+            {
+                **ok,
+                "tables": {"x": {**table, "benchmarks": {"b": {"paper_name": "B", "rows": {"Any4D": {"e": "1.0"}}}}}},
+            }
+        )

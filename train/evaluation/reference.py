@@ -51,8 +51,9 @@ class Metric:
 
     def __post_init__(self):
         if self.direction not in DIRECTIONS:
-            raise ReferenceError(f"{MANIFEST}: metric {self.name!r}: direction must be one of {DIRECTIONS}, "
-                                 f"got {self.direction!r}")
+            raise ReferenceError(
+                f"{MANIFEST}: metric {self.name!r}: direction must be one of {DIRECTIONS}, got {self.direction!r}"
+            )
         if not (isinstance(self.scale, (int, float)) and self.scale > 0):
             raise ReferenceError(f"{MANIFEST}: metric {self.name!r}: scale must be > 0, got {self.scale!r}")
 
@@ -102,8 +103,9 @@ class PaperReference:
         if row not in self.rows:
             raise ReferenceError(f"{self.label} / {self.benchmark}: no row {row!r} (has {list(self.rows)})")
         if metric not in self.rows[row]:
-            raise ReferenceError(f"{self.label} / {self.benchmark}: row {row!r} has no metric {metric!r} "
-                                 f"(has {list(self.rows[row])})")
+            raise ReferenceError(
+                f"{self.label} / {self.benchmark}: row {row!r} has no metric {metric!r} (has {list(self.rows[row])})"
+            )
         return self.rows[row][metric]
 
 
@@ -170,17 +172,26 @@ def parse_reference(data) -> dict[tuple[str, str], PaperReference]:
                 vals = _mapping(vals, f"{where}.rows.{row}")
                 for k in vals:
                     if k not in metrics:
-                        raise ReferenceError(f"{MANIFEST}: {where}.rows.{row}: unknown metric {k!r} "
-                                             f"(metrics: {list(metrics)})")
+                        raise ReferenceError(
+                            f"{MANIFEST}: {where}.rows.{row}: unknown metric {k!r} (metrics: {list(metrics)})"
+                        )
                     if k not in used:
                         used.append(k)
                 rows[str(row)] = MappingProxyType({k: _number(v, f"{where}.rows.{row}.{k}") for k, v in vals.items()})
             if t["kind"] == "main" and any4d not in rows:
                 raise ReferenceError(f"{MANIFEST}: {where}: a main table needs the row {any4d!r}")
             out[(tkey, bkey)] = PaperReference(
-                benchmark=bkey, paper_name=str(b["paper_name"]), table=tkey, label=str(t["label"]), kind=t["kind"],
-                rows=MappingProxyType(rows), metrics=MappingProxyType({k: metrics[k] for k in used}), any4d_row=any4d,
-                groups=groups, derived=str(b.get("derived") or ""))
+                benchmark=bkey,
+                paper_name=str(b["paper_name"]),
+                table=tkey,
+                label=str(t["label"]),
+                kind=t["kind"],
+                rows=MappingProxyType(rows),
+                metrics=MappingProxyType({k: metrics[k] for k in used}),
+                any4d_row=any4d,
+                groups=groups,
+                derived=str(b.get("derived") or ""),
+            )
     return out
 
 
@@ -208,14 +219,18 @@ def load_reference(benchmark: str, table: str | None = None, path=None, refs: di
     if table is not None:
         if (table, benchmark) not in refs:
             have = sorted(t for t, b in refs if b == benchmark)
-            raise ReferenceError(f"{MANIFEST}: table {table!r} has no benchmark {benchmark!r} "
-                                 f"(tables holding it: {have})")
+            raise ReferenceError(
+                f"{MANIFEST}: table {table!r} has no benchmark {benchmark!r} (tables holding it: {have})"
+            )
         return refs[(table, benchmark)]
     main = [r for (t, b), r in refs.items() if b == benchmark and r.kind == "main"]
     if not main:
-        raise ReferenceError(f"{MANIFEST}: no main-table reference for benchmark {benchmark!r} "
-                             f"(have {list(reference_benchmarks(refs=refs))})")
+        raise ReferenceError(
+            f"{MANIFEST}: no main-table reference for benchmark {benchmark!r} "
+            f"(have {list(reference_benchmarks(refs=refs))})"
+        )
     if len(main) > 1:
-        raise ReferenceError(f"{MANIFEST}: benchmark {benchmark!r} is in several main tables "
-                             f"{[r.table for r in main]}: pass table=")
+        raise ReferenceError(
+            f"{MANIFEST}: benchmark {benchmark!r} is in several main tables {[r.table for r in main]}: pass table="
+        )
     return main[0]

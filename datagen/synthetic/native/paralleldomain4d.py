@@ -37,12 +37,20 @@ def frame_number(t: int) -> int:
 
 def _pose_dict(M: np.ndarray) -> dict:
     q = geometry.rotmat_to_quat(M[:3, :3], order="xyzw")
-    return {"translation": {"x": float(M[0, 3]), "y": float(M[1, 3]), "z": float(M[2, 3])},
-            "rotation": {"qw": float(q[3]), "qx": float(q[0]), "qy": float(q[1]), "qz": float(q[2])}}
+    return {
+        "translation": {"x": float(M[0, 3]), "y": float(M[1, 3]), "z": float(M[2, 3])},
+        "rotation": {"qw": float(q[3]), "qx": float(q[0]), "qy": float(q[1]), "qz": float(q[2])},
+    }
 
 
-def write_paralleldomain4d(scene, root: str | Path, index: int = 0, num_cameras: int = 2, baseline: float = 0.6,
-                           drop: tuple[tuple[int, int], ...] = ()) -> dict:
+def write_paralleldomain4d(
+    scene,
+    root: str | Path,
+    index: int = 0,
+    num_cameras: int = 2,
+    baseline: float = 0.6,
+    drop: tuple[tuple[int, int], ...] = (),
+) -> dict:
     """Write ``<root>/scene_%06d/`` from a :class:`~datagen.synthetic.SyntheticScene`; ``drop`` lists
     (camera index, frame t) whose rgb file is not written (the scene JSON still lists them). Returns
     ``{"dir", "cameras": {name: CameraTruth}}`` (depth_z: 0 where no surface)."""
@@ -54,19 +62,37 @@ def write_paralleldomain4d(scene, root: str | Path, index: int = 0, num_cameras:
     names = list(truths)
     W, H = cam0.depth_z.shape[2], cam0.depth_z.shape[1]
     K = cam0.K_pix
-    intr = {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]), "skew": 0.0,
-            "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0, "fisheye": 0}
+    intr = {
+        "fx": float(K[0, 0]),
+        "fy": float(K[1, 1]),
+        "cx": float(K[0, 2]),
+        "cy": float(K[1, 2]),
+        "skew": 0.0,
+        "k1": 0.0,
+        "k2": 0.0,
+        "p1": 0.0,
+        "p2": 0.0,
+        "fisheye": 0,
+    }
     ego_from_world = geometry.invert_rigid(cam0.world_from_cam[0])
     lidar = {"fx": 0.0, "fy": 0.0, "cx": 0.0, "cy": 0.0, "skew": 0.0}  # the lidar has no pinhole model
-    calib = {"names": names + ["velodyne"], "intrinsics": [intr] * len(names) + [lidar],
-             "extrinsics": [_pose_dict(ego_from_world @ truths[n].world_from_cam[0]) for n in names]
-             + [_pose_dict(np.eye(4))]}
+    calib = {
+        "names": names + ["velodyne"],
+        "intrinsics": [intr] * len(names) + [lidar],
+        "extrinsics": [_pose_dict(ego_from_world @ truths[n].world_from_cam[0]) for n in names]
+        + [_pose_dict(np.eye(4))],
+    }
     (d / "calibration").mkdir(parents=True, exist_ok=True)
     (d / "calibration" / "7c1e9a.json").write_text(json.dumps(calib))
     (d / "ontology").mkdir(exist_ok=True)
     (d / "ontology" / "3fa0b2.json").write_text(json.dumps({"items": []}))
-    data = [{"id": {"name": "lidar", "index": "0"}, "key": "lidar0",
-             "datum": {"point_cloud": {"filename": "point_cloud/lidar/000000000000000005.npz", "annotations": {}}}}]
+    data = [
+        {
+            "id": {"name": "lidar", "index": "0"},
+            "key": "lidar0",
+            "datum": {"point_cloud": {"filename": "point_cloud/lidar/000000000000000005.npz", "annotations": {}}},
+        }
+    ]
     T = cam0.depth_z.shape[0]
     for k, name in enumerate(names):
         cam = truths[name]
@@ -80,10 +106,21 @@ def write_paralleldomain4d(scene, root: str | Path, index: int = 0, num_cameras:
             z = np.where(cam.depth_z[t] > 0, cam.depth_z[t], SKY_DEPTH).astype(np.float32)
             (d / depth_rel).parent.mkdir(parents=True, exist_ok=True)
             np.savez_compressed(d / depth_rel, data=z)
-            data.append({"id": {"name": name, "index": str(t)}, "key": f"{name}_{num}",
-                         "datum": {"image": {"filename": rgb_rel, "height": H, "width": W, "channels": 4,
-                                             "annotations": {"2": f"semantic_segmentation_2d/{name}/{num:018d}.png",
-                                                             "6": depth_rel},
-                                             "pose": _pose_dict(cam.world_from_cam[t])}}})
+            data.append(
+                {
+                    "id": {"name": name, "index": str(t)},
+                    "key": f"{name}_{num}",
+                    "datum": {
+                        "image": {
+                            "filename": rgb_rel,
+                            "height": H,
+                            "width": W,
+                            "channels": 4,
+                            "annotations": {"2": f"semantic_segmentation_2d/{name}/{num:018d}.png", "6": depth_rel},
+                            "pose": _pose_dict(cam.world_from_cam[t]),
+                        }
+                    },
+                }
+            )
     (d / "scene_6e42c0.json").write_text(json.dumps({"name": d.name, "data": data}))
     return {"dir": d, "cameras": truths}

@@ -33,8 +33,9 @@ def projection_row(K: np.ndarray, W: int, H: int, near: float = NEAR) -> np.ndar
     """(4, 4) row-vector projection of OpenGL camera points for the OpenCV ``K`` at W x H (reversed z, far = inf)."""
     a = 2.0 * (K[0, 2] + 0.5) / W - 1.0
     b = 1.0 - 2.0 * (K[1, 2] + 0.5) / H
-    Pc = np.array([[2 * K[0, 0] / W, 0, -a, 0], [0, 2 * K[1, 1] / H, -b, 0], [0, 0, 0, near], [0, 0, -1, 0]],
-                  np.float64)
+    Pc = np.array(
+        [[2 * K[0, 0] / W, 0, -a, 0], [0, 2 * K[1, 1] / H, -b, 0], [0, 0, 0, near], [0, 0, -1, 0]], np.float64
+    )
     return Pc.T
 
 
@@ -42,8 +43,9 @@ def _rows(M: np.ndarray) -> str:
     return "".join("- [" + ", ".join(repr(float(v)) for v in r) + "]\n" for r in M)
 
 
-def write_sailvos3d(scene, root: str | Path, seq: str, drop_depth: tuple[int, ...] = (),
-                    extra_image: bool = True) -> dict:
+def write_sailvos3d(
+    scene, root: str | Path, seq: str, drop_depth: tuple[int, ...] = (), extra_image: bool = True
+) -> dict:
     """Write ``<root>/<seq>/`` from a :class:`~datagen.synthetic.SyntheticScene`. ``drop_depth``: frames whose
     depth file is not written; ``extra_image`` adds an image with no camera file (both must be skipped).
     Returns the truth: ``world_from_cam`` (T, 4, 4), ``K`` (3, 3), ``depth`` (T, H, W) float32 (0 = sky), ``dir``."""
