@@ -39,10 +39,12 @@ ParallelDomain-4D readers) and facebookresearch/map-anything @f7ebafb (the Any4D
   alpha, beta, w, xi, equirectangular) fails the scene;
 * calibration ``names`` also list the lidar (GCD ``gcd-model/sgm/data/geometry.py:110`` skips names
   containing "velodyne"): only cameras with image datums have their intrinsics read;
-* depth: ``np.load(...)['data']`` (``convert_pcl_pardom.py:164``; MA pd4d.py:113-114) used as planar z
-  (``data_utils.py:122-126``); sky and far pixels hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``,
-  ``convert_pcl_pardom.py:51, 166``), MapAnything keeps ``depth < 500`` (MA pd4d.py:117-118): values at or
-  beyond ``--max-depth`` (default 500 m) or non-finite -> 0 + the sky bit;
+* depth: ``np.load(...)['data']`` (DGP's own reader, ``dgp/annotations/depth_annotation.py:41``;
+  ``convert_pcl_pardom.py:164``; MA pd4d.py:113-114), planar z (DGP renders its depth maps as the camera-frame
+  z, ``dgp/utils/camera.py:13-47`` ``generate_depth_map``; GCD unprojects it as z, ``data_utils.py:122-126``);
+  sky and far pixels hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``, ``convert_pcl_pardom.py:51, 166``),
+  MapAnything keeps ``depth < 500`` (MA pd4d.py:117-118): values at or beyond ``--max-depth`` (default 500 m)
+  or non-finite -> 0 + the sky bit;
 * frames: 50 per camera at 10 fps, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py:150-151``:
   ``f'{t * 10 + 5:018d}'``; ``gcd-model/sgm/data/pardom_arbit.py:127-128``: ``self.avail_frames = 50``,
   ``self.avail_fps = 10``); ``frame_index`` is the file number and ``timestamp`` = (number - 5) / 10 /
