@@ -10,9 +10,9 @@ source:
   paper: "Hu, Wang, Yeh, Schwing. SAIL-VOS 3D: A Synthetic Dataset and Baselines for Object Detection and 3D Mesh Reconstruction from Video Data. CVPR 2021"
   licence: "non-commercial research only, no redistribution, requires owning GTA V (unverified: as a third-party dataset inventory quotes the website)"
   release_code: "none public (the same inventory: 'Repository: None'); conventions from the loaders of MapAnything and MVSAnywhere"
-  frame_size: [1280, 800]                        # verified as used: nianticlabs/mvsanywhere src/mvsanywhere/datasets/sailvos3d.py (original_width, original_height)
-  metric: true                                   # as MapAnything declares it (scale_type "metric")
-  depth: "npy, 6 * (NDC z + 4e-5); sky = 24e-5; NDC z -> camera z through rage_matrices P_inv"   # verified as used by MapAnything and MVSAnywhere
+  frame_size: [1280, 800]                        # as used (not a primary source): nianticlabs/mvsanywhere@202865c src/mvsanywhere/datasets/sailvos3d.py:126
+  metric: true                                   # as MapAnything declares it (scale_type "metric", sailvos3d.py:268); not a primary source
+  depth: "npy, 6 * (NDC z + 4e-5); sky = 24e-5; NDC z -> camera z through rage_matrices P_inv"   # as used (not a primary source): map-anything@f7ebafb data_processing/wai_processing/scripts/conversion/sailvos3d.py:71, 86-98, 207; mvsanywhere sailvos3d.py:439, 452-463, 490
   frame_rate_hz: null                            # not stated by the sources reached; timestamps are written null
 
 splits: {}
