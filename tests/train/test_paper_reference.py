@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from train.evaluation import reference
-from train.evaluation.reference import ReferenceError, best_baseline, parse_reference, reference_benchmarks
+from train.evaluation.reference import ReferenceError, best_baseline, compare, parse_reference, reference_benchmarks
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_REL = Path("shared") / "paper" / "any4d_cvpr2026.tex"
@@ -232,6 +232,23 @@ def test_values_and_best_baselines_read_off_the_paper_by_hand():
     assert ks.table == "dense_sf" and ks.any4d["flow_inliers"] == 87.51
     assert best_baseline(ks, "points_apd") == ("MapAnything + SEA-RAFT", 19.99)
     assert "Any4D" not in ks.baselines and len(ks.baselines) == 5
+
+
+def test_compare_puts_ours_in_the_papers_units_beside_any4d_and_the_best_baseline():
+    ours = {"epe": 4.0, "apd": 0.08, "inliers": 0.5, "seconds_per_50_frames": 1.0, "points": 10}
+    rows = {c.metric: c for c in compare(load_reference("drivetrack"), ours)}
+    assert list(rows) == ["runtime_s", "points_epe", "points_apd", "flow_epe", "flow_inliers"]
+    e = rows["points_epe"]
+    assert (e.ours, e.any4d, e.best) == (4.0, 3.89, ("SpatialTrackerV2", 5.45))
+    assert e.minus_any4d == pytest.approx(0.11) and e.minus_best == pytest.approx(-1.45)
+    assert rows["points_apd"].ours == pytest.approx(8.0) and rows["points_apd"].minus_any4d == pytest.approx(0.19)
+    assert rows["runtime_s"].ours == 1.0 and rows["runtime_s"].best == ("MapAnything + CoTracker3", 0.73)
+    # our 'inliers' is on the points after motion, not the paper's scene-flow inliers: not put beside it
+    assert rows["flow_inliers"].ours is None and rows["flow_inliers"].minus_any4d is None
+    assert rows["flow_epe"].any4d == 3.14 and rows["flow_epe"].ours is None
+    nan = {c.metric: c for c in compare(load_reference("kitti"), {"abs_rel": float("nan"), "delta_1.25": 0.9})}
+    assert nan["abs_rel"].ours is None and nan["delta_1.25"].ours == pytest.approx(90.0)
+    assert nan["delta_1.25"].minus_any4d == pytest.approx(90.0 - 93.97)
 
 
 def test_ablation_tables_have_no_baseline():

@@ -9,6 +9,7 @@ of our ``results.json`` metrics it corresponds to (``ours``; ``ours * scale`` is
     ref = load_reference("drivetrack")            # main table of that benchmark (tab:3d_tracking)
     ref.any4d["points_epe"]                       # 3.89
     best_baseline(ref, "points_epe")              # ("SpatialTrackerV2", 5.45)
+    compare(ref, results["drivetrack"])           # ours (x scale) beside Any4D and the best baseline, per metric
     load_reference("lsfodyssey", table="multi_modal").rows["Images + Geometry"]
 
 The manifest is tested against the tables parsed from the paper's .tex (tests/train/test_paper_reference.py).
@@ -120,6 +121,41 @@ def best_baseline(ref: PaperReference, metric: str) -> tuple[str, float] | None:
         if v is not None and not math.isnan(v) and (best is None or m.better(v, best[1])):
             best = (row, v)
     return best
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Our result on one metric beside the paper's, all in the paper's units (None: not available)."""
+
+    metric: str
+    ours: float | None
+    """Our results.json value times the metric's scale (None when we do not compute it, or it is NaN)."""
+    any4d: float | None
+    """The paper's Any4D value (None in an ablation table)."""
+    best: tuple[str, float] | None
+    """(row, value) of the paper's best baseline, see :func:`best_baseline`."""
+
+    @property
+    def minus_any4d(self) -> float | None:
+        """ours - Any4D (sign as the metric's own; better is the metric's direction)."""
+        return None if self.ours is None or self.any4d is None else self.ours - self.any4d
+
+    @property
+    def minus_best(self) -> float | None:
+        """ours - the best baseline."""
+        return None if self.ours is None or self.best is None else self.ours - self.best[1]
+
+
+def compare(ref: PaperReference, results: Mapping[str, float]) -> list[Comparison]:
+    """One :class:`Comparison` per metric of ``ref`` (paper order): ``results`` is one benchmark's entry of our
+    results.json ({our metric name: value}); a metric whose ``ours`` is None, absent or NaN has ours None."""
+    out = []
+    for name, m in ref.metrics.items():
+        v = results.get(m.ours) if m.ours is not None else None
+        ours = None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v) * m.scale
+        a4 = ref.any4d.get(name) if ref.any4d is not None else None
+        out.append(Comparison(name, ours, a4, best_baseline(ref, name)))
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
