@@ -267,6 +267,7 @@ def test_the_papers_average_is_the_mean_of_its_three_datasets():
 
 
 def test_unknown_names_and_malformed_manifests_fail_loudly():
+    assert reference.load_all(REPO / "manifests" / "paper_reference.yaml") == load_all()  # the path form
     with pytest.raises(ReferenceError, match="no main-table reference for benchmark 'nope'"):
         load_reference("nope")
     with pytest.raises(ReferenceError, match="tables holding it"):

@@ -17,6 +17,7 @@ The manifest is tested against the tables parsed from the paper's .tex (tests/tr
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -231,14 +232,18 @@ def parse_reference(data) -> dict[tuple[str, str], PaperReference]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def _package_references() -> dict[tuple[str, str], PaperReference]:
+    return parse_reference(yaml.safe_load(resources.files("manifests").joinpath(MANIFEST).read_text()))
+
+
 def load_all(path=None) -> dict[tuple[str, str], PaperReference]:
-    """Every (table, benchmark) of the manifest (package data ``manifests/paper_reference.yaml``, or ``path``)."""
+    """Every (table, benchmark) of the manifest (package data ``manifests/paper_reference.yaml``, parsed once
+    per process, or the file ``path``, read each call). The records are immutable; the dict is a fresh copy."""
     if path is None:
-        text = resources.files("manifests").joinpath(MANIFEST).read_text()
-    else:
-        with open(path) as f:
-            text = f.read()
-    return parse_reference(yaml.safe_load(text))
+        return dict(_package_references())
+    with open(path) as f:
+        return parse_reference(yaml.safe_load(f.read()))
 
 
 def reference_benchmarks(path=None, refs: dict | None = None) -> tuple[str, ...]:
