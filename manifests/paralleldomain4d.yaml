@@ -22,5 +22,5 @@ splits: {}
 
 known_issues:
   - "not every datum's files exist in the release (GCD convert_pcl_pardom.py: '40 out of 50 means at least 80% of PD data is available'); --missing-files skip (default) counts and skips them"
-  - "camera axes of datum.image.pose taken as OpenCV (as GCD's unprojection and MapAnything's converter use them); not checked on a real scene here"
+  - "camera axes of datum.image.pose taken as OpenCV (as GCD's unprojection and MapAnything's converter use them; DGP's own test scenes, tests/data/dgp/*/scene_*.json @1e06dc9, have camera y = world -z in a z-up world); not checked on a ParallelDomain-4D scene itself"
   - "no scene flow, tracks or instance motion are converted (the paper uses the set for geometry only), so no Doppler either"

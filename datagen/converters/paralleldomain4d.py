@@ -51,8 +51,11 @@ ParallelDomain-4D readers) and facebookresearch/map-anything @f7ebafb (the Any4D
   ``--fps`` seconds (frame t at t / 10 s). DGP datums also carry ``id.timestamp`` (``base_dataset.py:1699``);
   the fixture has none and it is not read here (not established on a real scene).
 
-Not established from a primary source: that the release's camera ``pose`` has OpenCV axes is inferred from
-DGP's and GCD's projection code above, not stated in the data; not checked on a real scene here.
+Camera axes checked on data: DGP's own test scenes (TRI-ML/dgp @1e06dc9 ``tests/data/dgp/*/scene_*.json``, five
+scenes, among them Parallel Domain renders with ``rgb/<camera>/000000000000000005.png``) give every camera datum a
+pose whose camera y axis is world -z (a z-up world) and whose z axis is horizontal: OpenCV axes (x right, y down,
+z forward); with OpenGL axes y would point up. Not checked on a ParallelDomain-4D scene itself. Those scenes'
+datums carry ``id.timestamp`` as an RFC 3339 string, one sample each, so the frame interval cannot be read there.
 
 Clips: each camera's frames form ``video`` clips (clip_length at clip_stride); every ``--multiview-stride``
 frames the cameras that have that frame form a ``multiview`` clip (one time, covisibility filled), as the
