@@ -52,7 +52,7 @@ ParallelDomain-4D readers) and facebookresearch/map-anything @f7ebafb (the Any4D
   the fixture has none and it is not read here (not established on a real scene).
 
 Camera axes checked on data: DGP's own test scenes (TRI-ML/dgp @1e06dc9 ``tests/data/dgp/*/scene_*.json``, five
-scenes, among them Parallel Domain renders with ``rgb/<camera>/000000000000000005.png``) give every camera datum a
+scenes, two with ParallelDomain-4D's file numbering ``rgb/<camera>/000000000000000005.png``) give every camera datum a
 pose whose camera y axis is world -z (a z-up world) and whose z axis is horizontal: OpenCV axes (x right, y down,
 z forward); with OpenGL axes y would point up. Not checked on a ParallelDomain-4D scene itself. Those scenes'
 datums carry ``id.timestamp`` as an RFC 3339 string, one sample each, so the frame interval cannot be read there.
