@@ -7,7 +7,11 @@ REL = 1e-5
 
 
 def peer_unproject(depthmap, K, pose):
-    """DUSt3R's pointmap: pixel (u, v) at ((u - cx) z / fx, (v - cy) z / fy, z), then R X + t (cam2world)."""
+    """DUSt3R's pointmap, written here from their description (naver/dust3r ``dust3r/utils/geometry.py``
+    ``depthmap_to_camera_coordinates`` and ``depthmap_to_absolute_camera_coordinates``, stored 29d20e2):
+    pixel (u, v) on the integer grid ``meshgrid(arange(W), arange(H))`` at ((u - cx) z / fx,
+    (v - cy) z / fy, z), valid where depth > 0, then R X + t with the cam2world ``camera_pose``. They
+    compute in float32; float64 here (the 1e-5 relative comparisons hold for either)."""
     H, W = depthmap.shape
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
     z = depthmap.astype(np.float64)
