@@ -112,13 +112,34 @@ def test_resized_intrinsics_project_truth(synth, synth_scenes):
     assert v["img"].size == (32, 24) and v["depthmap"].shape == (24, 32)
 
 
+def track_flow_checks(clip, pos, ref, view, offset, scale):
+    """The view's flow at the pixels of frame ``pos``'s visible tracks (one track per pixel, valid at the
+    reference) against the tracks' own 3D positions from tracks.npz: xyz(ref) - xyz(pos). Returns the
+    number of pixels checked."""
+    a, b = (clip.frame(k, ("tracks",))["tracks"] for k in (pos, ref))
+    use = a["visible"] & a["valid"] & b["valid"]
+    px = np.round(a["uv"][use]).astype(int) - offset
+    inside = (px[:, 0] >= 0) & (px[:, 0] < 48) & (px[:, 1] >= 0) & (px[:, 1] < 48)
+    rows, px = np.nonzero(use)[0][inside], px[inside]
+    flat = px[:, 1] * 48 + px[:, 0]
+    single = np.isin(flat, np.unique(flat)[np.bincount(flat, minlength=48 * 48)[np.unique(flat)] == 1])
+    rows, px = rows[single], px[single]
+    known = view["scene_flow_valid"][px[:, 1], px[:, 0]]
+    want = b["xyz"][rows].astype(np.float64) - a["xyz"][rows].astype(np.float64)
+    if known.any():
+        assert close(view["scene_flow_to_ref"][px[:, 1], px[:, 0]][known], want[known], scale)
+    return int(known.sum())
+
+
 @pytest.mark.parametrize("name", ["blendedmvs", "pointodyssey"])
 def test_native_fixtures_reproduce_shard_points_and_flow(native_root, name):
     """Pure crops of the converted fixtures reproduce the shards' own world points (their depth, K and
     cam2world unprojected the peer's way at the same source pixels) and, for the dynamic one, the shards'
-    scene flow (Clip.scene_flow on the native grid)."""
+    scene flow (Clip.scene_flow on the native grid) and, independently of it, at the pixels of the visible
+    tracks the tracks' own displacement to the reference frame."""
     ds = ClipViews(native_root / name)
     extras = ("scene_flow", "dynamic_mask") if name == "pointodyssey" else ()
+    tracked = 0
     for idx in range(len(ds)):
         clip = ds.clip(idx)
         views = ds.get_views(idx, (48, 48), 3, np.random.default_rng(idx), extras=extras)
@@ -145,8 +166,10 @@ def test_native_fixtures_reproduce_shard_points_and_flow(native_root, name):
                     scale,
                 )
                 np.testing.assert_array_equal(v["dynamic_mask"], (f["mask"] & 2)[y0 : y0 + 48, x0 : x0 + 48] > 0)
+                tracked += track_flow_checks(clip, pos, frame_of(ds, idx, views[0])[1], v, (x0, y0), scale)
     if name == "pointodyssey":
         assert any(v["dynamic_mask"].any() for v in views)
+        assert tracked > 20
 
 
 def test_bad_requests_fail_clearly(synth, data_root):
