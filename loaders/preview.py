@@ -129,13 +129,17 @@ def _dense(rgb: np.ndarray, th: int, tw: int, smooth: bool = False) -> np.ndarra
     return cv2.resize(rgb, (tw, th), interpolation=interp)
 
 
-def _dots(colours: np.ndarray, given: np.ndarray, th: int, tw: int) -> np.ndarray:
-    """Sparse returns (pixels where ``given``) as filled discs of radius >= 2 tile pixels on black, centred on
-    their scaled pixel centres (later returns in row-major order drawn over earlier ones): single pixels
-    would vanish or be invisible at sheet scale."""
+#: Radius in sheet pixels of a drawn return: LiDAR rings stay apart at 3 x 3 px, the few radar returns are bigger.
+LIDAR_DOT, RADAR_DOT = 1, 3
+
+
+def _dots(colours: np.ndarray, given: np.ndarray, th: int, tw: int, radius: int) -> np.ndarray:
+    """Sparse returns (pixels where ``given``) as filled discs of ``radius`` (at least half a scaled pixel) on
+    black, centred on their scaled pixel centres (later returns in row-major order drawn over earlier ones):
+    single pixels would vanish or be invisible at sheet scale."""
     H, W = given.shape
     out = np.zeros((th, tw, 3), np.uint8)
-    r = max(2, round(tw / W / 2))
+    r = max(radius, round(tw / W / 2))
     v, u = np.nonzero(given)
     cy, cx = ((v + 0.5) * th / H).astype(int), ((u + 0.5) * tw / W).astype(int)
     col = colours[v, u]
@@ -176,7 +180,8 @@ def _view_tiles(a: dict[str, np.ndarray], b: int, v: int, th: int, tw: int, sens
     if sensors:
         ex, sim = a["exact_cond_depth_along_ray"][b, v, 0], a["cond_depth_along_ray"][b, v, 0]
         lo, hi = _range(ex[ex > 0], sim[sim > 0])  # one scale for exact and sensor
-        tiles += [_dense(IC.depth_colors(ex, lo, hi), th, tw), _dots(IC.depth_colors(sim, lo, hi), sim > 0, th, tw)]
+        tiles += [_dense(IC.depth_colors(ex, lo, hi), th, tw),
+                  _dots(IC.depth_colors(sim, lo, hi), sim > 0, th, tw, LIDAR_DOT)]
         bars.append((4, 2, turbo, lo, hi, "depth input, exact | sensor", unit))
         rays = a["gt_ray_dirs"][b, v]
         # exact: every valid pixel of a view given Doppler (its v_r may be exactly 0: a static scene point)
@@ -186,7 +191,7 @@ def _view_tiles(a: dict[str, np.ndarray], b: int, v: int, th: int, tw: int, sens
         vmax = max(abs(x) for x in _range(np.zeros(1), vr_ex[g_ex], vr_sim[g_sim]))
         dense_ex = IC.doppler_colors(vr_ex, vmax)
         dense_ex[~g_ex] = 0
-        tiles += [_dense(dense_ex, th, tw), _dots(IC.doppler_colors(vr_sim, vmax), g_sim, th, tw)]
+        tiles += [_dense(dense_ex, th, tw), _dots(IC.doppler_colors(vr_sim, vmax), g_sim, th, tw, RADAR_DOT)]
         bars.append((6, 2, IC.doppler_colors(np.linspace(-vmax, vmax, 256), vmax), -vmax, vmax,
                      "radial velocity v_r, exact | sensor", f"{unit}/s"))
     return tiles, bars
@@ -257,6 +262,7 @@ def contact_sheets(a: dict[str, np.ndarray], notes: tuple[str, ...] = (), scale:
         header_h += LINE_H
         per_page = max(1, (max_height - header_h) // (row_h + GAP))
     n_pages = -(-len(order) // per_page)
+    per_page = -(-len(order) // n_pages)  # balanced: 8 rows on two pages are 4 + 4, not 7 + 1
     pages = []
     for p0 in range(0, len(order), per_page):
         rows = tuple(order[p0:p0 + per_page])

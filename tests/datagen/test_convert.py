@@ -213,7 +213,7 @@ def test_cli_unwritable_out_is_one_line_exit_2(tmp_path):
     out = tmp_path / "afile" / "out"
     r = subprocess.run([sys.executable, "-m", "datagen.convert", "--dataset", "synthetic", "--out", str(out),
                         "--no-progress"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2],
-                       timeout=120)
+                       timeout=120, check=False)
     assert r.returncode == 2, r.stderr
     assert r.stderr.splitlines() == [
         f"python -m datagen.convert: error: --out {out}: cannot create the output folder (Not a directory)"]

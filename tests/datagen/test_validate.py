@@ -131,7 +131,7 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path):
     (tmp_path / "empty").mkdir()
     for d, why in ((tmp_path / "missing", "no such directory"), (tmp_path / "empty", "no index.json")):
         r = subprocess.run([sys.executable, "-m", "datagen.validate", str(d)], capture_output=True, text=True,
-                           cwd=Path(__file__).resolve().parents[2], timeout=120)
+                           cwd=Path(__file__).resolve().parents[2], timeout=120, check=False)
         assert r.returncode == 2, r.stderr
         assert r.stderr.splitlines() == [f"python -m datagen.validate: error: {d}: {why}" + (
             " (is this a converted dataset folder?)" if d.name == "empty" else "")]

@@ -145,6 +145,6 @@ def test_prediction_window_cameras_and_points(tmp_path):
 def test_view_cli_subprocess_missing_path_one_line_exit_2(tmp_path):
     missing = tmp_path / "missing.tar"
     r = subprocess.run([sys.executable, "-m", "datagen.view", str(missing)], capture_output=True, text=True,
-                       cwd=Path(__file__).resolve().parents[2], timeout=120)
+                       cwd=Path(__file__).resolve().parents[2], timeout=120, check=False)
     assert r.returncode == 2 and r.stderr.splitlines() == [
         f"python -m datagen.view: error: {missing}: no such file or directory"], r.stderr

@@ -114,6 +114,14 @@ def test_preview_shows_simulated_inputs_next_to_exact(data_root, tmp_path):
         assert sim[2 * v_ + 1, 2 * u_ + 1].max() > 0
     for v_, u_ in zip(*np.nonzero(lone)):
         assert sim[2 * v_ + 1, 2 * u_ + 2].max() > 0, (v_, u_)
+    radar = page.tile(0, 7)  # radar returns: discs of radius 3 (no colour of the v_r map is black)
+    hits = np.abs(a["cond_doppler"][0, 0]).sum(0) > 0
+    assert hits.any() and (radar.max(-1) > 0).sum() >= 25 * hits.sum() * 0.5
+    for v_, u_ in zip(*np.nonzero(hits)):
+        for dy, dx in ((0, 0), (0, 3), (3, 0), (0, -3), (-3, 0)):
+            y_, x_ = 2 * v_ + 1 + dy, 2 * u_ + 1 + dx
+            if 0 <= y_ < radar.shape[0] and 0 <= x_ < radar.shape[1]:
+                assert radar[y_, x_].max() > 0, (v_, u_, dy, dx)
     # one colour scale for the exact and sensor depth: the shared bar's range is over both
     both = np.concatenate([e[e > 0] for e in (a["exact_cond_depth_along_ray"][0, 0, 0], a["cond_depth_along_ray"][0, 0, 0])])
     y0 = page.tile_origin(0, 0)[0]
@@ -172,9 +180,9 @@ def assert_texts_fit(page):
 def test_preview_bad_input_is_one_line_exit_2(tmp_path, capsys):
     """A missing --data folder (as a subprocess), a folder that holds no dataset, an unknown preset: one stderr
     line, status 2."""
-    r = subprocess.run([sys.executable, "-m", "loaders.preview", "--data", str(tmp_path / "missing"), "--out",
-                        str(tmp_path / "out")], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2],
-                       timeout=120)
+    cmd = [sys.executable, "-m", "loaders.preview", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "out")]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2], timeout=120,
+                       check=False)
     assert r.returncode == 2 and r.stderr.splitlines() == [
         f"python -m loaders.preview: error: --data {tmp_path / 'missing'}: no such directory"], r.stderr
     cases = ((["--data", str(tmp_path)], f"{tmp_path / 'synthetic' / 'index.json'}: no index.json"),

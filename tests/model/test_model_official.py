@@ -344,7 +344,7 @@ def test_convert_official_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
     (tmp_path / "junk.safetensors").write_bytes(b"not a checkpoint")
     dst = str(tmp_path / "out.safetensors")
     run = subprocess.run([sys.executable, "-m", "model.convert_official", str(tmp_path / "junk.pth"), dst,
-                          "--config", "tiny"], capture_output=True, text=True, cwd=repo, timeout=120)
+                          "--config", "tiny"], capture_output=True, text=True, cwd=repo, timeout=120, check=False)
     lines = run.stderr.splitlines()
     assert run.returncode == 2 and len(lines) == 1, run.stderr
     assert lines[0].startswith(f"python -m model.convert_official: error: {tmp_path / 'junk.pth'}: not a readable")
