@@ -1,0 +1,134 @@
+"""``python -m train.evaluate``: flags parsed here, in one place, into :class:`EvalOptions`; then one
+:func:`train.evaluation.runner.evaluate` per benchmark (which calls one function per window) and the outputs.
+
+Bad input (flags, manifest, missing data, an empty selection, a window longer than the clips) is one line
+on stderr, ``python -m train.evaluate: error: ...``, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import torch
+
+from loaders.sensors import SUITES as SENSOR_SUITES
+from loaders.sensors import SensorInputError
+
+from .errors import ManifestError, MissingDataError, NoSequenceError, NoWindowError
+from .manifest import INPUTS, MANIFEST, load_benchmarks
+from .model_loading import load_checkpoint
+from .options import EvalOptions
+from .report import _fmt, run_label, write_results
+from .runner import evaluate
+from .selection import conversion_hint
+
+PROG = "python -m train.evaluate"
+DESCRIPTION = "Benchmark evaluation of an Any4D checkpoint: python -m train.evaluate --ckpt CKPT --benchmark NAME."
+#: units of the console summary (issue 21): fractions are printed x100 as percent
+UNITS = {"epe": "m", "apd": "%", "inliers": "%", "apd_tapvid3d": "%", "abs_rel": "", "delta_1.25": "%"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION)
+    p.add_argument("--ckpt", required=True, help="safetensors checkpoint (model.checkpoint.load_model) or 'tiny-random'")
+    p.add_argument("--benchmark", required=True, action="append",
+                   help="benchmark name of the manifest (repeatable; 'paper' = the paper's, 'synthetic' = synthetic_*)")
+    p.add_argument("--data", default="data", help="root of the converted datasets")
+    p.add_argument("--inputs", default="images", choices=tuple(INPUTS))
+    p.add_argument("--views", type=int, default=4, help="frames per window (the first is the reference)")
+    p.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"), default=None,
+                   help="model input size for every benchmark (multiples of 14), instead of the manifest's")
+    p.add_argument("--out", default="out/eval")
+    p.add_argument("--oracle", action="store_true", help="use the ground truth as the prediction")
+    p.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUITES),
+                   help="simulated sensors (loaders.sensors.SUITES) replace the exact inputs given by --inputs")
+    p.add_argument("--sensors-fps", type=float, default=None,
+                   help="frame rate for the pose drift of --sensors where frames have no timestamp")
+    p.add_argument("--max-sequences", type=int, default=None)
+    p.add_argument("--manifest", default=str(MANIFEST))
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--align-scale", dest="align_scale", action="store_true", default=None,
+                   help="median-scale-align predicted points (override the manifest's metric flag)")
+    p.add_argument("--no-align-scale", dest="align_scale", action="store_false")
+    p.add_argument("--perturb-offset", type=float, default=0.0,
+                   help="testing: add (D, 0, 0) m to every predicted point and D m to predicted depth")
+    p.add_argument("--gt-flow", default="loader", choices=("loader", "clip"),
+                   help="GT motion: the loader's flow on the batch grid (default) or Clip.scene_flow at the "
+                        "nearest native pixel (identical at native resolution)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def options(args: argparse.Namespace) -> EvalOptions:
+    """The run's :class:`EvalOptions` from the parsed flags (ValueError on a bad value)."""
+    return EvalOptions(data=args.data, views=args.views, inputs=args.inputs, sensors=args.sensors,
+                       sensors_fps=args.sensors_fps, oracle=args.oracle, perturb_offset=args.perturb_offset,
+                       align_scale=args.align_scale, gt_flow=args.gt_flow, max_sequences=args.max_sequences,
+                       device=args.device, no_progress=args.no_progress,
+                       resolution_override=None if args.resolution is None else tuple(args.resolution))
+
+
+def benchmark_names(requested: list[str], benches: dict) -> list[str]:
+    """Manifest names of the requested benchmarks ('synthetic' / 'paper' expand); ValueError on an unknown one."""
+    names: list[str] = []
+    for b in requested:
+        if b == "synthetic":
+            names += [n for n in benches if n.startswith("synthetic_")]
+        elif b == "paper":
+            names += [n for n in benches if not n.startswith("synthetic_")]
+        elif b in benches:
+            names.append(b)
+        else:
+            raise ValueError(f"unknown benchmark {b!r}; known: {sorted(benches)}")
+    return names
+
+
+def summary_line(name: str, mean: dict) -> str:
+    """``name: EPE 0.0500 m, APD 100.0 %, ...``: the console line of one benchmark, with units."""
+    parts = [f"{k} {_fmt(k, v)}" + (f" {UNITS[k]}" if UNITS.get(k) else "") for k, v in mean.items()]
+    return f"{name}: " + ", ".join(parts)
+
+
+def _error(msg: str) -> int:
+    print(f"{PROG}: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        opts = options(args)
+    except ValueError as e:
+        return _error(f"--{str(e).split()[0].replace('_', '-')}: {e}")
+    try:
+        benches = load_benchmarks(args.manifest)
+        names = benchmark_names(args.benchmark, benches)
+    except (ManifestError, ValueError) as e:
+        return _error(str(e))
+    if opts.resolution_override is not None:
+        benches = {n: dataclasses.replace(b, resolution=opts.resolution_override) for n, b in benches.items()}
+    for n in names:  # every folder first: a missing one fails before any model time is spent
+        folder = Path(opts.data) / benches[n].dataset
+        if not (folder / "index.json").is_file():
+            return _error(f"benchmark {n!r}: converted dataset folder {folder} (index.json) is missing; convert it "
+                          f"first: {conversion_hint(benches[n], Path(opts.data))}")
+    model = None if opts.oracle else load_checkpoint(args.ckpt, opts.device)
+    label = run_label(args.ckpt, opts)
+    results = {}
+    try:
+        for n in names:
+            results[n] = {**evaluate(benches[n], opts, model), "checkpoint": label}
+    except (MissingDataError, NoWindowError, NoSequenceError, ManifestError, SensorInputError) as e:
+        return _error(str(e))
+    write_results(Path(args.out), label, results)
+    for n, r in results.items():
+        print(summary_line(n, r["mean"]))
+    return 0
+
+
+def main() -> None:
+    sys.exit(run())
