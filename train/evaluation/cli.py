@@ -19,7 +19,7 @@ from loaders.sensors import SensorInputError
 
 from .errors import ManifestError, MissingDataError, NoSequenceError, NoWindowError
 from .manifest import INPUTS, MANIFEST, load_benchmarks
-from .model_loading import load_checkpoint
+from .model_loading import load_network
 from .options import EvalOptions
 from .report import _fmt, run_label, write_results
 from .runner import evaluate
@@ -31,9 +31,23 @@ DESCRIPTION = "Benchmark evaluation of an Any4D checkpoint: python -m train.eval
 UNITS = {"epe": "m", "apd": "%", "inliers": "%", "apd_tapvid3d": "%", "abs_rel": "", "delta_1.25": "%"}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line, ``python -m train.evaluate: error: ...``, exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION)
-    p.add_argument("--ckpt", required=True, help="safetensors checkpoint (model.checkpoint.load_model) or 'tiny-random'")
+    p = _Parser(prog=PROG, description=DESCRIPTION)
+    p.add_argument("--ckpt", required=True,
+                   help="our safetensors checkpoint (model.checkpoint.load_model), an official Any4D .pth "
+                        "(any4d_4v_combined.pth) or MapAnything file converted on the fly (model.official), "
+                        "or 'tiny-random'")
+    p.add_argument("--official-config", default="paper",
+                   help="model.config name the official checkpoint is loaded into (default: paper)")
+    p.add_argument("--official-source", default="auto", choices=("auto", "any4d", "mapanything"),
+                   help="layout of the official checkpoint (default: detected from its keys)")
     p.add_argument("--benchmark", required=True, action="append",
                    help="benchmark name of the manifest (repeatable; 'paper' = the paper's, 'synthetic' = synthetic_*)")
     p.add_argument("--data", default="data", help="root of the converted datasets")
@@ -59,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GT motion: the loader's flow on the batch grid (default) or Clip.scene_flow at the "
                         "nearest native pixel (identical at native resolution)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--viz", type=int, default=0, metavar="N",
+                   help="write predictions next to ground truth for the first N windows to OUT/predictions.rrd "
+                        "(rerun; the optional extra viz)")
     return p
 
 
@@ -92,6 +109,16 @@ def summary_line(name: str, mean: dict) -> str:
     return f"{name}: " + ", ".join(parts)
 
 
+def viz_recorder(out: Path, windows: int):
+    """``datagen.view_predictions.PredictionRecorder`` writing ``out/predictions.rrd`` for the first ``windows``
+    windows (None for 0); ImportError without the optional ``viz`` extra (rerun-sdk)."""
+    if windows <= 0:
+        return None
+    from datagen.view_predictions import PredictionRecorder
+
+    return PredictionRecorder(out / "predictions.rrd", windows)
+
+
 def _error(msg: str) -> int:
     print(f"{PROG}: error: {msg}", file=sys.stderr)
     return 2
@@ -116,12 +143,27 @@ def run(argv: list[str] | None = None) -> int:
         if not (folder / "index.json").is_file():
             return _error(f"benchmark {n!r}: converted dataset folder {folder} (index.json) is missing; convert it "
                           f"first: {conversion_hint(benches[n], Path(opts.data))}")
-    model = None if opts.oracle else load_checkpoint(args.ckpt, opts.device)
+    if args.viz < 0:
+        return _error(f"--viz: must be >= 0 windows, got {args.viz}")
+    model = None
+    if not opts.oracle:
+        try:
+            loaded = load_network(args.ckpt, opts.device, args.official_config, args.official_source)
+        except (FileNotFoundError, ValueError, KeyError) as e:
+            return _error(f"--ckpt {args.ckpt}: {e}" if not str(e).startswith("--ckpt") else str(e))
+        model = loaded.model
+        if loaded.report is not None:
+            print(f"official checkpoint {args.ckpt} converted on the fly: {loaded.report}")
+    try:
+        recorder = viz_recorder(Path(args.out), args.viz)
+    except ImportError as e:
+        return _error(f"--viz: {e}")
+    hook = None if recorder is None else recorder.log
     label = run_label(args.ckpt, opts)
     results = {}
     try:
         for n in names:
-            results[n] = {**evaluate(benches[n], opts, model), "checkpoint": label}
+            results[n] = {**evaluate(benches[n], opts, model, hook), "checkpoint": label}
     except (MissingDataError, NoWindowError, NoSequenceError, ManifestError, SensorInputError) as e:
         return _error(str(e))
     write_results(Path(args.out), label, results)

@@ -67,11 +67,12 @@ def write_results(out: Path, ckpt_name: str, results: dict) -> None:
     tables = _read_md(mpath)
     for name, r in results.items():
         keys = list(r["mean"])
-        head = "| checkpoint | inputs | sensors | " + " | ".join(LABELS.get(k, k) for k in keys) + " | s / 50 frames |"
+        head = "| checkpoint | inputs | sensors | " + " | ".join(LABELS.get(k, k) for k in keys) + " | s / 50 frames | device |"
         row = (f"| {ckpt_name} | {r['config']['inputs']}{' (oracle)' if r['config']['oracle'] else ''} | "
                f"{r['config'].get('sensors') or 'exact'} | "
                + " | ".join(_fmt(k, r["mean"][k]) for k in keys) + " | "
-               + (f"{r['seconds_per_50_frames']:.3f}" if r["seconds_per_50_frames"] is not None else "-") + " |")
+               + (f"{r['seconds_per_50_frames']:.3f}" if r["seconds_per_50_frames"] is not None else "-") + " | "
+               + (r.get("runtime_device") or "-") + " |")
         old_head, rows = tables.get(name, (head, {}))
         if old_head != head:
             rows = {}

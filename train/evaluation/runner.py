@@ -4,6 +4,8 @@ the scores, pooled per sequence and averaged per benchmark."""
 from __future__ import annotations
 
 import dataclasses
+import os
+import platform
 import sys
 import time
 from collections.abc import Callable
@@ -21,8 +23,18 @@ from .options import EvalOptions
 from .scoring import _mean, point_scores, tapvid3d_apd
 from .selection import conversion_hint, dataset_scenes, scene_clips, selection, sequence_clips, windows
 
-#: ``on_window(bench, clip, frames, batch, out)``: called once per window after the forward
-WindowHook = Callable[[Benchmark, object, list, dict, 'dict | None'], None]
+#: ``on_window(bench, batch, out, gt_after, pred_after, mask)``: called once per scored motion window (the
+#: batch, the model's outputs or None for the oracle, and the (V, H, W, 3) / (V, H, W) arrays the point metrics
+#: compared); ``datagen.view_predictions.PredictionRecorder.log`` is one (``--viz N``).
+WindowHook = Callable[[str, dict, "dict | None", np.ndarray, np.ndarray, np.ndarray], None]
+
+
+def device_name(device: str) -> str:
+    """The machine a runtime figure was measured on: the CUDA device's name, or the CPU's and its core count."""
+    if device.startswith("cuda") and torch.cuda.is_available():
+        return torch.cuda.get_device_name(torch.device(device))
+    cpu = platform.processor() or platform.machine() or "cpu"
+    return f"CPU {cpu} ({os.cpu_count()} cores, {torch.get_num_threads()} torch threads)"
 
 
 def _to(batch: dict, device: str) -> dict:
@@ -57,9 +69,10 @@ def depth_window(batch: dict, out: dict | None, off: float) -> tuple[np.ndarray,
 
 
 def motion_window(bench: Benchmark, clip, frames: list[int], batch: dict, boxes: list, out: dict | None,
-                  opts: EvalOptions) -> dict:
+                  opts: EvalOptions, on_window: WindowHook | None = None) -> dict:
     """Scores of one window of a ``tracking3d`` / ``scene_flow`` benchmark: the reference view's points at
-    each view's time, predicted vs GT, over the counted points (``bench.points``; view 0 excluded)."""
+    each view's time, predicted vs GT, over the counted points (``bench.points``; view 0 excluded);
+    ``on_window`` (if given) then sees the compared arrays."""
     metric = bench.metric if opts.align_scale is None else not opts.align_scale
     if opts.gt_flow == "clip":
         gt, ok = gt_after_motion(clip, frames, batch, boxes[0])
@@ -77,6 +90,8 @@ def motion_window(bench: Benchmark, clip, frames: list[int], batch: dict, boxes:
     if bench.task == "tracking3d":
         scores["apd_tapvid3d"] = tapvid3d_apd(pred, gt, mask, batch["eval_ref_from_view"][0].numpy(),
                                               batch["eval_K_pix"][0, 0].numpy(), tuple(gt.shape[1:3]), metric)
+    if on_window is not None:
+        on_window(bench.name, batch, out, gt, pred, mask)
     return scores
 
 
@@ -84,9 +99,8 @@ def evaluate_sequence(model, bench: Benchmark, clips: list, opts: EvalOptions, t
                       on_window: WindowHook | None = None) -> dict:
     """Scores of one sequence (its clips in order): windows of ``opts.views`` frames of one camera's video
     clips over the first ``bench.frames`` frames; motion scores pooled over windows by counted points,
-    video depth aligned once over all windows. ``on_window(bench, clip, frames, batch, out)`` is called
-    after each window's forward (``out`` None for the oracle): the place for per-window extras
-    (visualisation)."""
+    video depth aligned once over all windows. ``on_window`` (:data:`WindowHook`) is called after each
+    motion window's scores: the place for per-window extras (visualisation)."""
     clips = sequence_clips(clips, bench.camera)
     wins = windows(clips, bench.frames, opts.views)
     if not wins:
@@ -99,12 +113,10 @@ def evaluate_sequence(model, bench: Benchmark, clips: list, opts: EvalOptions, t
     for clip, frames in wins:
         batch, boxes = make_batch(clip, frames, bench, opts.inputs, opts.sensors, opts.sensors_fps)
         out = predict(model, batch, opts, timer)
-        if on_window is not None:
-            on_window(bench, clip, frames, batch, out)
         if bench.task == "video_depth":
             depth.append(depth_window(batch, out, off))
         else:
-            per_window.append(motion_window(bench, clip, frames, batch, boxes, out, opts))
+            per_window.append(motion_window(bench, clip, frames, batch, boxes, out, opts, on_window))
     if bench.task == "video_depth":
         p, g, m = (np.concatenate(x) for x in zip(*depth))
         r = M.video_depth_metrics(p, g, m, align="metric" if (opts.oracle and off == 0) else bench.depth_align,
@@ -151,7 +163,7 @@ def evaluate(bench: Benchmark, opts: EvalOptions, model, on_window: WindowHook |
     extra = {"not_reported": dict(NOT_REPORTED)} if bench.task == "tracking3d" else {}
     return {"benchmark": bench.name, "task": bench.task, "dataset": bench.dataset, "verified": bench.verified,
             "sequences": names, "selection": picked, "per_sequence": per_seq, "mean": mean,
-            "seconds_per_50_frames": sec50, **extra,
+            "seconds_per_50_frames": sec50, "runtime_device": None if opts.oracle else device_name(opts.device), **extra,
             "config": {**dataclasses.asdict(bench), "views": opts.views, "inputs": opts.inputs, "sensors": opts.sensors,
                        "oracle": opts.oracle, "perturb_offset": opts.perturb_offset, "sensors_fps": opts.sensors_fps,
                        "align_scale": opts.align_scale, "gt_flow": opts.gt_flow, "max_sequences": opts.max_sequences,
