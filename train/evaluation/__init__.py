@@ -16,6 +16,7 @@ from .errors import ManifestError, MissingDataError, NoSequenceError, NoWindowEr
 from .manifest import (
                        DEPTH_ALIGN,
                        DEPTH_METRICS,
+                       FLOW_METRICS,
                        INPUTS,
                        MANIFEST,
                        NOT_REPORTED,
@@ -44,7 +45,7 @@ from .selection import (
 )
 
 __all__ = [
-    "DEPTH_ALIGN", "DEPTH_METRICS", "INPUTS", "MANIFEST", "NOT_REPORTED", "POINTS", "POINT_METRICS", "RULES", "TASKS",
+    "DEPTH_ALIGN", "DEPTH_METRICS", "FLOW_METRICS", "INPUTS", "MANIFEST", "NOT_REPORTED", "POINTS", "POINT_METRICS", "RULES", "TASKS",
     "TRACK_METRICS", "Benchmark", "EvalOptions", "ManifestError", "MissingDataError", "NoSequenceError",
     "NoWindowError", "SequenceRule", "conversion_hint", "dataset_scenes", "evaluate", "evaluate_sequence",
     "gt_after_motion", "load_benchmarks", "loader_after_motion", "make_batch", "parse_benchmarks", "point_scores",

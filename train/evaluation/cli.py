@@ -24,11 +24,13 @@ from .options import EvalOptions
 from .report import _fmt, run_label, write_results
 from .runner import evaluate
 from .selection import conversion_hint
+from .sweeps import SWEEP_BENCHMARKS, inputs_sweep, parse_views, views_sweep, write_inputs_sweep, write_views_sweep
 
 PROG = "python -m train.evaluate"
 DESCRIPTION = "Benchmark evaluation of an Any4D checkpoint: python -m train.evaluate --ckpt CKPT --benchmark NAME."
 #: units of the console summary (issue 21): fractions are printed x100 as percent
-UNITS = {"epe": "m", "apd": "%", "inliers": "%", "apd_tapvid3d": "%", "abs_rel": "", "delta_1.25": "%"}
+UNITS = {"epe": "m", "apd": "%", "inliers": "%", "apd_tapvid3d": "%", "abs_rel": "", "delta_1.25": "%",
+         "flow_epe": "m", "flow_inliers": "%"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -48,8 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="model.config name the official checkpoint is loaded into (default: paper)")
     p.add_argument("--official-source", default="auto", choices=("auto", "any4d", "mapanything"),
                    help="layout of the official checkpoint (default: detected from its keys)")
-    p.add_argument("--benchmark", required=True, action="append",
-                   help="benchmark name of the manifest (repeatable; 'paper' = the paper's, 'synthetic' = synthetic_*)")
+    p.add_argument("--benchmark", action="append", default=None,
+                   help="benchmark name of the manifest (repeatable; 'paper' = the paper's, 'synthetic' = "
+                        "synthetic_*); required unless a sweep is given")
     p.add_argument("--data", default="data", help="root of the converted datasets")
     p.add_argument("--inputs", default="images", choices=tuple(INPUTS))
     p.add_argument("--views", type=int, default=4, help="frames per window (the first is the reference)")
@@ -73,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="GT motion: the loader's flow on the batch grid (default) or Clip.scene_flow at the "
                         "nearest native pixel (identical at native resolution)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--inputs-sweep", action="store_true",
+                   help="the paper's multi-modal table: every --inputs set (images, geometry, doppler, all) on the "
+                        "benchmarks (default kubric4d_static, lsfodyssey); OUT/inputs_sweep.md")
+    p.add_argument("--views-sweep", default=None, metavar="V1,V2,...",
+                   help="the paper's multi-view figure: EPE against views per window, e.g. 2,4,8,16,32,64; "
+                        "OUT/views_sweep.csv, .png, .md")
     p.add_argument("--viz", type=int, default=0, metavar="N",
                    help="write predictions next to ground truth for the first N windows to OUT/predictions.rrd "
                         "(rerun; the optional extra viz)")
@@ -124,52 +133,101 @@ def _error(msg: str) -> int:
     return 2
 
 
+def _check_args(args: argparse.Namespace) -> str | None:
+    """The first problem of flags that argparse cannot see, as an error message (None: fine)."""
+    if args.viz < 0:
+        return f"--viz: must be >= 0 windows, got {args.viz}"
+    if args.inputs_sweep and args.views_sweep:
+        return "--inputs-sweep and --views-sweep are separate runs; give one of them"
+    if args.inputs_sweep and args.inputs != "images":
+        return "--inputs-sweep runs every --inputs set itself; do not give --inputs with it"
+    if not args.benchmark and not (args.inputs_sweep or args.views_sweep):
+        return f"--benchmark is required (the sweeps default to {', '.join(SWEEP_BENCHMARKS)})"
+    return None
+
+
+def _load_model(args: argparse.Namespace, opts: EvalOptions):
+    """(model or None for the oracle, error message or None); an official file's report is printed."""
+    if opts.oracle:
+        return None, None
+    try:
+        loaded = load_network(args.ckpt, opts.device, args.official_config, args.official_source)
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        return None, (str(e) if str(e).startswith("--ckpt") else f"--ckpt {args.ckpt}: {e}")
+    if loaded.report is not None:
+        print(f"official checkpoint {args.ckpt} converted on the fly: {loaded.report}")
+    return loaded.model, None
+
+
 def run(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """The command: 0 on success, 2 with one error line on stderr for bad input (argparse's own errors exit 2)."""
+    args = build_parser().parse_args(argv)
+    problem = _check_args(args)
+    if problem:
+        return _error(problem)
     try:
         opts = options(args)
+        views = parse_views(args.views_sweep) if args.views_sweep else ()
     except ValueError as e:
-        return _error(f"--{str(e).split()[0].replace('_', '-')}: {e}")
+        msg = str(e)
+        return _error(msg if msg.startswith("--") else f"--{msg.split()[0].replace('_', '-')}: {msg}")
     try:
         benches = load_benchmarks(args.manifest)
-        names = benchmark_names(args.benchmark, benches)
+        names = benchmark_names(args.benchmark or list(SWEEP_BENCHMARKS), benches)
     except (ManifestError, ValueError) as e:
         return _error(str(e))
     if opts.resolution_override is not None:
         benches = {n: dataclasses.replace(b, resolution=opts.resolution_override) for n, b in benches.items()}
+    if (args.inputs_sweep or views) and any(benches[n].task == "video_depth" for n in names):
+        return _error(f"the sweeps score motion; video_depth benchmarks cannot be swept: "
+                      f"{[n for n in names if benches[n].task == 'video_depth']}")
     for n in names:  # every folder first: a missing one fails before any model time is spent
         folder = Path(opts.data) / benches[n].dataset
         if not (folder / "index.json").is_file():
             return _error(f"benchmark {n!r}: converted dataset folder {folder} (index.json) is missing; convert it "
                           f"first: {conversion_hint(benches[n], Path(opts.data))}")
-    if args.viz < 0:
-        return _error(f"--viz: must be >= 0 windows, got {args.viz}")
-    model = None
-    if not opts.oracle:
-        try:
-            loaded = load_network(args.ckpt, opts.device, args.official_config, args.official_source)
-        except (FileNotFoundError, ValueError, KeyError) as e:
-            return _error(f"--ckpt {args.ckpt}: {e}" if not str(e).startswith("--ckpt") else str(e))
-        model = loaded.model
-        if loaded.report is not None:
-            print(f"official checkpoint {args.ckpt} converted on the fly: {loaded.report}")
+    model, problem = _load_model(args, opts)
+    if problem:
+        return _error(problem)
     try:
         recorder = viz_recorder(Path(args.out), args.viz)
     except ImportError as e:
         return _error(f"--viz: {e}")
     hook = None if recorder is None else recorder.log
-    label = run_label(args.ckpt, opts)
-    results = {}
+    out = Path(args.out)
+
+    def bound(bench, o: EvalOptions) -> dict:
+        return {**evaluate(bench, o, model, hook), "checkpoint": run_label(args.ckpt, o)}
+
     try:
-        for n in names:
-            results[n] = {**evaluate(benches[n], opts, model, hook), "checkpoint": label}
+        if args.inputs_sweep:
+            sweep = inputs_sweep([benches[n] for n in names], opts, bound)
+            for per in sweep.values():
+                write_results(out, next(iter(per.values()))["checkpoint"], per)
+            print(f"inputs sweep: {write_inputs_sweep(out, run_label(args.ckpt, opts), sweep)}")
+            return 0
+        if views:
+            sweep = views_sweep([benches[n] for n in names], views, opts, bound)
+            csv_path, png = write_views_sweep(out, run_label(args.ckpt, opts), sweep)
+            for v, per in sweep.items():
+                for n, r in per.items():
+                    print(summary_line(f"{n} (views {v})", r["mean"]))
+            print(f"views sweep: {csv_path}, {png}")
+            return 0
+        results = {n: bound(benches[n], opts) for n in names}
     except (MissingDataError, NoWindowError, NoSequenceError, ManifestError, SensorInputError) as e:
         return _error(str(e))
-    write_results(Path(args.out), label, results)
+    label = run_label(args.ckpt, opts)
+    write_results(out, label, results)
     for n, r in results.items():
-        print(summary_line(n, r["mean"]))
+        print(summary_line(n, r["mean"]) + runtime_suffix(r))
     return 0
+
+
+def runtime_suffix(r: dict) -> str:
+    """``, 0.123 s / 50 frames on DEVICE`` (empty for the oracle, which runs no forward)."""
+    sec = r.get("seconds_per_50_frames")
+    return "" if sec is None else f", {sec:.3f} s / 50 frames on {r.get('runtime_device')}"
 
 
 def main() -> None:

@@ -23,6 +23,9 @@ INPUTS = {"images": (), "geometry": ("ray_dirs", "depth_along_ray", "cam_quats",
           "doppler": ("doppler",), "all": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")}
 POINT_METRICS = ("epe", "apd", "inliers")
 TRACK_METRICS = (*POINT_METRICS, "apd_tapvid3d")
+#: the paper's "Scene Flow" columns (EPE and tau of the flow vectors P_t - P_ref), computed for every motion
+#: benchmark and kept per sequence; reported in the mean when a benchmark's ``metrics`` names them
+FLOW_METRICS = ("flow_epe", "flow_inliers")
 #: TAPVid-3D metrics this harness does not report, and why (written to results.json for tracking3d).
 NOT_REPORTED = {"aj_tapvid3d": "3D-AJ needs a predicted visibility (occlusion) per point; the Any4D model predicts none",
                 "oa_tapvid3d": "OA (occlusion accuracy) needs a predicted visibility (occlusion) per point; the Any4D "
@@ -103,7 +106,8 @@ class Benchmark:
             raise ManifestError(f"{w}: points {self.points!r} not in {POINTS}")
         if self.depth_align not in DEPTH_ALIGN:
             raise ManifestError(f"{w}: depth_align {self.depth_align!r} not in {DEPTH_ALIGN}")
-        allowed = {"video_depth": DEPTH_METRICS, "tracking3d": TRACK_METRICS}.get(self.task, POINT_METRICS)
+        allowed = {"video_depth": DEPTH_METRICS, "tracking3d": TRACK_METRICS + FLOW_METRICS}.get(
+            self.task, POINT_METRICS + FLOW_METRICS)
         bad = [m for m in self.metrics if m not in allowed]
         if bad:
             raise ManifestError(f"{w}: metrics {bad} not available for task {self.task!r} (allowed {allowed})")

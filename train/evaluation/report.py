@@ -13,13 +13,14 @@ from .options import EvalOptions
 def _fmt(k: str, v) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
-    if k in ("apd", "inliers", "delta_1.25", "apd_tapvid3d"):
+    if k in ("apd", "inliers", "delta_1.25", "apd_tapvid3d", "flow_inliers"):
         return f"{100 * v:.1f}"
     return f"{v:.4f}"
 
 
 LABELS = {"epe": "EPE (m) ↓", "apd": "APD (%) ↑", "inliers": "Inliers (%) ↑",
-          "apd_tapvid3d": "APD TAPVid-3D (%) ↑", "abs_rel": "AbsRel ↓",
+          "apd_tapvid3d": "APD TAPVid-3D (%) ↑", "abs_rel": "AbsRel ↓", "flow_epe": "flow EPE (m) ↓",
+          "flow_inliers": "flow τ<0.1 m (%) ↑",
           "delta_1.25": "δ<1.25 (%) ↑"}
 
 

@@ -18,7 +18,7 @@ from train import metrics as M
 
 from .batches import gt_after_motion, loader_after_motion, make_batch, track_mask
 from .errors import MissingDataError, NoWindowError
-from .manifest import NOT_REPORTED, POINT_METRICS, TRACK_METRICS, Benchmark
+from .manifest import FLOW_METRICS, NOT_REPORTED, POINT_METRICS, TRACK_METRICS, Benchmark
 from .options import EvalOptions
 from .scoring import _mean, point_scores, tapvid3d_apd
 from .selection import conversion_hint, dataset_scenes, scene_clips, selection, sequence_clips, windows
@@ -86,7 +86,7 @@ def motion_window(bench: Benchmark, clip, frames: list[int], batch: dict, boxes:
     if bench.points in ("tracks", "dynamic_tracks"):
         mask &= track_mask(batch["eval_track_pix"].numpy(), mask.shape)
     mask[0] = False if len(frames) > 1 else mask[0]  # the reference time itself has no motion to score
-    scores = point_scores(pred, gt, mask, metric)
+    scores = point_scores(pred, gt, mask, metric, ref_valid=ok[0])
     if bench.task == "tracking3d":
         scores["apd_tapvid3d"] = tapvid3d_apd(pred, gt, mask, batch["eval_ref_from_view"][0].numpy(),
                                               batch["eval_K_pix"][0, 0].numpy(), tuple(gt.shape[1:3]), metric)
@@ -126,7 +126,7 @@ def evaluate_sequence(model, bench: Benchmark, clips: list, opts: EvalOptions, t
     pts = [w["points"] for w in per_window]
     res = {k: (float(np.average([w[k] for w in per_window if w["points"]],
                                 weights=[p for p in pts if p])) if sum(pts) else float("nan"))
-           for k in (TRACK_METRICS if bench.task == "tracking3d" else POINT_METRICS)}
+           for k in (TRACK_METRICS if bench.task == "tracking3d" else POINT_METRICS) + FLOW_METRICS}
     return {**res, "points": int(sum(pts)), "windows": len(wins)}
 
 

@@ -16,11 +16,25 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(v)) if v else float("nan")
 
 
-def point_scores(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, metric: bool) -> dict:
+def point_scores(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, metric: bool,
+                 ref_valid: np.ndarray | None = None) -> dict:
+    """Scores of one window. ``pred``, ``gt`` (V, H, W, 3): the reference view's points at each view's time
+    (view 0: at the reference time), metres, reference camera; ``mask`` (V, H, W) the counted points; ``ref_valid`` (H, W) where the reference view's GT point is
+    valid (None: everywhere).
+
+    ``epe``, ``apd``, ``inliers``: of the points after motion (EPE and APD as the paper's "Dynamic Points"
+    columns); ``flow_epe`` and ``flow_inliers`` (the paper's "Scene Flow" columns, EPE and tau, its
+    eq. "APD / tau": ||F - F~|| < 0.1 m): of the scene flow vectors F_t = P_t - P_0 (points after motion
+    minus the reference view's points, predicted and GT), counted where the point is counted at t and
+    valid at the reference view. Not metric: the prediction is median-scaled first (St4RTrack's
+    ``_compute_scale_factor_global``), then both are computed from the scaled prediction."""
     if not metric and mask.any():
         pred = pred * M.median_scale(pred, gt, mask)
+    fmask = mask if ref_valid is None else mask & ref_valid[None]
+    pflow, gflow = pred - pred[:1], gt - gt[:1]
     return {"epe": M.epe(pred, gt, mask), "apd": M.apd(pred, gt, mask),
-            "inliers": M.inlier_ratio(pred, gt, mask), "points": int(mask.sum())}
+            "inliers": M.inlier_ratio(pred, gt, mask), "flow_epe": M.epe(pflow, gflow, fmask),
+            "flow_inliers": M.inlier_ratio(pflow, gflow, fmask), "points": int(mask.sum())}
 
 
 def tapvid3d_apd(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, ref_from_view: np.ndarray, K: np.ndarray,
