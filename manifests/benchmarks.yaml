@@ -16,19 +16,24 @@
 #               A uniform / motion rule asking for more sequences than the dataset has takes all of them,
 #               warns, and records the shortfall in results.json ("selection"); no sequence at all is exit 2.
 #   frames:     first N frames of each sequence (null = all)
-#   points:     all | dynamic (mask bit 2: non-zero allocentric motion)
+#   points:     all | dynamic (mask bit 2: non-zero allocentric motion) | tracks (the dataset's track
+#               queries) | dynamic_tracks (both) | moving_tracks (tracks whose GT allocentric motion over
+#               the window is non-zero: datasets without a dynamic mask)
 #   metric:     true: score metric predictions as they are; false: median scale alignment of the
 #               predicted points (tracking3d / scene_flow)
 #   depth_align: video_depth alignment (scale&shift | scale | scale_lstsq | median | metric)
 #   max_depth:  video_depth GT cap (metres, null = none); post_clip_max likewise
 #   metrics:    names reported (scene_flow: epe apd inliers; tracking3d: also apd_tapvid3d, tapnet's
-#               depth-adaptive APD; video_depth: abs_rel delta_1.25)
+#               depth-adaptive APD; both: flow_epe flow_inliers, the paper's Scene Flow columns;
+#               video_depth: abs_rel delta_1.25)
 #   resolution: [W, H] model input size (multiples of 14); the frames are centre-cropped to its aspect
 #               (python -m train.evaluate --resolution W H overrides it for every benchmark)
 #   camera:     which camera's video clips of a sequence are scored (null = the first clip's camera);
 #               multiview clips (clip_kind 'multiview') are never scored
 #   verified:   false where the paper's exact selection is unknown and the rule is our seeded stand-in
 #   note:       free text (source of the rule)
+#   assumed:    the protocol choices the paper's appendix leaves open, each with the rule used instead
+#               (docs/evaluation.md, "What is assumed")
 
 benchmarks:
   # ---------------------------------------------------------------- paper (Any4D appendix)
@@ -44,6 +49,9 @@ benchmarks:
     resolution: [518, 336]
     verified: false
     note: "TAPVid-3D DriveTrack: 50 sequences with non-zero allocentric motion, first 64 frames, all points. The paper's list is not published: seeded subset of the scenes with motion."
+    assumed:
+      - "which 50 sequences: the paper's list is not published; seeded uniform subset (seed 0) of the sequences with motion"
+      - "non-zero allocentric motion: max |scene flow| of the first video clip, first to last frame, > 0 m"
   pstudio:
     dataset: tapvid3d_pstudio
     convert: "--dataset tapvid3d --subset pstudio"
@@ -56,6 +64,8 @@ benchmarks:
     resolution: [518, 294]
     verified: false
     note: "TAPVid-3D Panoptic Studio: uniform subset of 50, first 64 frames. Seed/list unknown: seeded stand-in."
+    assumed:
+      - "which 50 sequences: not published; seeded uniform subset (seed 0) of the sorted scene names"
   dynamic_replica:
     dataset: dynamicreplica_test
     convert: "--dataset dynamicreplica --split test"
@@ -68,18 +78,25 @@ benchmarks:
     resolution: [518, 294]
     verified: false
     note: "Dynamic Replica test split, in the paper's sparse 3D tracking table: the left camera's tracks (trajectories) with non-zero allocentric motion as queries, each scored at its reference-grid pixel. Frame count unknown: all frames."
+    assumed:
+      - "frame count: not stated; all frames of the left camera's video"
+      - "which sequences: not stated; every sequence of the test split"
   lsfodyssey:
     dataset: lsfodyssey
     convert: "--dataset lsfodyssey"
     task: tracking3d
     sequences: {rule: all}
     frames: null
-    points: all
+    points: moving_tracks
     metric: true
     metrics: [epe, apd, inliers, apd_tapvid3d]
     resolution: [518, 294]
     verified: false
-    note: "LSFOdyssey, in the paper's sparse 3D tracking table: its GT is tracks only (no dynamic mask, so 'points: dynamic' would count nothing); every track point is scored. Tested on the converter's fixture (tests/train/test_evaluate_paper.py)."
+    note: "LSFOdyssey, in the paper's sparse 3D tracking table. Appendix: static points (zero allocentric motion) filtered out, dynamic points as queries. Its GT is tracks only (no dynamic mask), so a track counts in a window where its GT allocentric motion is non-zero (moving_tracks; ASSUMED: per window, not per sequence). Frame count not stated: all frames (ASSUMED). Tested on the converter's fixture (tests/train/test_evaluate_paper.py)."
+    assumed:
+      - "dynamic queries: no dynamic mask in the data; a track counts in a window where its GT allocentric motion is non-zero (per window, not per sequence)"
+      - "frame count: not stated; all frames"
+      - "which sequences: not stated; every test sequence"
   kubric4d_dynamic:
     dataset: kubric_gcd_dynamic
     convert: "--dataset kubric"
@@ -92,6 +109,9 @@ benchmarks:
     resolution: [518, 392]
     verified: false
     note: "Kubric-4D (GCD) test scenes scn02900 and above (min_index: the scene number, so GCD's 'data-scn02900' and raw 'scn02900' both count), dense scene flow; dynamic-camera variant. Only the first camera's video clips are scored."
+    assumed:
+      - "test scenes: not listed; GCD's held-out scene numbers >= 2900"
+      - "frames: not stated (the paper: scene flow across 60 frames); all frames of camera 0's video"
   kubric4d_static:
     dataset: kubric_gcd_static
     convert: "--dataset kubric"
@@ -104,6 +124,9 @@ benchmarks:
     resolution: [518, 392]
     verified: false
     note: "Kubric-4D (GCD) test scenes scn02900+ (min_index), static-camera variant, dense scene flow; view 0's video only (GCD's multiview clips are not scored)."
+    assumed:
+      - "test scenes: not listed; GCD's held-out scene numbers >= 2900"
+      - "frames: not stated; all frames of camera 0's video"
   vkitti2:
     dataset: vkitti2_heldout
     convert: "--dataset vkitti2"
@@ -116,6 +139,9 @@ benchmarks:
     resolution: [518, 154]
     verified: false
     note: "Virtual KITTI 2 held-out scenes, dense scene flow. Which scenes are held out is not stated: convert the held-out scenes into this folder (add --scenes ...). Camera_0 only."
+    assumed:
+      - "held-out scenes: not stated; whatever was converted into vkitti2_heldout (all of them)"
+      - "pairs: not stated; windows of --views consecutive frames of Camera_0"
   sintel:
     dataset: sintel
     convert: "--dataset sintel"
@@ -131,6 +157,8 @@ benchmarks:
     resolution: [518, 224]
     verified: false
     note: "Sintel video depth (CUT3R protocol, max depth 70). Converter datagen.converters.sintel; tested on its fixture (tests/train/test_evaluate_paper.py)."
+    assumed:
+      - "protocol: CUT3R's video depth evaluation (the paper cites its baselines' numbers); scale&shift alignment per sequence, max depth 70 m"
   bonn:
     dataset: bonn
     convert: "--dataset bonn"
@@ -145,6 +173,8 @@ benchmarks:
     resolution: [518, 392]
     verified: false
     note: "Bonn video depth (CUT3R protocol: 110 frames, max depth 70). Converter datagen.converters.bonn; tested on its fixture (tests/train/test_evaluate_paper.py)."
+    assumed:
+      - "protocol: CUT3R's video depth evaluation; 110 frames, scale&shift per sequence, max depth 70 m"
   kitti:
     dataset: kitti_depth
     convert: "--dataset kitti_depth"
@@ -158,6 +188,8 @@ benchmarks:
     resolution: [518, 154]
     verified: false
     note: "KITTI video depth (CUT3R protocol: 110 frames, no cap). Converter datagen.converters.kitti_depth; tested on its fixture (tests/train/test_evaluate_paper.py)."
+    assumed:
+      - "protocol: CUT3R's video depth evaluation; 110 frames, scale&shift per sequence, no depth cap"
 
   # ---------------------------------------------------------------- embedded synthetic dataset (tests)
   synthetic_tracking3d:

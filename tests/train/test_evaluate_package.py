@@ -183,3 +183,49 @@ def test_bad_input_is_one_line_exit_2(argv, match, train_data, tmp_path, capsys)
 def test_no_benchmark_without_a_sweep_is_an_error(capsys):
     assert ev.run(["--ckpt", "none", "--oracle"]) == 2
     assert "--benchmark is required" in _one_error_line(capsys)
+
+
+def test_moving_tracks_are_the_dynamic_tracks_of_the_scene_truth(train_data, tmp_path):
+    """points: moving_tracks (motion read off the GT flow) counts what dynamic_tracks (the synthetic scene's own
+    dynamic mask) counts: the scene's moving instances move in every window, its background never does."""
+    import yaml
+
+    entry = {"dataset": "synthetic", "task": "scene_flow", "sequences": {"rule": "all"}, "frames": 8,
+             "resolution": [56, 42]}
+    manifest = tmp_path / "m.yaml"
+    manifest.write_text(yaml.safe_dump({"benchmarks": {p: {**entry, "points": p}
+                                                       for p in ("moving_tracks", "dynamic_tracks", "tracks")}}))
+    assert ev.run([*ORACLE, "--manifest", str(manifest), "--benchmark", "moving_tracks", "--benchmark",
+                   "dynamic_tracks", "--benchmark", "tracks", "--views", "4", "--data", str(train_data),
+                   "--out", str(tmp_path / "o")]) == 0
+    r = json.loads((tmp_path / "o" / "results.json").read_text())["oracle"]
+    for seq, s in r["moving_tracks"]["per_sequence"].items():
+        dyn, every = r["dynamic_tracks"]["per_sequence"][seq]["points"], r["tracks"]["per_sequence"][seq]["points"]
+        assert 0 < s["points"] == dyn < every, (seq, s["points"], dyn, every)
+
+
+def test_manifest_states_the_appendix_protocol():
+    """The paper's appendix, parsed from the .tex: 50 sequences and the first 64 frames for DriveTrack / PStudio,
+    all points; DriveTrack only sequences with motion; dynamic queries for Dynamic Replica / LSFOdyssey; every
+    open choice of a paper benchmark marked ``assumed``."""
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    found = [p / "paper" / "any4d_cvpr2026.tex" for p in (root / "shared", root.parent / "shared",
+                                                            root.parent.parent / "shared")]
+    found = [p for p in found if p.is_file()]
+    if not found:
+        pytest.skip("the paper's source (shared/paper/any4d_cvpr2026.tex) is not beside this checkout")
+    text = found[0].read_text()
+    appendix = text[text.index("\\section{Benchmarking Setup Details}"):][:2000]
+    count = int(re.search(r"uniform subset of (\d+) sequences", appendix).group(1))
+    frames = int(re.search(r"first (\d+) frames", appendix).group(1))
+    assert "use all points" in appendix and "non-zero allocentric motion" in appendix
+    b = ev.load_benchmarks()
+    for name in ("drivetrack", "pstudio"):
+        assert (b[name].sequences.count, b[name].frames, b[name].points) == (count, frames, "all"), name
+    assert b["drivetrack"].sequences.rule == "motion" and b["pstudio"].sequences.rule == "uniform"
+    assert "dynamic points as queries" in appendix
+    assert b["dynamic_replica"].points == "dynamic_tracks" and b["lsfodyssey"].points == "moving_tracks"
+    for name, bench in b.items():
+        assert name.startswith("synthetic_") or (not bench.verified and bench.assumed), name

@@ -17,7 +17,12 @@ from .errors import ManifestError
 MANIFEST = Path(__file__).resolve().parents[2] / "manifests" / "benchmarks.yaml"
 TASKS = ("tracking3d", "scene_flow", "video_depth")
 RULES = ("all", "list", "uniform", "motion")
-POINTS = ("all", "dynamic", "tracks", "dynamic_tracks")
+#: counted points: all | dynamic (mask bit 2) | tracks (the dataset's track queries) | dynamic_tracks (both) |
+#: moving_tracks (tracks whose GT allocentric motion in the window is non-zero, > STATIC_MOTION_M: the paper's
+#: "filter out static points" for datasets without a dynamic mask, LSFOdyssey)
+POINTS = ("all", "dynamic", "tracks", "dynamic_tracks", "moving_tracks")
+#: metres of GT motion over a window below which a point counts as static (float32 noise of a point at rest)
+STATIC_MOTION_M = 1e-6
 #: --inputs name -> the conditioning modalities given to the model (``loaders.window.MODALITIES``)
 INPUTS = {"images": (), "geometry": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans"),
           "doppler": ("doppler",), "all": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")}
@@ -93,6 +98,9 @@ class Benchmark:
     camera: str | int | None = None
     verified: bool = False
     note: str = ""
+    #: the protocol choices the paper's appendix ("Benchmarking Setup Details") leaves open, each with the rule
+    #: we use instead (docs/evaluation.md "What is assumed"); empty where the paper fixes everything we use
+    assumed: tuple[str, ...] = ()
 
     def __post_init__(self):
         w = f"benchmark {self.name!r}"
@@ -116,6 +124,8 @@ class Benchmark:
         for k in ("metric", "verified"):
             if not isinstance(getattr(self, k), bool):
                 raise ManifestError(f"{w}: {k} must be true or false")
+        if any(not isinstance(a, str) or not a for a in self.assumed):
+            raise ManifestError(f"{w}: assumed must be a list of non-empty strings")
         if self.camera is not None and (not isinstance(self.camera, (str, int)) or isinstance(self.camera, bool)):
             raise ManifestError(f"{w}: camera must be a camera name / number or null, got {self.camera!r}")
 
@@ -137,7 +147,7 @@ def parse_benchmarks(data: Any) -> dict[str, Benchmark]:
         seq = _fields(SequenceRule, d.pop("sequences", {}) or {}, f"benchmark {name!r}: sequences")
         if "names" in seq:
             seq["names"] = tuple(seq["names"])
-        for k in ("metrics", "resolution"):
+        for k in ("metrics", "resolution", "assumed"):
             if k in d:
                 d[k] = tuple(d[k])
         try:

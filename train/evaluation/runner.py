@@ -18,7 +18,7 @@ from train import metrics as M
 
 from .batches import gt_after_motion, loader_after_motion, make_batch, track_mask
 from .errors import MissingDataError, NoWindowError
-from .manifest import FLOW_METRICS, NOT_REPORTED, POINT_METRICS, TRACK_METRICS, Benchmark
+from .manifest import FLOW_METRICS, NOT_REPORTED, POINT_METRICS, STATIC_MOTION_M, TRACK_METRICS, Benchmark
 from .options import EvalOptions
 from .scoring import _mean, point_scores, tapvid3d_apd
 from .selection import conversion_hint, dataset_scenes, scene_clips, selection, sequence_clips, windows
@@ -83,8 +83,11 @@ def motion_window(bench: Benchmark, clip, frames: list[int], batch: dict, boxes:
     mask = ok.copy()
     if bench.points in ("dynamic", "dynamic_tracks"):
         mask &= batch["gt_dynamic"][0, 0].numpy()[None]
-    if bench.points in ("tracks", "dynamic_tracks"):
+    if bench.points in ("tracks", "dynamic_tracks", "moving_tracks"):
         mask &= track_mask(batch["eval_track_pix"].numpy(), mask.shape)
+    if bench.points == "moving_tracks":  # GT allocentric motion over the window, at the point's known views
+        moved = (np.linalg.norm(gt - gt[:1], axis=-1) > STATIC_MOTION_M) & ok & ok[:1]
+        mask &= moved.any(axis=0)[None]
     mask[0] = False if len(frames) > 1 else mask[0]  # the reference time itself has no motion to score
     scores = point_scores(pred, gt, mask, metric, ref_valid=ok[0])
     if bench.task == "tracking3d":
