@@ -12,30 +12,50 @@ K and the camera-to-world pose. No flow, tracks, Doppler or dynamic mask (docs/d
               depth/<camera>/%018d.npz              key ``data``: (H, W) float planar depth, metres
               semantic_segmentation_2d/, ontology/, ...   (not read)
 
-Conventions and their sources (search look-ups, file and line as retrieved):
+Conventions and their sources, confirmed in the release code through the search tools (repository at
+commit, file:line): TRI-ML/dgp @1e06dc9 (the DGP format of the release), basilevh/gcd @761569f (GCD's own
+ParallelDomain-4D readers) and facebookresearch/map-anything @f7ebafb (the Any4D authors' preprocessing,
+``data_processing/wai_processing/scripts/conversion/paralleldomain4d.py``, below "MA pd4d.py"):
 
-* scene JSON: every datum with ``datum.image`` is a camera frame; ``datum.image.filename`` is
-  ``rgb/<camera>/<frame>.png``, ``datum.image.annotations["6"]`` its depth file (TRI-ML/dgp
-  ``dgp/proto/annotations.proto``: ``DEPTH = 6;  // depth``), ``datum.image.pose`` = {translation {x, y, z},
-  rotation {qw, qx, qy, qz}} (``dgp/proto/image.proto`` ``Pose pose = 7``; facebookresearch/map-anything
-  ``data_processing/wai_processing/scripts/conversion/paralleldomain4d.py`` ``process_paralleldomain4d_scene``
-  reads exactly these keys, and skips datums whose rgb or depth file is absent);
-* pose: camera-to-world with OpenCV camera axes. MapAnything builds the 4x4 from that quaternion
-  (``Rotation.from_quat([qx, qy, qz, qw])``) and only left-multiplies a fixed axis permutation
-  (``pose_rdf = lfu_to_rdf @ pose_lfu``), which re-orients the *world*, not the camera; GCD's
-  ``data-gen/data_utils.py`` ``unproject_pixels_to_points`` unprojects depth with OpenCV axes
-  (``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``) through the calibration extrinsics of the same
-  quaternion layout (``data-gen/convert_pcl_pardom.py`` ``get_extrinsics_matrix``:
-  ``Quaternion(qw, qx, qy, qz)``). The world frame is kept as DGP gives it (no permutation);
-* intrinsics: ``calibration/*.json`` ``intrinsics[i]`` for ``names[i]``, fx, fy, cx, cy in pixels ("Unlike
-  Kubric, the intrinsics matrix is already unnormalized", ``convert_pcl_pardom.py`` ``process_example``),
-  used with the pixel grid ``u = 0..W-1`` (``unproject_pixels_to_points``), i.e. OpenCV centres.
-  Non-zero skew or distortion fields fail the scene (pinhole only);
-* depth: ``np.load(...)['data']`` used as planar z (``unproject_pixels_to_points``); sky and far pixels
-  hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``), MapAnything keeps ``depth < 500``: values at or
-  beyond ``--max-depth`` (default 500 m) or non-finite -> 0 + the sky bit;
-* frames: 50 per camera, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py``: ``f'{t * 10 + 5:018d}'``),
-  written as ``frame_index``; the frame rate is not stated by either source, so ``timestamp`` is null.
+* scene JSON: every datum with ``datum.image`` is a camera frame (MA pd4d.py:90-91); ``datum.image.filename``
+  is ``rgb/<camera>/<frame>.png`` (MA pd4d.py:93, 104), ``datum.image.annotations["6"]`` its depth file
+  (MA pd4d.py:96; dgp ``dgp/proto/annotations.proto:42`` ``DEPTH = 6``); datums whose rgb or depth file is
+  absent are skipped (MA pd4d.py:98-102);
+* pose: ``datum.image.pose`` = {translation {x, y, z}, rotation {qw, qx, qy, qz}} is the pose of the sensor in
+  the scene's world frame (dgp ``dgp/proto/image.proto:31-32`` "Ego-pose of this datum with respect to the
+  first sample in the scene"; ``dgp/datasets/base_dataset.py:1665-1667, 1685`` "Pose of sensor with respect to
+  the world/global/local frame", ``pose_WC``), i.e. camera-to-world: ``x_ref = rotation . x_pose +
+  translation`` (``dgp/proto/geometry.proto:32-39``), a unit quaternion {qx, qy, qz, qw}
+  (``geometry.proto:22-29``). Camera axes are OpenCV's: DGP projects with ``cv2.projectPoints``
+  (``dgp/utils/camera.py:270``) and GCD unprojects ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``
+  (``data-gen/data_utils.py:103-126``); MapAnything builds the 4x4 with ``Rotation.from_quat([qx, qy, qz,
+  qw])`` and only left-multiplies a fixed permutation (``lfu_to_rdf @ pose_lfu``, MA pd4d.py:131-155), which
+  re-orients the *world*, not the camera. The world frame is kept as DGP gives it (no permutation);
+* intrinsics: ``calibration/*.json`` ``intrinsics[i]`` for ``names[i]`` (MA pd4d.py:82-87; GCD
+  ``data-gen/convert_pcl_pardom.py:119-126``), fx, fy, cx, cy in pixels ("Unlike Kubric, the intrinsics
+  matrix is already unnormalized", ``convert_pcl_pardom.py:126``) on the pixel grid ``u = 0..W-1``
+  (``data_utils.py:116-126``), i.e. OpenCV centres. A non-zero skew, fisheye flag or distortion field of
+  DGP's ``CameraIntrinsics`` (``geometry.proto:42-87``: skew, fisheye, k1..k6, p1, p2, s1..s4, taux, tauy,
+  alpha, beta, w, xi, equirectangular) fails the scene;
+* calibration ``names`` also list the lidar (GCD ``gcd-model/sgm/data/geometry.py:110`` skips names
+  containing "velodyne"): only cameras with image datums have their intrinsics read;
+* depth: ``np.load(...)['data']`` (DGP's own reader, ``dgp/annotations/depth_annotation.py:41``;
+  ``convert_pcl_pardom.py:164``; MA pd4d.py:113-114), planar z (DGP renders its depth maps as the camera-frame
+  z, ``dgp/utils/camera.py:13-47`` ``generate_depth_map``; GCD unprojects it as z, ``data_utils.py:122-126``);
+  sky and far pixels hold huge values (GCD clamps at 30 km, ``MAX_DEPTH``, ``convert_pcl_pardom.py:51, 166``),
+  MapAnything keeps ``depth < 500`` (MA pd4d.py:117-118): values at or beyond ``--max-depth`` (default 500 m)
+  or non-finite -> 0 + the sky bit;
+* frames: 50 per camera at 10 fps, file numbers ``t * 10 + 5`` (``convert_pcl_pardom.py:150-151``:
+  ``f'{t * 10 + 5:018d}'``; ``gcd-model/sgm/data/pardom_arbit.py:127-128``: ``self.avail_frames = 50``,
+  ``self.avail_fps = 10``); ``frame_index`` is the file number and ``timestamp`` = (number - 5) / 10 /
+  ``--fps`` seconds (frame t at t / 10 s). DGP datums also carry ``id.timestamp`` (``base_dataset.py:1699``);
+  the fixture has none and it is not read here (not established on a real scene).
+
+Camera axes checked on data: DGP's own test scenes (TRI-ML/dgp @1e06dc9 ``tests/data/dgp/*/scene_*.json``, five
+scenes, two with ParallelDomain-4D's file numbering ``rgb/<camera>/000000000000000005.png``) give every camera datum a
+pose whose camera y axis is world -z (a z-up world) and whose z axis is horizontal: OpenCV axes (x right, y down,
+z forward); with OpenGL axes y would point up. Not checked on a ParallelDomain-4D scene itself. Those scenes'
+datums carry ``id.timestamp`` as an RFC 3339 string, one sample each, so the frame interval cannot be read there.
 
 Clips: each camera's frames form ``video`` clips (clip_length at clip_stride); every ``--multiview-stride``
 frames the cameras that have that frame form a ``multiview`` clip (one time, covisibility filled), as the
@@ -61,8 +81,30 @@ from .native_io import read_json, read_npz, read_png_rgb
 DGP_DEPTH = "6"
 _SCENE_DIR = re.compile(r"^scene_\d+$")
 _RGB_PATH = re.compile(r"^rgb/([^/]+)/(\d+)\.png$")
-#: DGP CameraIntrinsics fields that must be zero for a pinhole camera.
-_NON_PINHOLE = ("skew", "k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2", "xi", "alpha", "beta")
+#: DGP CameraIntrinsics fields (dgp/proto/geometry.proto) that must be zero for an undistorted pinhole camera.
+_NON_PINHOLE = (
+    "skew",
+    "fisheye",
+    "k1",
+    "k2",
+    "k3",
+    "k4",
+    "k5",
+    "k6",
+    "p1",
+    "p2",
+    "s1",
+    "s2",
+    "s3",
+    "s4",
+    "taux",
+    "tauy",
+    "alpha",
+    "beta",
+    "w",
+    "xi",
+    "equirectangular",
+)
 
 
 @dataclass(frozen=True)
@@ -75,11 +117,13 @@ class ParallelDomain4DOptions(ConvertOptions):
     """A multiview clip of the cameras at every this many-th frame number of the scene (0 = none)."""
     missing_files: str = "skip"
     """A datum whose rgb or depth file is absent: 'skip' it (counted) or 'fail' the scene."""
+    fps: float = 10.0
+    """Frames per second; file numbers advance by 10 per frame (GCD: ``avail_fps = 10``, ``t * 10 + 5``)."""
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.max_depth > 0 or self.multiview_stride < 0:
-            raise ValueError("paralleldomain4d options: need max_depth > 0 and multiview_stride >= 0")
+        if not self.max_depth > 0 or self.multiview_stride < 0 or not self.fps > 0:
+            raise ValueError("paralleldomain4d options: need max_depth > 0, multiview_stride >= 0 and fps > 0")
         if self.missing_files not in ("skip", "fail"):
             raise ValueError(f"option missing_files must be 'skip' or 'fail', got {self.missing_files!r}")
 
@@ -90,12 +134,14 @@ def dgp_pose(path: Path, pose: dict, what: str) -> np.ndarray:
         t = [float(pose["translation"][k]) for k in ("x", "y", "z")]
         q = [float(pose["rotation"][k]) for k in ("qx", "qy", "qz", "qw")]
     except (KeyError, TypeError, ValueError) as e:
-        raise ConversionError(path, f"{what}: not a DGP pose {{translation {{x,y,z}}, rotation {{qw,qx,qy,qz}}}} "
-                                    f"({e!r})") from e
+        raise ConversionError(
+            path, f"{what}: not a DGP pose {{translation {{x,y,z}}, rotation {{qw,qx,qy,qz}}}} ({e!r})"
+        ) from e
     q = np.asarray(q, np.float64)
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))) or abs(np.linalg.norm(q) - 1) > 1e-3:
-        raise ConversionError(path, f"{what}: non-finite pose or quaternion not of unit norm "
-                                    f"(|q| = {np.linalg.norm(q):.6g})")
+        raise ConversionError(
+            path, f"{what}: non-finite pose or quaternion not of unit norm (|q| = {np.linalg.norm(q):.6g})"
+        )
     M = np.eye(4)
     M[:3, :3] = geometry.quat_to_rotmat(q / np.linalg.norm(q), order="xyzw")
     M[:3, 3] = t
@@ -108,11 +154,15 @@ def dgp_intrinsics(path: Path, d: dict, camera: str) -> np.ndarray:
         fx, fy, cx, cy = (float(d[k]) for k in ("fx", "fy", "cx", "cy"))
     except (KeyError, TypeError, ValueError) as e:
         raise ConversionError(path, f"intrinsics of {camera!r}: need fx, fy, cx, cy ({e!r})") from e
-    bad = {k: d[k] for k in _NON_PINHOLE if k in d and float(d[k]) != 0.0}
-    if bad or d.get("fisheye") not in (None, 0, False):
-        what = bad or {"fisheye": d.get("fisheye")}
-        raise ConversionError(path, f"intrinsics of {camera!r}: not a pinhole camera ({what}); "
-                                    "only undistorted pinhole cameras are converted")
+    try:
+        bad = {k: d[k] for k in _NON_PINHOLE if k in d and float(d[k]) != 0.0}
+    except (TypeError, ValueError) as e:
+        raise ConversionError(path, f"intrinsics of {camera!r}: non-numeric model field ({e!r})") from e
+    if bad:
+        raise ConversionError(
+            path,
+            f"intrinsics of {camera!r}: not a pinhole camera ({bad}); only undistorted pinhole cameras are converted",
+        )
     if not (fx > 0 and fy > 0 and np.isfinite([cx, cy]).all()):
         raise ConversionError(path, f"intrinsics of {camera!r}: fx {fx}, fy {fy}, cx {cx}, cy {cy}")
     return geometry.make_K(fx, fy, cx, cy)
@@ -141,8 +191,9 @@ class ParallelDomain4DConverter(Converter):
     def scenes(self) -> list[str]:
         found = self.split_scenes(self._scene_dirs(self.base), self.options.split, self.base)
         if not found:
-            raise ValueError(f"no ParallelDomain-4D scenes under {self.root} (expected scene_%06d/ folders, "
-                             "directly or under data/)")
+            raise ValueError(
+                f"no ParallelDomain-4D scenes under {self.root} (expected scene_%06d/ folders, directly or under data/)"
+            )
         return found
 
     def coverage(self) -> Coverage:
@@ -158,11 +209,12 @@ class ParallelDomain4DConverter(Converter):
         scene_json = _single(d, "scene_*.json", "DGP scene JSON")
         calib_json = _single(d / "calibration", "*.json", "calibration JSON")
         calib = read_json(calib_json, "calibration")
-        try:
-            Ks = {n: dgp_intrinsics(calib_json, k, n) for n, k in zip(calib["names"], calib["intrinsics"], strict=True)}
+        try:  # parsed only for the cameras that have image datums (the list also holds the lidar, "velodyne")
+            intr = dict(zip(calib["names"], calib["intrinsics"], strict=True))
         except (KeyError, TypeError, ValueError) as e:
-            raise ConversionError(calib_json, "calibration: expected lists 'names' and 'intrinsics' of one length "
-                                              f"({e!r})") from e
+            raise ConversionError(
+                calib_json, f"calibration: expected lists 'names' and 'intrinsics' of one length ({e!r})"
+            ) from e
         meta = read_json(scene_json, "DGP scene")
         if not isinstance(meta, dict) or not isinstance(meta.get("data"), list):
             raise ConversionError(scene_json, "DGP scene: no 'data' list of datums")
@@ -188,8 +240,8 @@ class ParallelDomain4DConverter(Converter):
                     raise ConversionError(d / (rgb if not (d / rgb).is_file() else depth), "missing file of a datum")
                 skipped += 1
                 continue
-            if cam not in Ks:
-                raise ConversionError(calib_json, f"no intrinsics for camera {cam!r} (has {sorted(Ks)})")
+            if cam not in intr:
+                raise ConversionError(calib_json, f"no intrinsics for camera {cam!r} (has {sorted(intr)})")
             c2w = dgp_pose(scene_json, image.get("pose"), f"datum {k} pose")
             cams.setdefault(cam, []).append((frame, rgb, depth, c2w))
         if wanted is not None and wanted - set(cams):
@@ -200,7 +252,7 @@ class ParallelDomain4DConverter(Converter):
                 raise ConversionError(scene_json, f"camera {cam!r} lists a frame twice")
         if not cams:
             raise ConversionError(scene_json, f"no camera datum with its files ({skipped} skipped for missing files)")
-        return {"cams": cams, "K": Ks}, skipped
+        return {"cams": cams, "K": {c: dgp_intrinsics(calib_json, intr[c], c) for c in cams}}, skipped
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         o = self.options
@@ -224,10 +276,17 @@ class ParallelDomain4DConverter(Converter):
             size = target_size(W, H, o.max_side)
             mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
             K = geometry.resize_K(info["K"][cam], *scale_factors((W, H), size))
-            return FrameSample(rgb=resize_rgb(rgb, size), K_pix=K,
-                               world_from_cam=c2w, frame_index=num, timestamp=None, depth_z=resize_nearest(z, size),
-                               mask=resize_nearest(mask, size),
-                               source_files=[f"{rel}/{rgb_rel}", f"{rel}/{depth_rel}"], extra={"camera": cam})
+            return FrameSample(
+                rgb=resize_rgb(rgb, size),
+                K_pix=K,
+                world_from_cam=c2w,
+                frame_index=num,
+                timestamp=(num - 5) / 10 / o.fps,
+                depth_z=resize_nearest(z, size),
+                mask=resize_nearest(mask, size),
+                source_files=[f"{rel}/{rgb_rel}", f"{rel}/{depth_rel}"],
+                extra={"camera": cam},
+            )
 
         n = n_frames = 0
         for cam in sorted(info["cams"]):
@@ -244,12 +303,18 @@ class ParallelDomain4DConverter(Converter):
             for cam in sorted(info["cams"]):
                 for row in info["cams"][cam]:
                     rows_at.setdefault(row[0], []).append((cam, row))
-            for num in sorted(rows_at)[::o.multiview_stride]:  # every stride-th frame number of the scene
+            for num in sorted(rows_at)[:: o.multiview_stride]:  # every stride-th frame number of the scene
                 if len(rows_at[num]) > 1:
                     views = [frame(c, r) for c, r in rows_at[num]]
                     writer.add_clip(set_covisibility(ClipSample(n, views, kind="multiview")))
                     n += 1
                     n_multi += 1
-        return {"cameras": sorted(info["cams"]), "frames": sum(len(r) for r in info["cams"].values()),
-                "frames_written": n_frames, "clips": n, "multiview_clips": n_multi, "datums_missing_files": skipped,
-                "invalid_depth_values": invalid[0]}
+        return {
+            "cameras": sorted(info["cams"]),
+            "frames": sum(len(r) for r in info["cams"].values()),
+            "frames_written": n_frames,
+            "clips": n,
+            "multiview_clips": n_multi,
+            "datums_missing_files": skipped,
+            "invalid_depth_values": invalid[0],
+        }
