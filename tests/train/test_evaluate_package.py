@@ -229,3 +229,32 @@ def test_manifest_states_the_appendix_protocol():
     assert b["dynamic_replica"].points == "dynamic_tracks" and b["lsfodyssey"].points == "moving_tracks"
     for name, bench in b.items():
         assert name.startswith("synthetic_") or (not bench.verified and bench.assumed), name
+
+
+def test_results_put_the_papers_rows_beside_ours(tmp_path):
+    """results.md: our row, the paper's Any4D row and best baseline (train.evaluation.reference, itself tested
+    against the .tex) and ours minus each in the paper's units; results.json keeps them under paper_reference,
+    apart from the runs; a second run keeps the first run's row and remakes the paper's rows once."""
+    from train.evaluation.reference import best_baseline, load_reference
+    from train.evaluation.report import write_results
+
+    ref = load_reference("drivetrack")
+    ours = {"epe": ref.any4d["points_epe"] + 0.25, "apd": 0.5, "inliers": 0.2, "apd_tapvid3d": 0.3}
+    r = {"drivetrack": {"mean": ours, "config": {"inputs": "images", "oracle": False},
+                        "seconds_per_50_frames": 2.0, "runtime_device": "CPU test"}}
+    write_results(tmp_path, "a.pth", r)
+    write_results(tmp_path, "b.pth", r)
+    md = (tmp_path / "results.md").read_text()
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[4:-1]]
+            for line in md.splitlines() if line.startswith("| ") and "---" not in line and "checkpoint" not in line}
+    assert list(rows) == ["a.pth", "b.pth", "paper Any4D (tab:3d_tracking)", "paper best baseline",
+                          "paper Δ b.pth − Any4D", "paper Δ b.pth − best"]
+    assert float(rows["paper Any4D (tab:3d_tracking)"][0]) == pytest.approx(ref.any4d["points_epe"])
+    assert float(rows["paper Δ b.pth − Any4D"][0]) == pytest.approx(0.25, abs=1e-4)
+    name, best = best_baseline(ref, "points_apd")
+    assert rows["paper best baseline"][1] == f"{best:.2f} ({name})"
+    assert float(rows["paper Δ b.pth − best"][1]) == pytest.approx(50.0 - best, abs=1e-2)  # APD in %
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert set(doc) == {"a.pth", "b.pth", "paper_reference"} and "paper_reference" not in doc["a.pth"]
+    rec = doc["paper_reference"]["drivetrack"]["b.pth"]
+    assert rec["table"] == "tab:3d_tracking" and rec["comparison"]["runtime_s"]["ours"] == 2.0

@@ -57,18 +57,99 @@ def run_label(ckpt: str, opts: EvalOptions) -> str:
     return name
 
 
-def write_results(out: Path, ckpt_name: str, results: dict) -> None:
+#: label prefix of the paper's rows in results.md (regenerated on every write, never read back as a run)
+PAPER_PREFIX = "paper "
+
+
+def reference_for(benchmark: str):
+    """The paper's main-table rows of ``benchmark`` (``train.evaluation.reference.load_reference``), or None
+    when the paper has none (the synthetic benchmarks) or the reference module is absent."""
+    try:
+        from .reference import ReferenceError, load_reference
+    except ImportError:
+        return None
+    try:
+        return load_reference(benchmark)
+    except ReferenceError:
+        return None
+
+
+def _ours_to_paper(ref) -> dict[str, tuple[str, object]]:
+    """our results.json metric (and ``seconds_per_50_frames``) -> (the paper's metric name, its Metric)."""
+    return {m.ours: (name, m) for name, m in ref.metrics.items() if m.ours is not None}
+
+
+def reference_record(ref, mean: dict, seconds_per_50: float | None) -> dict:
+    """results.json's ``paper_reference`` entry of one benchmark and one run: the table, the paper's Any4D
+    row, its best baseline per metric, and ours in the paper's units with both differences."""
+    from .reference import compare
+
+    ours = {**mean, "seconds_per_50_frames": seconds_per_50}
+    return {"table": ref.label, "any4d": dict(ref.any4d or {}),
+            "comparison": {c.metric: {"ours": c.ours, "any4d": c.any4d, "best_baseline": c.best,
+                                      "ours_minus_any4d": c.minus_any4d, "ours_minus_best": c.minus_best}
+                           for c in compare(ref, {k: v for k, v in ours.items() if v is not None})}}
+
+
+def _paper_cells(ref, keys: list[str], value, device: str) -> list[str]:
+    """One cell per our column ``keys`` (then the runtime and device columns) from ``value(paper name, Metric)``;
+    ``device`` is written only where the paper has a runtime."""
+    m = _ours_to_paper(ref)
+    cells = [("-" if k not in m else value(*m[k])) for k in keys]
+    runtime = "seconds_per_50_frames" in m
+    return cells + [value(*m["seconds_per_50_frames"]) if runtime else "-", device if runtime else "-"]
+
+
+def _num(v: float | None, unit: str) -> str:
+    return "-" if v is None else (f"{v:.2f}" if unit in ("%", "s") else f"{v:.4f}")
+
+
+def paper_rows(ref, keys: list[str], label: str, r: dict) -> list[str]:
+    """results.md rows beside ours: the paper's Any4D, the best baseline per metric (its name in brackets),
+    and ours minus each (the paper's units: % for fractions)."""
+    from .reference import compare
+
+    comp = {c.metric: c for c in compare(ref, {**r["mean"], "seconds_per_50_frames": r.get("seconds_per_50_frames")})}
+    lead = f"| {PAPER_PREFIX}"
+
+    def row(name: str, value, device: str) -> str:
+        return lead + f"{name} | - | - | " + " | ".join(_paper_cells(ref, keys, value, device)) + " |"
+
+    paper_device = "H100 (the paper)"
+    return [
+        row(f"Any4D ({ref.label})", lambda n, m: _num(comp[n].any4d, m.unit), paper_device),
+        row("best baseline", lambda n, m: "-" if comp[n].best is None else f"{_num(comp[n].best[1], m.unit)} "
+                                                                         f"({comp[n].best[0]})", paper_device),
+        row(f"Δ {label} − Any4D", lambda n, m: _num(comp[n].minus_any4d, m.unit), "ours vs the paper's"),
+        row(f"Δ {label} − best", lambda n, m: _num(comp[n].minus_best, m.unit), "ours vs the paper's"),
+    ]
+
+
+def write_results(out: Path, ckpt_name: str, results: dict, references=reference_for) -> None:
+    """Merge ``results`` ({benchmark: runner.evaluate entry}) of the run ``ckpt_name`` into ``out/results.json``
+    and ``out/results.md``. ``references(benchmark)`` gives the paper's rows (None: none): results.json keeps
+    them under the top-level key ``paper_reference`` ({benchmark: {run: record}}), apart from the runs;
+    results.md shows them under our rows of that benchmark (Any4D, best baseline, differences)."""
     out.mkdir(parents=True, exist_ok=True)
     jpath = out / "results.json"
     allres = json.loads(jpath.read_text()) if jpath.is_file() else {}
+    paper = allres.pop("paper_reference", {})
     allres.setdefault(ckpt_name, {}).update(results)
-    jpath.write_text(json.dumps({c: {"checkpoint": c, **({k: v for k, v in r.items() if k != "checkpoint"})}
-                                 for c, r in allres.items()}, indent=1, default=float))
+    refs = {name: references(name) for name in results}
+    for name, ref in refs.items():
+        if ref is not None:
+            r = results[name]
+            paper.setdefault(name, {})[ckpt_name] = reference_record(ref, r["mean"], r.get("seconds_per_50_frames"))
+    doc = {c: {"checkpoint": c, **({k: v for k, v in r.items() if k != "checkpoint"})} for c, r in allres.items()}
+    if paper:
+        doc["paper_reference"] = paper
+    jpath.write_text(json.dumps(doc, indent=1, default=float))
     mpath = out / "results.md"
     tables = _read_md(mpath)
     for name, r in results.items():
         keys = list(r["mean"])
-        head = "| checkpoint | inputs | sensors | " + " | ".join(LABELS.get(k, k) for k in keys) + " | s / 50 frames | device |"
+        head = ("| checkpoint | inputs | sensors | " + " | ".join(LABELS.get(k, k) for k in keys)
+                + " | s / 50 frames | device |")
         row = (f"| {ckpt_name} | {r['config']['inputs']}{' (oracle)' if r['config']['oracle'] else ''} | "
                f"{r['config'].get('sensors') or 'exact'} | "
                + " | ".join(_fmt(k, r["mean"][k]) for k in keys) + " | "
@@ -77,7 +158,10 @@ def write_results(out: Path, ckpt_name: str, results: dict) -> None:
         old_head, rows = tables.get(name, (head, {}))
         if old_head != head:
             rows = {}
+        rows = {k: v for k, v in rows.items() if not k.startswith(PAPER_PREFIX)}  # the paper's rows: remade
         rows[ckpt_name] = row
+        if refs[name] is not None:
+            rows.update((p.split("|")[1].strip(), p) for p in paper_rows(refs[name], keys, ckpt_name, r))
         tables[name] = (head, rows)
     lines = ["# Any4D evaluation", ""]
     for name, (head, rows) in tables.items():
