@@ -45,7 +45,7 @@ benchmarks:
     frames: 64
     points: all
     metric: true
-    metrics: [epe, apd, inliers, apd_tapvid3d]
+    metrics: [epe, apd, inliers, apd_tapvid3d, flow_epe, flow_inliers]
     resolution: [518, 336]
     verified: false
     note: "TAPVid-3D DriveTrack: 50 sequences with non-zero allocentric motion, first 64 frames, all points. The paper's list is not published: seeded subset of the scenes with motion."
@@ -60,7 +60,7 @@ benchmarks:
     frames: 64
     points: all
     metric: true
-    metrics: [epe, apd, inliers, apd_tapvid3d]
+    metrics: [epe, apd, inliers, apd_tapvid3d, flow_epe, flow_inliers]
     resolution: [518, 294]
     verified: false
     note: "TAPVid-3D Panoptic Studio: uniform subset of 50, first 64 frames. Seed/list unknown: seeded stand-in."
@@ -74,7 +74,7 @@ benchmarks:
     frames: null
     points: dynamic_tracks
     metric: true
-    metrics: [epe, apd, inliers, apd_tapvid3d]
+    metrics: [epe, apd, inliers, apd_tapvid3d, flow_epe, flow_inliers]
     resolution: [518, 294]
     verified: false
     note: "Dynamic Replica test split, in the paper's sparse 3D tracking table: the left camera's tracks (trajectories) with non-zero allocentric motion as queries, each scored at its reference-grid pixel. Frame count unknown: all frames."
@@ -89,7 +89,7 @@ benchmarks:
     frames: null
     points: moving_tracks
     metric: true
-    metrics: [epe, apd, inliers, apd_tapvid3d]
+    metrics: [epe, apd, inliers, apd_tapvid3d, flow_epe, flow_inliers]
     resolution: [518, 294]
     verified: false
     note: "LSFOdyssey, in the paper's sparse 3D tracking table. Appendix: static points (zero allocentric motion) filtered out, dynamic points as queries. Its GT is tracks only (no dynamic mask), so a track counts in a window where its GT allocentric motion is non-zero (moving_tracks; ASSUMED: per window, not per sequence). Frame count not stated: all frames (ASSUMED). Tested on the converter's fixture (tests/train/test_evaluate_paper.py)."
@@ -105,7 +105,7 @@ benchmarks:
     frames: null
     points: all
     metric: true
-    metrics: [epe, apd, inliers]
+    metrics: [epe, apd, inliers, flow_epe, flow_inliers]
     resolution: [518, 392]
     verified: false
     note: "Kubric-4D (GCD) test scenes scn02900 and above (min_index: the scene number, so GCD's 'data-scn02900' and raw 'scn02900' both count), dense scene flow; dynamic-camera variant. Only the first camera's video clips are scored."
@@ -120,7 +120,7 @@ benchmarks:
     frames: null
     points: all
     metric: true
-    metrics: [epe, apd, inliers]
+    metrics: [epe, apd, inliers, flow_epe, flow_inliers]
     resolution: [518, 392]
     verified: false
     note: "Kubric-4D (GCD) test scenes scn02900+ (min_index), static-camera variant, dense scene flow; view 0's video only (GCD's multiview clips are not scored)."
@@ -135,7 +135,7 @@ benchmarks:
     frames: null
     points: all
     metric: true
-    metrics: [epe, apd, inliers]
+    metrics: [epe, apd, inliers, flow_epe, flow_inliers]
     resolution: [518, 154]
     verified: false
     note: "Virtual KITTI 2 held-out scenes, dense scene flow. Which scenes are held out is not stated: convert the held-out scenes into this folder (add --scenes ...). Camera_0 only."
