@@ -410,6 +410,29 @@ def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_vis
     aliases ``apd``, ``aj``, ``oa``, plus ``scale_factor``. All NaN (with a warning) when no point is
     visible in the ground truth.
     """
+    pr, gt, pvis, gvis, intr = _tapvid3d_inputs(pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsics,
+                                                order, image_hw, metric_eval_resolution)
+    gocc, pocc = ~gvis, ~pvis
+    if not gvis.any():
+        return _tapvid3d_nan(gt.shape[0], get_trackwise_metrics)
+    scale, gocc, gt, pocc, pr, weights = _tapvid3d_scale(pr, gt, gocc, pocc, scaling, query_points,
+                                                         local_neighborhood_thresh)
+    out = _tapvid3d_threshold_scores(pr * scale, gt, gocc, pocc, weights, intr, use_fixed_metric_threshold,
+                                     get_trackwise_metrics)
+    out["scale_factor"] = scale if np.ndim(scale) == 0 else np.asarray(scale).reshape(scale.shape[:-1])
+    return out
+
+
+_TAPVID3D_KEYS = (["occlusion_accuracy"]
+                  + [f"{n}_{k}" for k in TAPVID3D_PIXEL_THRESHOLDS for n in ("pts_within", "jaccard")]
+                  + ["average_jaccard", "average_pts_within_thresh"])
+
+
+def _tapvid3d_inputs(pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsics, order, image_hw,
+                     metric_eval_resolution):
+    """Step 1 of :func:`tapvid3d_metrics`: the inputs checked, as float64 / bool arrays in (N, T) order (tracks
+    first), and the intrinsics [fx, fy, cx, cy] rescaled to ``metric_eval_resolution`` short side when
+    ``image_hw`` is given."""
     if order not in ("t n", "n t"):
         raise ValueError(f"tapvid3d_metrics: order must be 't n' or 'n t', got {order!r}")
     pr, gt = _np(pred_tracks), _np(gt_tracks)
@@ -426,28 +449,30 @@ def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_vis
     if image_hw is not None:
         h, w = image_hw
         intr = intr * (metric_eval_resolution / min(h, w))
-    gocc, pocc = ~gvis, ~pvis
+    return pr, gt, pvis, gvis, intr
 
-    keys = ["occlusion_accuracy"] + [f"{n}_{k}" for k in TAPVID3D_PIXEL_THRESHOLDS
-                                     for n in ("pts_within", "jaccard")] + ["average_jaccard",
-                                                                           "average_pts_within_thresh"]
-    if not gvis.any():
-        v = _nan("tapvid3d_metrics", "no point visible in the ground truth")
-        out = {k: (np.full(gt.shape[0], v) if get_trackwise_metrics else v) for k in keys}
-        out.update(apd=out["average_pts_within_thresh"], aj=out["average_jaccard"],
-                   oa=out["occlusion_accuracy"], scale_factor=v)
-        return out
 
+def _tapvid3d_nan(n_tracks: int, trackwise: bool) -> dict:
+    """The all-NaN result (with one warning) when no point is visible in the ground truth."""
+    v = _nan("tapvid3d_metrics", "no point visible in the ground truth")
+    out = {k: (np.full(n_tracks, v) if trackwise else v) for k in _TAPVID3D_KEYS}
+    out.update(apd=out["average_pts_within_thresh"], aj=out["average_jaccard"], oa=out["occlusion_accuracy"],
+               scale_factor=v)
+    return out
+
+
+def _tapvid3d_scale(pr, gt, gocc, pocc, scaling, query_points, local_neighborhood_thresh):
+    """Step 2: the prediction's scale by tapnet's ``scaling`` rule (see :func:`tapvid3d_metrics`): returns
+    (scale (scalar or broadcastable array), gocc, gt, pocc, pr, weights); ``local_neighborhood`` replaces the
+    tracks by the gathered neighbourhoods and their weights, the other rules keep them with weights 1."""
     weights = np.ones(gocc.shape)
-    pred_norms = np.sqrt(np.maximum(1e-12, np.sum(pr ** 2, axis=-1)))
-    gt_norms = np.sqrt(np.maximum(1e-12, np.sum(gt ** 2, axis=-1)))
     if scaling in ("per_trajectory", "local_neighborhood", "median_on_queries"):
         if query_points is None:
             raise ValueError(f"tapvid3d_metrics: scaling={scaling!r} needs query_points")
         qf = np.round(_np(query_points)[..., 0]).astype(np.int64)
     if scaling == "reproduce_2d":
-        scale = gt[..., -1:] / pr[..., -1:]
-    elif scaling in ("per_trajectory", "local_neighborhood"):
+        return gt[..., -1:] / pr[..., -1:], gocc, gt, pocc, pr, weights
+    if scaling in ("per_trajectory", "local_neighborhood"):
         idx = qf[:, None]
 
         def take(x):
@@ -457,25 +482,31 @@ def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_vis
         if scaling == "local_neighborhood":
             # as tapnet: gather first, then row i (track i's neighbourhood) is scaled by track i's factor
             gocc, gt, pocc, pr, weights = _local_tracks(gocc, gt, pocc, pr, local_neighborhood_thresh)
-    else:
-        either = gocc | pocc
-        pn, gn = np.where(either, np.nan, pred_norms), np.where(either, np.nan, gt_norms)
-        if scaling == "median_on_queries":
-            n_idx = np.arange(pn.shape[0])
-            pn, gn = pn[n_idx, qf], gn[n_idx, qf]
-        if scaling in ("median", "mean", "median_on_queries"):
-            if np.all(np.isnan(pn)):
-                scale = _nan("tapvid3d_metrics", "no point visible in both GT and prediction for scaling")
-            else:
-                f = np.nanmean if scaling == "mean" else np.nanmedian
-                scale = float(f(gn) / f(pn))
-        elif scaling == "none":
-            scale = 1.0
+        return scale, gocc, gt, pocc, pr, weights
+    pred_norms = np.sqrt(np.maximum(1e-12, np.sum(pr ** 2, axis=-1)))
+    gt_norms = np.sqrt(np.maximum(1e-12, np.sum(gt ** 2, axis=-1)))
+    either = gocc | pocc
+    pn, gn = np.where(either, np.nan, pred_norms), np.where(either, np.nan, gt_norms)
+    if scaling == "median_on_queries":
+        n_idx = np.arange(pn.shape[0])
+        pn, gn = pn[n_idx, qf], gn[n_idx, qf]
+    if scaling in ("median", "mean", "median_on_queries"):
+        if np.all(np.isnan(pn)):
+            scale = _nan("tapvid3d_metrics", "no point visible in both GT and prediction for scaling")
         else:
-            raise ValueError(f"tapvid3d_metrics: unknown scaling {scaling!r}")
-    pr = pr * scale
+            f = np.nanmean if scaling == "mean" else np.nanmedian
+            scale = float(f(gn) / f(pn))
+    elif scaling == "none":
+        scale = 1.0
+    else:
+        raise ValueError(f"tapvid3d_metrics: unknown scaling {scaling!r}")
+    return scale, gocc, gt, pocc, pr, weights
 
-    axis = (-1,) if get_trackwise_metrics else (-2, -1)
+
+def _tapvid3d_threshold_scores(pr, gt, gocc, pocc, weights, intr, use_fixed, trackwise) -> dict:
+    """Step 3: occlusion accuracy, points within / Jaccard at each threshold and their means (the already
+    scaled prediction ``pr``), weighted by ``weights``; per video, or per track with ``trackwise``."""
+    axis = (-1,) if trackwise else (-2, -1)
 
     def wsum(x):
         return np.sum(x * weights, axis=axis)
@@ -487,7 +518,7 @@ def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_vis
         mean_f = math.sqrt(intr[0] * intr[1])
         fracs, jacs = [], []
         for k in TAPVID3D_PIXEL_THRESHOLDS:
-            thr = TAPVID3D_FIXED_METRIC_THRESH[k] if use_fixed_metric_threshold else k * gt[..., -1] / mean_f
+            thr = TAPVID3D_FIXED_METRIC_THRESH[k] if use_fixed else k * gt[..., -1] / mean_f
             within = np.sum((pr - gt) ** 2, axis=-1) < np.square(thr)
             correct = within & vis
             frac = wsum(correct) / wsum(vis)
@@ -502,7 +533,6 @@ def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_vis
     out["occlusion_accuracy"] = _scalar(out["occlusion_accuracy"])
     out["apd"], out["aj"], out["oa"] = out["average_pts_within_thresh"], out["average_jaccard"], \
         out["occlusion_accuracy"]
-    out["scale_factor"] = scale if np.ndim(scale) == 0 else np.asarray(scale).reshape(scale.shape[:-1])
     return out
 
 
