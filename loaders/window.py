@@ -86,11 +86,15 @@ def loader_config(spec: WindowSpec) -> tuple[DatasetConfig, LoaderConfig]:
         suite = dataclasses.replace(suite, pose=dataclasses.replace(suite.pose, fallback_fps=spec.sensors_fps))
     ds = DatasetConfig(name=spec.dataset.replace(".", "_"), path=spec.dataset, weight=1.0, sensors=suite)
     keep = {f"keep_{m}": float(m in spec.modalities) for m in MODALITIES}
-    cfg = LoaderConfig(datasets=(ds,), batches_per_epoch=1,
-                       resolution=ResolutionConfig(sizes=((W, H),), crop_scale=(1.0, 1.0), random_position=False,
-                                                   rgb_interpolation="auto"),
-                       augment=AugmentConfig(probability=0.0),
-                       conditioning=ConditioningConfig(any_probability=1.0, **keep))
+    cfg = LoaderConfig(
+        datasets=(ds,),
+        batches_per_epoch=1,
+        resolution=ResolutionConfig(
+            sizes=((W, H),), crop_scale=(1.0, 1.0), random_position=False, rgb_interpolation="auto"
+        ),
+        augment=AugmentConfig(probability=0.0),
+        conditioning=ConditioningConfig(any_probability=1.0, **keep),
+    )
     return ds, cfg
 
 
@@ -104,8 +108,9 @@ def window_batch(spec: WindowSpec) -> WindowBatch:
     # fill_sample's seed parts are (seed, epoch, rank, worker, batch, slot, attempt); the window's seed takes
     # the batch slot, the others are 0: one window is one batch of one sample, drawn once.
     parts = (0, 0, 0, 0, seed, 0, 0)
-    boxes = fill_sample(buf, 0, ViewTuple(spec.clip, frames, 0, 0), TupleSource.of_clip(spec.clip, cfg.views), ds,
-                        cfg, parts)
+    boxes = fill_sample(
+        buf, 0, ViewTuple(spec.clip, frames, 0, 0), TupleSource.of_clip(spec.clip, cfg.views), ds, cfg, parts
+    )
     packed = buf.to_torch()
     return WindowBatch(expand_batch(packed), packed, [b for b, _ in boxes])
 

@@ -28,8 +28,14 @@ def short_manifest(tmp_path_factory) -> list[str]:
     sequence (1 window of 4 views, 2 of 2), so the runs with a forward stay a few windows long."""
     import yaml
 
-    entry = {"dataset": "synthetic", "task": "scene_flow", "sequences": {"rule": "all"}, "frames": 4,
-             "points": "dynamic", "resolution": [56, 42]}
+    entry = {
+        "dataset": "synthetic",
+        "task": "scene_flow",
+        "sequences": {"rule": "all"},
+        "frames": 4,
+        "points": "dynamic",
+        "resolution": [56, 42],
+    }
     path = tmp_path_factory.mktemp("manifest") / "benchmarks.yaml"
     path.write_text(yaml.safe_dump({"benchmarks": {"short_flow": entry}}))
     return ["--manifest", str(path), "--benchmark", "short_flow", "--max-sequences", "1"]
@@ -60,8 +66,12 @@ def test_point_scores_flow_columns_hand_computed():
 def test_window_spec_rejects_what_no_window_has():
     from loaders.window import WindowSpec
 
-    for kw, match in (({"frames": ()}, "at least one"), ({"modalities": ("lidar",)}, "modalities"),
-                      ({"sensors": "nope"}, "sensors"), ({"resolution": (0, 42)}, "resolution")):
+    for kw, match in (
+        ({"frames": ()}, "at least one"),
+        ({"modalities": ("lidar",)}, "modalities"),
+        ({"sensors": "nope"}, "sensors"),
+        ({"resolution": (0, 42)}, "resolution"),
+    ):
         with pytest.raises(ValueError, match=match):
             WindowSpec(**{"clip": None, "frames": (0, 1), "resolution": (56, 42), **kw})
 
@@ -90,9 +100,24 @@ def test_window_batch_gives_exactly_the_named_modalities(train_data):
 
 def test_inputs_sweep_writes_the_multimodal_table(train_data, tmp_path):
     out = tmp_path / "out"
-    rc = ev.run([*ORACLE, "--inputs-sweep", "--benchmark", "synthetic_scene_flow", "--benchmark",
-                 "synthetic_tracking3d", "--views", "2", "--max-sequences", "1", "--data", str(train_data),
-                 "--out", str(out)])
+    rc = ev.run(
+        [
+            *ORACLE,
+            "--inputs-sweep",
+            "--benchmark",
+            "synthetic_scene_flow",
+            "--benchmark",
+            "synthetic_tracking3d",
+            "--views",
+            "2",
+            "--max-sequences",
+            "1",
+            "--data",
+            str(train_data),
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     md = (out / "inputs_sweep.md").read_text().splitlines()
     rows = [line for line in md if line.startswith("| Images")]
@@ -103,15 +128,33 @@ def test_inputs_sweep_writes_the_multimodal_table(train_data, tmp_path):
         assert r.split("|")[2:10] == [" 0.0000 ", " 100.0 ", " 0.0000 ", " 100.0 "] * 2, r
     res = json.loads((out / "inputs_sweep.json").read_text())["results"]
     assert set(res) == set(sweeps.INPUT_ROWS) and res["all"]["synthetic_scene_flow"]["config"]["inputs"] == "all"
-    assert set(json.loads((out / "results.json").read_text())) == {"oracle", "oracle@geometry", "oracle@doppler",
-                                                                    "oracle@all"}
+    assert set(json.loads((out / "results.json").read_text())) == {
+        "oracle",
+        "oracle@geometry",
+        "oracle@doppler",
+        "oracle@all",
+    }
 
 
 def test_views_sweep_csv_png_and_runtime_device(train_data, short_manifest, tmp_path, capsys):
     """The tiny random model: EPE per number of views, the forward's seconds per 50 frames and the device."""
     out = tmp_path / "out"
-    rc = ev.run(["--ckpt", "tiny-random", "--no-progress", "--device", "cpu", "--views-sweep", "2,4",
-                 *short_manifest, "--data", str(train_data), "--out", str(out)])
+    rc = ev.run(
+        [
+            "--ckpt",
+            "tiny-random",
+            "--no-progress",
+            "--device",
+            "cpu",
+            "--views-sweep",
+            "2,4",
+            *short_manifest,
+            "--data",
+            str(train_data),
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     with open(out / "views_sweep.csv") as f:
         rows = list(csv.DictReader(f))
@@ -128,8 +171,23 @@ def test_viz_records_the_first_n_scored_windows(train_data, tmp_path):
     from rerun.chunk import RrdReader
 
     out = tmp_path / "out"
-    rc = ev.run([*ORACLE, "--viz", "2", "--views", "2", "--benchmark", "synthetic_scene_flow", "--max-sequences",
-                 "1", "--data", str(train_data), "--out", str(out)])
+    rc = ev.run(
+        [
+            *ORACLE,
+            "--viz",
+            "2",
+            "--views",
+            "2",
+            "--benchmark",
+            "synthetic_scene_flow",
+            "--max-sequences",
+            "1",
+            "--data",
+            str(train_data),
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     entities = {c.entity_path for c in RrdReader(out / "predictions.rrd").stream()}
     assert "/eval/synthetic_scene_flow/w1/pred/after_motion" in entities
@@ -144,8 +202,20 @@ def test_official_checkpoint_converted_on_the_fly(train_data, short_manifest, tm
     path = tmp_path / "any4d_tiny.pth"
     state = random_official_state(make_config("tiny"), "any4d", seed=0)
     torch.save({"model": state, "epoch": 7}, path)
-    base = ["--ckpt", str(path), "--official-config", "tiny", "--no-progress", "--device", "cpu", "--views", "4",
-            *short_manifest, "--data", str(train_data)]
+    base = [
+        "--ckpt",
+        str(path),
+        "--official-config",
+        "tiny",
+        "--no-progress",
+        "--device",
+        "cpu",
+        "--views",
+        "4",
+        *short_manifest,
+        "--data",
+        str(train_data),
+    ]
     assert ev.run([*base, "--out", str(tmp_path / "out")]) == 0
     printed = capsys.readouterr().out
     assert f"official checkpoint {path} converted on the fly: any4d checkpoint" in printed
@@ -158,16 +228,19 @@ def test_official_checkpoint_converted_on_the_fly(train_data, short_manifest, tm
     assert "does not match" in _one_error_line(capsys)
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["--views", "two"], "invalid int value"),
-    (["--inputs", "lidar"], "invalid choice"),
-    (["--views", "0"], "--views"),
-    (["--viz", "-1"], "--viz"),
-    (["--views-sweep", "2,x"], "--views-sweep"),
-    (["--views-sweep", "2", "--inputs-sweep"], "separate runs"),
-    (["--benchmark", "nope"], "unknown benchmark"),
-    (["--ckpt", "missing.safetensors", "--benchmark", "synthetic_scene_flow"], "no such file"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--views", "two"], "invalid int value"),
+        (["--inputs", "lidar"], "invalid choice"),
+        (["--views", "0"], "--views"),
+        (["--viz", "-1"], "--viz"),
+        (["--views-sweep", "2,x"], "--views-sweep"),
+        (["--views-sweep", "2", "--inputs-sweep"], "separate runs"),
+        (["--benchmark", "nope"], "unknown benchmark"),
+        (["--ckpt", "missing.safetensors", "--benchmark", "synthetic_scene_flow"], "no such file"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(argv, match, train_data, tmp_path, capsys):
     base = ["--ckpt", "tiny-random", "--data", str(train_data), "--out", str(tmp_path)]
     if "--benchmark" not in argv and "--views-sweep" not in argv:
@@ -190,14 +263,41 @@ def test_moving_tracks_are_the_dynamic_tracks_of_the_scene_truth(train_data, tmp
     dynamic mask) counts: the scene's moving instances move in every window, its background never does."""
     import yaml
 
-    entry = {"dataset": "synthetic", "task": "scene_flow", "sequences": {"rule": "all"}, "frames": 8,
-             "resolution": [56, 42]}
+    entry = {
+        "dataset": "synthetic",
+        "task": "scene_flow",
+        "sequences": {"rule": "all"},
+        "frames": 8,
+        "resolution": [56, 42],
+    }
     manifest = tmp_path / "m.yaml"
-    manifest.write_text(yaml.safe_dump({"benchmarks": {p: {**entry, "points": p}
-                                                       for p in ("moving_tracks", "dynamic_tracks", "tracks")}}))
-    assert ev.run([*ORACLE, "--manifest", str(manifest), "--benchmark", "moving_tracks", "--benchmark",
-                   "dynamic_tracks", "--benchmark", "tracks", "--views", "4", "--data", str(train_data),
-                   "--out", str(tmp_path / "o")]) == 0
+    manifest.write_text(
+        yaml.safe_dump(
+            {"benchmarks": {p: {**entry, "points": p} for p in ("moving_tracks", "dynamic_tracks", "tracks")}}
+        )
+    )
+    assert (
+        ev.run(
+            [
+                *ORACLE,
+                "--manifest",
+                str(manifest),
+                "--benchmark",
+                "moving_tracks",
+                "--benchmark",
+                "dynamic_tracks",
+                "--benchmark",
+                "tracks",
+                "--views",
+                "4",
+                "--data",
+                str(train_data),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 0
+    )
     r = json.loads((tmp_path / "o" / "results.json").read_text())["oracle"]
     for seq, s in r["moving_tracks"]["per_sequence"].items():
         dyn, every = r["dynamic_tracks"]["per_sequence"][seq]["points"], r["tracks"]["per_sequence"][seq]["points"]
@@ -211,13 +311,15 @@ def test_manifest_states_the_appendix_protocol():
     import re
 
     root = Path(__file__).resolve().parents[2]
-    found = [p / "paper" / "any4d_cvpr2026.tex" for p in (root / "shared", root.parent / "shared",
-                                                            root.parent.parent / "shared")]
+    found = [
+        p / "paper" / "any4d_cvpr2026.tex"
+        for p in (root / "shared", root.parent / "shared", root.parent.parent / "shared")
+    ]
     found = [p for p in found if p.is_file()]
     if not found:
         pytest.skip("the paper's source (shared/paper/any4d_cvpr2026.tex) is not beside this checkout")
     text = found[0].read_text()
-    appendix = text[text.index("\\section{Benchmarking Setup Details}"):][:2000]
+    appendix = text[text.index("\\section{Benchmarking Setup Details}") :][:2000]
     count = int(re.search(r"uniform subset of (\d+) sequences", appendix).group(1))
     frames = int(re.search(r"first (\d+) frames", appendix).group(1))
     assert "use all points" in appendix and "non-zero allocentric motion" in appendix
@@ -240,15 +342,30 @@ def test_results_put_the_papers_rows_beside_ours(tmp_path):
 
     ref = load_reference("drivetrack")
     ours = {"epe": ref.any4d["points_epe"] + 0.25, "apd": 0.5, "inliers": 0.2, "apd_tapvid3d": 0.3}
-    r = {"drivetrack": {"mean": ours, "config": {"inputs": "images", "oracle": False},
-                        "seconds_per_50_frames": 2.0, "runtime_device": "CPU test"}}
+    r = {
+        "drivetrack": {
+            "mean": ours,
+            "config": {"inputs": "images", "oracle": False},
+            "seconds_per_50_frames": 2.0,
+            "runtime_device": "CPU test",
+        }
+    }
     write_results(tmp_path, "a.pth", r)
     write_results(tmp_path, "b.pth", r)
     md = (tmp_path / "results.md").read_text()
-    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[4:-1]]
-            for line in md.splitlines() if line.startswith("| ") and "---" not in line and "checkpoint" not in line}
-    assert list(rows) == ["a.pth", "b.pth", "paper Any4D (tab:3d_tracking)", "paper best baseline",
-                          "paper Δ b.pth − Any4D", "paper Δ b.pth − best"]
+    rows = {
+        line.split("|")[1].strip(): [c.strip() for c in line.split("|")[4:-1]]
+        for line in md.splitlines()
+        if line.startswith("| ") and "---" not in line and "checkpoint" not in line
+    }
+    assert list(rows) == [
+        "a.pth",
+        "b.pth",
+        "paper Any4D (tab:3d_tracking)",
+        "paper best baseline",
+        "paper Δ b.pth − Any4D",
+        "paper Δ b.pth − best",
+    ]
     assert float(rows["paper Any4D (tab:3d_tracking)"][0]) == pytest.approx(ref.any4d["points_epe"])
     assert float(rows["paper Δ b.pth − Any4D"][0]) == pytest.approx(0.25, abs=1e-4)
     name, best = best_baseline(ref, "points_apd")

@@ -21,8 +21,9 @@ def track_mask(track_pix: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return m.reshape(V, H, W)
 
 
-def make_batch(clip, frames: list[int], bench: Benchmark, inputs: str, sensors: str | None = None,
-               sensors_fps: float | None = None):
+def make_batch(
+    clip, frames: list[int], bench: Benchmark, inputs: str, sensors: str | None = None, sensors_fps: float | None = None
+):
     """(contract batch of one sample, crop boxes) for the window ``frames`` of ``clip`` at the benchmark's
     resolution with the conditioning of ``inputs`` (an ``INPUTS`` name); ``sensors``: a
     ``loaders.sensors.SUITES`` name whose simulated sensors replace the exact inputs (seeded by the clip
@@ -32,9 +33,17 @@ def make_batch(clip, frames: list[int], bench: Benchmark, inputs: str, sensors: 
     ``eval_ref_from_view`` (1, V, 4, 4) the GT poses (float64), for the TAPVid-3D camera-frame metric, and
     ``eval_track_pix`` (V, T) the reference-grid pixels of the tracks known at each view's time (-1
     padding), for ``points: tracks``."""
-    w = window_batch(WindowSpec(clip=clip, frames=tuple(frames), resolution=tuple(bench.resolution),
-                                modalities=INPUTS[inputs], dataset=bench.dataset, sensors=sensors,
-                                sensors_fps=sensors_fps))
+    w = window_batch(
+        WindowSpec(
+            clip=clip,
+            frames=tuple(frames),
+            resolution=tuple(bench.resolution),
+            modalities=INPUTS[inputs],
+            dataset=bench.dataset,
+            sensors=sensors,
+            sensors_fps=sensors_fps,
+        )
+    )
     batch, packed = w.batch, w.packed
     batch["eval_K_pix"] = packed["K_pix"].double().clone()
     batch["eval_ref_from_view"] = packed["ref_from_view"].double().clone()

@@ -29,8 +29,16 @@ from .sweeps import SWEEP_BENCHMARKS, inputs_sweep, parse_views, views_sweep, wr
 PROG = "python -m train.evaluate"
 DESCRIPTION = "Benchmark evaluation of an Any4D checkpoint: python -m train.evaluate --ckpt CKPT --benchmark NAME."
 #: units of the console summary (issue 21): fractions are printed x100 as percent
-UNITS = {"epe": "m", "apd": "%", "inliers": "%", "apd_tapvid3d": "%", "abs_rel": "", "delta_1.25": "%",
-         "flow_epe": "m", "flow_inliers": "%"}
+UNITS = {
+    "epe": "m",
+    "apd": "%",
+    "inliers": "%",
+    "apd_tapvid3d": "%",
+    "abs_rel": "",
+    "delta_1.25": "%",
+    "flow_epe": "m",
+    "flow_inliers": "%",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,59 +50,122 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description=DESCRIPTION)
-    p.add_argument("--ckpt", required=True,
-                   help="our safetensors checkpoint (model.checkpoint.load_model), an official Any4D .pth "
-                        "(any4d_4v_combined.pth) or MapAnything file converted on the fly (model.official), "
-                        "or 'tiny-random'")
-    p.add_argument("--official-config", default="paper",
-                   help="model.config name the official checkpoint is loaded into (default: paper)")
-    p.add_argument("--official-source", default="auto", choices=("auto", "any4d", "mapanything"),
-                   help="layout of the official checkpoint (default: detected from its keys)")
-    p.add_argument("--benchmark", action="append", default=None,
-                   help="benchmark name of the manifest (repeatable; 'paper' = the paper's, 'synthetic' = "
-                        "synthetic_*); required unless a sweep is given")
+    p.add_argument(
+        "--ckpt",
+        required=True,
+        help="our safetensors checkpoint (model.checkpoint.load_model), an official Any4D .pth "
+        "(any4d_4v_combined.pth) or MapAnything file converted on the fly (model.official), "
+        "or 'tiny-random'",
+    )
+    p.add_argument(
+        "--official-config",
+        default="paper",
+        help="model.config name the official checkpoint is loaded into (default: paper)",
+    )
+    p.add_argument(
+        "--official-source",
+        default="auto",
+        choices=("auto", "any4d", "mapanything"),
+        help="layout of the official checkpoint (default: detected from its keys)",
+    )
+    p.add_argument(
+        "--benchmark",
+        action="append",
+        default=None,
+        help="benchmark name of the manifest (repeatable; 'paper' = the paper's, 'synthetic' = "
+        "synthetic_*); required unless a sweep is given",
+    )
     p.add_argument("--data", default="data", help="root of the converted datasets")
     p.add_argument("--inputs", default="images", choices=tuple(INPUTS))
     p.add_argument("--views", type=int, default=4, help="frames per window (the first is the reference)")
-    p.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"), default=None,
-                   help="model input size for every benchmark (multiples of 14), instead of the manifest's")
+    p.add_argument(
+        "--resolution",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        default=None,
+        help="model input size for every benchmark (multiples of 14), instead of the manifest's",
+    )
     p.add_argument("--out", default="out/eval")
     p.add_argument("--oracle", action="store_true", help="use the ground truth as the prediction")
-    p.add_argument("--sensors", default=None, choices=sorted(SENSOR_SUITES),
-                   help="simulated sensors (loaders.sensors.SUITES) replace the exact inputs given by --inputs")
-    p.add_argument("--sensors-fps", type=float, default=None,
-                   help="frame rate for the pose drift of --sensors where frames have no timestamp")
+    p.add_argument(
+        "--sensors",
+        default=None,
+        choices=sorted(SENSOR_SUITES),
+        help="simulated sensors (loaders.sensors.SUITES) replace the exact inputs given by --inputs",
+    )
+    p.add_argument(
+        "--sensors-fps",
+        type=float,
+        default=None,
+        help="frame rate for the pose drift of --sensors where frames have no timestamp",
+    )
     p.add_argument("--max-sequences", type=int, default=None)
     p.add_argument("--manifest", default=str(MANIFEST))
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    p.add_argument("--align-scale", dest="align_scale", action="store_true", default=None,
-                   help="median-scale-align predicted points (override the manifest's metric flag)")
+    p.add_argument(
+        "--align-scale",
+        dest="align_scale",
+        action="store_true",
+        default=None,
+        help="median-scale-align predicted points (override the manifest's metric flag)",
+    )
     p.add_argument("--no-align-scale", dest="align_scale", action="store_false")
-    p.add_argument("--perturb-offset", type=float, default=0.0,
-                   help="testing: add (D, 0, 0) m to every predicted point and D m to predicted depth")
-    p.add_argument("--gt-flow", default="loader", choices=("loader", "clip"),
-                   help="GT motion: the loader's flow on the batch grid (default) or Clip.scene_flow at the "
-                        "nearest native pixel (identical at native resolution)")
+    p.add_argument(
+        "--perturb-offset",
+        type=float,
+        default=0.0,
+        help="testing: add (D, 0, 0) m to every predicted point and D m to predicted depth",
+    )
+    p.add_argument(
+        "--gt-flow",
+        default="loader",
+        choices=("loader", "clip"),
+        help="GT motion: the loader's flow on the batch grid (default) or Clip.scene_flow at the "
+        "nearest native pixel (identical at native resolution)",
+    )
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--inputs-sweep", action="store_true",
-                   help="the paper's multi-modal table: every --inputs set (images, geometry, doppler, all) on the "
-                        "benchmarks (default kubric4d_static, lsfodyssey); OUT/inputs_sweep.md")
-    p.add_argument("--views-sweep", default=None, metavar="V1,V2,...",
-                   help="the paper's multi-view figure: EPE against views per window, e.g. 2,4,8,16,32,64; "
-                        "OUT/views_sweep.csv, .png, .md")
-    p.add_argument("--viz", type=int, default=0, metavar="N",
-                   help="write predictions next to ground truth for the first N windows to OUT/predictions.rrd "
-                        "(rerun; the optional extra viz)")
+    p.add_argument(
+        "--inputs-sweep",
+        action="store_true",
+        help="the paper's multi-modal table: every --inputs set (images, geometry, doppler, all) on the "
+        "benchmarks (default kubric4d_static, lsfodyssey); OUT/inputs_sweep.md",
+    )
+    p.add_argument(
+        "--views-sweep",
+        default=None,
+        metavar="V1,V2,...",
+        help="the paper's multi-view figure: EPE against views per window, e.g. 2,4,8,16,32,64; "
+        "OUT/views_sweep.csv, .png, .md",
+    )
+    p.add_argument(
+        "--viz",
+        type=int,
+        default=0,
+        metavar="N",
+        help="write predictions next to ground truth for the first N windows to OUT/predictions.rrd "
+        "(rerun; the optional extra viz)",
+    )
     return p
 
 
 def options(args: argparse.Namespace) -> EvalOptions:
     """The run's :class:`EvalOptions` from the parsed flags (ValueError on a bad value)."""
-    return EvalOptions(data=args.data, views=args.views, inputs=args.inputs, sensors=args.sensors,
-                       sensors_fps=args.sensors_fps, oracle=args.oracle, perturb_offset=args.perturb_offset,
-                       align_scale=args.align_scale, gt_flow=args.gt_flow, max_sequences=args.max_sequences,
-                       device=args.device, no_progress=args.no_progress,
-                       resolution_override=None if args.resolution is None else tuple(args.resolution))
+    return EvalOptions(
+        data=args.data,
+        views=args.views,
+        inputs=args.inputs,
+        sensors=args.sensors,
+        sensors_fps=args.sensors_fps,
+        oracle=args.oracle,
+        perturb_offset=args.perturb_offset,
+        align_scale=args.align_scale,
+        gt_flow=args.gt_flow,
+        max_sequences=args.max_sequences,
+        device=args.device,
+        no_progress=args.no_progress,
+        resolution_override=None if args.resolution is None else tuple(args.resolution),
+    )
 
 
 def benchmark_names(requested: list[str], benches: dict) -> list[str]:
@@ -179,13 +250,17 @@ def run(argv: list[str] | None = None) -> int:
     if opts.resolution_override is not None:
         benches = {n: dataclasses.replace(b, resolution=opts.resolution_override) for n, b in benches.items()}
     if (args.inputs_sweep or views) and any(benches[n].task == "video_depth" for n in names):
-        return _error(f"the sweeps score motion; video_depth benchmarks cannot be swept: "
-                      f"{[n for n in names if benches[n].task == 'video_depth']}")
+        return _error(
+            f"the sweeps score motion; video_depth benchmarks cannot be swept: "
+            f"{[n for n in names if benches[n].task == 'video_depth']}"
+        )
     for n in names:  # every folder first: a missing one fails before any model time is spent
         folder = Path(opts.data) / benches[n].dataset
         if not (folder / "index.json").is_file():
-            return _error(f"benchmark {n!r}: converted dataset folder {folder} (index.json) is missing; convert it "
-                          f"first: {conversion_hint(benches[n], Path(opts.data))}")
+            return _error(
+                f"benchmark {n!r}: converted dataset folder {folder} (index.json) is missing; convert it "
+                f"first: {conversion_hint(benches[n], Path(opts.data))}"
+            )
     model, problem = _load_model(args, opts)
     if problem:
         return _error(problem)

@@ -24,17 +24,23 @@ POINTS = ("all", "dynamic", "tracks", "dynamic_tracks", "moving_tracks")
 #: metres of GT motion over a window below which a point counts as static (float32 noise of a point at rest)
 STATIC_MOTION_M = 1e-6
 #: --inputs name -> the conditioning modalities given to the model (``loaders.window.MODALITIES``)
-INPUTS = {"images": (), "geometry": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans"),
-          "doppler": ("doppler",), "all": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")}
+INPUTS = {
+    "images": (),
+    "geometry": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans"),
+    "doppler": ("doppler",),
+    "all": ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler"),
+}
 POINT_METRICS = ("epe", "apd", "inliers")
 TRACK_METRICS = (*POINT_METRICS, "apd_tapvid3d")
 #: the paper's "Scene Flow" columns (EPE and tau of the flow vectors P_t - P_ref), computed for every motion
 #: benchmark and kept per sequence; reported in the mean when a benchmark's ``metrics`` names them
 FLOW_METRICS = ("flow_epe", "flow_inliers")
 #: TAPVid-3D metrics this harness does not report, and why (written to results.json for tracking3d).
-NOT_REPORTED = {"aj_tapvid3d": "3D-AJ needs a predicted visibility (occlusion) per point; the Any4D model predicts none",
-                "oa_tapvid3d": "OA (occlusion accuracy) needs a predicted visibility (occlusion) per point; the Any4D "
-                               "model predicts none"}
+NOT_REPORTED = {
+    "aj_tapvid3d": "3D-AJ needs a predicted visibility (occlusion) per point; the Any4D model predicts none",
+    "oa_tapvid3d": "OA (occlusion accuracy) needs a predicted visibility (occlusion) per point; the Any4D "
+    "model predicts none",
+}
 DEPTH_METRICS = ("abs_rel", "delta_1.25")
 DEPTH_ALIGN = ("scale&shift", "scale", "scale_lstsq", "median", "metric")
 
@@ -115,12 +121,15 @@ class Benchmark:
         if self.depth_align not in DEPTH_ALIGN:
             raise ManifestError(f"{w}: depth_align {self.depth_align!r} not in {DEPTH_ALIGN}")
         allowed = {"video_depth": DEPTH_METRICS, "tracking3d": TRACK_METRICS + FLOW_METRICS}.get(
-            self.task, POINT_METRICS + FLOW_METRICS)
+            self.task, POINT_METRICS + FLOW_METRICS
+        )
         bad = [m for m in self.metrics if m not in allowed]
         if bad:
             raise ManifestError(f"{w}: metrics {bad} not available for task {self.task!r} (allowed {allowed})")
         if len(self.resolution) != 2 or any(not isinstance(x, int) or x <= 0 or x % 14 for x in self.resolution):
-            raise ManifestError(f"{w}: resolution must be [W, H], positive multiples of 14, got {list(self.resolution)}")
+            raise ManifestError(
+                f"{w}: resolution must be [W, H], positive multiples of 14, got {list(self.resolution)}"
+            )
         for k in ("metric", "verified"):
             if not isinstance(getattr(self, k), bool):
                 raise ManifestError(f"{w}: {k} must be true or false")
@@ -137,8 +146,10 @@ class Benchmark:
 def parse_benchmarks(data: Any) -> dict[str, Benchmark]:
     """Typed benchmarks from the manifest's parsed YAML (unknown keys rejected)."""
     if not isinstance(data, dict) or set(data) != {"benchmarks"}:
-        raise ManifestError(f"manifest: expected exactly the top-level key 'benchmarks', got "
-                            f"{sorted(data) if isinstance(data, dict) else type(data).__name__}")
+        raise ManifestError(
+            f"manifest: expected exactly the top-level key 'benchmarks', got "
+            f"{sorted(data) if isinstance(data, dict) else type(data).__name__}"
+        )
     out = {}
     for name, entry in (data["benchmarks"] or {}).items():
         d = _fields(Benchmark, entry, f"benchmark {name!r}")

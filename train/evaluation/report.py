@@ -18,10 +18,16 @@ def _fmt(k: str, v) -> str:
     return f"{v:.4f}"
 
 
-LABELS = {"epe": "EPE (m) ↓", "apd": "APD (%) ↑", "inliers": "Inliers (%) ↑",
-          "apd_tapvid3d": "APD TAPVid-3D (%) ↑", "abs_rel": "AbsRel ↓", "flow_epe": "flow EPE (m) ↓",
-          "flow_inliers": "flow τ<0.1 m (%) ↑",
-          "delta_1.25": "δ<1.25 (%) ↑"}
+LABELS = {
+    "epe": "EPE (m) ↓",
+    "apd": "APD (%) ↑",
+    "inliers": "Inliers (%) ↑",
+    "apd_tapvid3d": "APD TAPVid-3D (%) ↑",
+    "abs_rel": "AbsRel ↓",
+    "flow_epe": "flow EPE (m) ↓",
+    "flow_inliers": "flow τ<0.1 m (%) ↑",
+    "delta_1.25": "δ<1.25 (%) ↑",
+}
 
 
 def _read_md(path: Path) -> dict[str, tuple[str, dict[str, str]]]:
@@ -85,10 +91,20 @@ def reference_record(ref, mean: dict, seconds_per_50: float | None) -> dict:
     from .reference import compare
 
     ours = {**mean, "seconds_per_50_frames": seconds_per_50}
-    return {"table": ref.label, "any4d": dict(ref.any4d or {}),
-            "comparison": {c.metric: {"ours": c.ours, "any4d": c.any4d, "best_baseline": c.best,
-                                      "ours_minus_any4d": c.minus_any4d, "ours_minus_best": c.minus_best}
-                           for c in compare(ref, {k: v for k, v in ours.items() if v is not None})}}
+    return {
+        "table": ref.label,
+        "any4d": dict(ref.any4d or {}),
+        "comparison": {
+            c.metric: {
+                "ours": c.ours,
+                "any4d": c.any4d,
+                "best_baseline": c.best,
+                "ours_minus_any4d": c.minus_any4d,
+                "ours_minus_best": c.minus_best,
+            }
+            for c in compare(ref, {k: v for k, v in ours.items() if v is not None})
+        },
+    }
 
 
 def _paper_cells(ref, keys: list[str], value, device: str) -> list[str]:
@@ -118,8 +134,11 @@ def paper_rows(ref, keys: list[str], label: str, r: dict) -> list[str]:
     paper_device = "H100 (the paper)"
     return [
         row(f"Any4D ({ref.label})", lambda n, m: _num(comp[n].any4d, m.unit), paper_device),
-        row("best baseline", lambda n, m: "-" if comp[n].best is None else f"{_num(comp[n].best[1], m.unit)} "
-                                                                         f"({comp[n].best[0]})", paper_device),
+        row(
+            "best baseline",
+            lambda n, m: "-" if comp[n].best is None else f"{_num(comp[n].best[1], m.unit)} ({comp[n].best[0]})",
+            paper_device,
+        ),
         row(f"Δ {label} − Any4D", lambda n, m: _num(comp[n].minus_any4d, m.unit), "ours vs the paper's"),
         row(f"Δ {label} − best", lambda n, m: _num(comp[n].minus_best, m.unit), "ours vs the paper's"),
     ]
@@ -148,13 +167,21 @@ def write_results(out: Path, ckpt_name: str, results: dict, references=reference
     tables = _read_md(mpath)
     for name, r in results.items():
         keys = list(r["mean"])
-        head = ("| checkpoint | inputs | sensors | " + " | ".join(LABELS.get(k, k) for k in keys)
-                + " | s / 50 frames | device |")
-        row = (f"| {ckpt_name} | {r['config']['inputs']}{' (oracle)' if r['config']['oracle'] else ''} | "
-               f"{r['config'].get('sensors') or 'exact'} | "
-               + " | ".join(_fmt(k, r["mean"][k]) for k in keys) + " | "
-               + (f"{r['seconds_per_50_frames']:.3f}" if r["seconds_per_50_frames"] is not None else "-") + " | "
-               + (r.get("runtime_device") or "-") + " |")
+        head = (
+            "| checkpoint | inputs | sensors | "
+            + " | ".join(LABELS.get(k, k) for k in keys)
+            + " | s / 50 frames | device |"
+        )
+        row = (
+            f"| {ckpt_name} | {r['config']['inputs']}{' (oracle)' if r['config']['oracle'] else ''} | "
+            f"{r['config'].get('sensors') or 'exact'} | "
+            + " | ".join(_fmt(k, r["mean"][k]) for k in keys)
+            + " | "
+            + (f"{r['seconds_per_50_frames']:.3f}" if r["seconds_per_50_frames"] is not None else "-")
+            + " | "
+            + (r.get("runtime_device") or "-")
+            + " |"
+        )
         old_head, rows = tables.get(name, (head, {}))
         if old_head != head:
             rows = {}

@@ -68,8 +68,16 @@ def depth_window(batch: dict, out: dict | None, off: float) -> tuple[np.ndarray,
     return p + off, g, batch["gt_valid"][0].numpy()
 
 
-def motion_window(bench: Benchmark, clip, frames: list[int], batch: dict, boxes: list, out: dict | None,
-                  opts: EvalOptions, on_window: WindowHook | None = None) -> dict:
+def motion_window(
+    bench: Benchmark,
+    clip,
+    frames: list[int],
+    batch: dict,
+    boxes: list,
+    out: dict | None,
+    opts: EvalOptions,
+    on_window: WindowHook | None = None,
+) -> dict:
     """Scores of one window of a ``tracking3d`` / ``scene_flow`` benchmark: the reference view's points at
     each view's time, predicted vs GT, over the counted points (``bench.points``; view 0 excluded);
     ``on_window`` (if given) then sees the compared arrays."""
@@ -91,15 +99,23 @@ def motion_window(bench: Benchmark, clip, frames: list[int], batch: dict, boxes:
     mask[0] = False if len(frames) > 1 else mask[0]  # the reference time itself has no motion to score
     scores = point_scores(pred, gt, mask, metric, ref_valid=ok[0])
     if bench.task == "tracking3d":
-        scores["apd_tapvid3d"] = tapvid3d_apd(pred, gt, mask, batch["eval_ref_from_view"][0].numpy(),
-                                              batch["eval_K_pix"][0, 0].numpy(), tuple(gt.shape[1:3]), metric)
+        scores["apd_tapvid3d"] = tapvid3d_apd(
+            pred,
+            gt,
+            mask,
+            batch["eval_ref_from_view"][0].numpy(),
+            batch["eval_K_pix"][0, 0].numpy(),
+            tuple(gt.shape[1:3]),
+            metric,
+        )
     if on_window is not None:
         on_window(bench.name, batch, out, gt, pred, mask)
     return scores
 
 
-def evaluate_sequence(model, bench: Benchmark, clips: list, opts: EvalOptions, timer: dict,
-                      on_window: WindowHook | None = None) -> dict:
+def evaluate_sequence(
+    model, bench: Benchmark, clips: list, opts: EvalOptions, timer: dict, on_window: WindowHook | None = None
+) -> dict:
     """Scores of one sequence (its clips in order): windows of ``opts.views`` frames of one camera's video
     clips over the first ``bench.frames`` frames; motion scores pooled over windows by counted points,
     video depth aligned once over all windows. ``on_window`` (:data:`WindowHook`) is called after each
@@ -107,10 +123,12 @@ def evaluate_sequence(model, bench: Benchmark, clips: list, opts: EvalOptions, t
     clips = sequence_clips(clips, bench.camera)
     wins = windows(clips, bench.frames, opts.views)
     if not wins:
-        raise NoWindowError(f"benchmark {bench.name!r}: no window of {opts.views} views in the sequence "
-                            f"(video clips of camera {bench.camera if bench.camera is not None else 'of the first clip'}"
-                            f": {[len(c) for c in clips]} frames); lower --views or convert with a longer "
-                            f"--clip-length")
+        raise NoWindowError(
+            f"benchmark {bench.name!r}: no window of {opts.views} views in the sequence "
+            f"(video clips of camera {bench.camera if bench.camera is not None else 'of the first clip'}"
+            f": {[len(c) for c in clips]} frames); lower --views or convert with a longer "
+            f"--clip-length"
+        )
     per_window, depth = [], []
     off = opts.perturb_offset
     for clip, frames in wins:
@@ -122,14 +140,31 @@ def evaluate_sequence(model, bench: Benchmark, clips: list, opts: EvalOptions, t
             per_window.append(motion_window(bench, clip, frames, batch, boxes, out, opts, on_window))
     if bench.task == "video_depth":
         p, g, m = (np.concatenate(x) for x in zip(*depth))
-        r = M.video_depth_metrics(p, g, m, align="metric" if (opts.oracle and off == 0) else bench.depth_align,
-                                  max_depth=bench.max_depth, post_clip_max=bench.post_clip_max)
-        return {"abs_rel": r["abs_rel"], "delta_1.25": r["delta_1.25"], "scale": r["scale"], "shift": r["shift"],
-                "valid_pixels": r["valid_pixels"], "windows": len(wins)}
+        r = M.video_depth_metrics(
+            p,
+            g,
+            m,
+            align="metric" if (opts.oracle and off == 0) else bench.depth_align,
+            max_depth=bench.max_depth,
+            post_clip_max=bench.post_clip_max,
+        )
+        return {
+            "abs_rel": r["abs_rel"],
+            "delta_1.25": r["delta_1.25"],
+            "scale": r["scale"],
+            "shift": r["shift"],
+            "valid_pixels": r["valid_pixels"],
+            "windows": len(wins),
+        }
     pts = [w["points"] for w in per_window]
-    res = {k: (float(np.average([w[k] for w in per_window if w["points"]],
-                                weights=[p for p in pts if p])) if sum(pts) else float("nan"))
-           for k in (TRACK_METRICS if bench.task == "tracking3d" else POINT_METRICS) + FLOW_METRICS}
+    res = {
+        k: (
+            float(np.average([w[k] for w in per_window if w["points"]], weights=[p for p in pts if p]))
+            if sum(pts)
+            else float("nan")
+        )
+        for k in (TRACK_METRICS if bench.task == "tracking3d" else POINT_METRICS) + FLOW_METRICS
+    }
     return {**res, "points": int(sum(pts)), "windows": len(wins)}
 
 
@@ -142,8 +177,10 @@ def evaluate(bench: Benchmark, opts: EvalOptions, model, on_window: WindowHook |
     data = Path(opts.data)
     folder = data / bench.dataset
     if not (folder / "index.json").is_file():
-        raise MissingDataError(f"benchmark {bench.name!r}: converted dataset folder {folder} (index.json) is missing; "
-                               f"convert it first: {conversion_hint(bench, data)}")
+        raise MissingDataError(
+            f"benchmark {bench.name!r}: converted dataset folder {folder} (index.json) is missing; "
+            f"convert it first: {conversion_hint(bench, data)}"
+        )
     scenes = dataset_scenes(folder)
     names, picked = selection(bench, scenes)
     if picked.get("warning"):
@@ -158,16 +195,36 @@ def evaluate(bench: Benchmark, opts: EvalOptions, model, on_window: WindowHook |
     keys = bench.metric_names
     if bench.task == "video_depth":  # CUT3R: sequences weighted by their valid pixels
         w = [per_seq[n]["valid_pixels"] for n in names]
-        mean = {k: (float(np.average([per_seq[n][k] for n in names], weights=w)) if sum(w) else float("nan"))
-                for k in keys}
+        mean = {
+            k: (float(np.average([per_seq[n][k] for n in names], weights=w)) if sum(w) else float("nan")) for k in keys
+        }
     else:
         mean = {k: _mean([per_seq[n][k] for n in names]) for k in keys}
     sec50 = timer["seconds"] / timer["frames"] * 50 if timer["frames"] else None
     extra = {"not_reported": dict(NOT_REPORTED)} if bench.task == "tracking3d" else {}
-    return {"benchmark": bench.name, "task": bench.task, "dataset": bench.dataset, "verified": bench.verified,
-            "sequences": names, "selection": picked, "per_sequence": per_seq, "mean": mean,
-            "seconds_per_50_frames": sec50, "runtime_device": None if opts.oracle else device_name(opts.device), **extra,
-            "config": {**dataclasses.asdict(bench), "views": opts.views, "inputs": opts.inputs, "sensors": opts.sensors,
-                       "oracle": opts.oracle, "perturb_offset": opts.perturb_offset, "sensors_fps": opts.sensors_fps,
-                       "align_scale": opts.align_scale, "gt_flow": opts.gt_flow, "max_sequences": opts.max_sequences,
-                       "resolution_override": opts.resolution_override}}
+    return {
+        "benchmark": bench.name,
+        "task": bench.task,
+        "dataset": bench.dataset,
+        "verified": bench.verified,
+        "sequences": names,
+        "selection": picked,
+        "per_sequence": per_seq,
+        "mean": mean,
+        "seconds_per_50_frames": sec50,
+        "runtime_device": None if opts.oracle else device_name(opts.device),
+        **extra,
+        "config": {
+            **dataclasses.asdict(bench),
+            "views": opts.views,
+            "inputs": opts.inputs,
+            "sensors": opts.sensors,
+            "oracle": opts.oracle,
+            "perturb_offset": opts.perturb_offset,
+            "sensors_fps": opts.sensors_fps,
+            "align_scale": opts.align_scale,
+            "gt_flow": opts.gt_flow,
+            "max_sequences": opts.max_sequences,
+            "resolution_override": opts.resolution_override,
+        },
+    }

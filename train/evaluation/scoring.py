@@ -16,11 +16,12 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(v)) if v else float("nan")
 
 
-def point_scores(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, metric: bool,
-                 ref_valid: np.ndarray | None = None) -> dict:
+def point_scores(
+    pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, metric: bool, ref_valid: np.ndarray | None = None
+) -> dict:
     """Scores of one window. ``pred``, ``gt`` (V, H, W, 3): the reference view's points at each view's time
-    (view 0: at the reference time), metres, reference camera; ``mask`` (V, H, W) the counted points; ``ref_valid`` (H, W) where the reference view's GT point is
-    valid (None: everywhere).
+    (view 0: at the reference time), metres, reference camera; ``mask`` (V, H, W) the counted points;
+    ``ref_valid`` (H, W) where the reference view's GT point is valid (None: everywhere).
 
     ``epe``, ``apd``, ``inliers``: of the points after motion (EPE and APD as the paper's "Dynamic Points"
     columns); ``flow_epe`` and ``flow_inliers`` (the paper's "Scene Flow" columns, EPE and tau, its
@@ -32,13 +33,25 @@ def point_scores(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, metric: boo
         pred = pred * M.median_scale(pred, gt, mask)
     fmask = mask if ref_valid is None else mask & ref_valid[None]
     pflow, gflow = pred - pred[:1], gt - gt[:1]
-    return {"epe": M.epe(pred, gt, mask), "apd": M.apd(pred, gt, mask),
-            "inliers": M.inlier_ratio(pred, gt, mask), "flow_epe": M.epe(pflow, gflow, fmask),
-            "flow_inliers": M.inlier_ratio(pflow, gflow, fmask), "points": int(mask.sum())}
+    return {
+        "epe": M.epe(pred, gt, mask),
+        "apd": M.apd(pred, gt, mask),
+        "inliers": M.inlier_ratio(pred, gt, mask),
+        "flow_epe": M.epe(pflow, gflow, fmask),
+        "flow_inliers": M.inlier_ratio(pflow, gflow, fmask),
+        "points": int(mask.sum()),
+    }
 
 
-def tapvid3d_apd(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, ref_from_view: np.ndarray, K: np.ndarray,
-                 image_hw: tuple[int, int], metric: bool) -> float:
+def tapvid3d_apd(
+    pred: np.ndarray,
+    gt: np.ndarray,
+    mask: np.ndarray,
+    ref_from_view: np.ndarray,
+    K: np.ndarray,
+    image_hw: tuple[int, int],
+    metric: bool,
+) -> float:
     """tapnet's depth-adaptive APD (``train.metrics.tapvid3d_metrics``) of one window.
 
     ``pred``, ``gt`` (V, H, W, 3) reference-camera points at each view's time, ``mask`` (V, H, W) the counted
@@ -64,6 +77,7 @@ def tapvid3d_apd(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray, ref_from_vi
     intr = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        r = M.tapvid3d_metrics(p[:, keep], g[:, keep], vis[:, keep], vis[:, keep], intr,
-                               scaling="none", image_hw=image_hw)
+        r = M.tapvid3d_metrics(
+            p[:, keep], g[:, keep], vis[:, keep], vis[:, keep], intr, scaling="none", image_hw=image_hw
+        )
     return float(r["average_pts_within_thresh"])

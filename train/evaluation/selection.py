@@ -90,14 +90,18 @@ def selection(bench: Benchmark, scenes: dict[str, list[Path]]) -> tuple[list[str
             names = [names[i] for i in sorted(pick)]
         elif r.count > len(names):
             info["shortfall"] = True
-            msg = (f"benchmark {bench.name!r}: rule {r.rule!r} asks for {r.count} sequences, the dataset has "
-                   f"{len(names)} eligible; all {len(names)} are used (not the benchmark's selection)")
+            msg = (
+                f"benchmark {bench.name!r}: rule {r.rule!r} asks for {r.count} sequences, the dataset has "
+                f"{len(names)} eligible; all {len(names)} are used (not the benchmark's selection)"
+            )
             info["warning"] = msg
             warnings.warn(msg, RuntimeWarning, stacklevel=2)
     info["selected"] = len(names)
     if not names:
-        raise NoSequenceError(f"benchmark {bench.name!r}: the rule {dataclasses.asdict(r)} selects no sequence among "
-                              f"the {len(scenes)} scenes of the dataset (e.g. {sorted(scenes)[:3]})")
+        raise NoSequenceError(
+            f"benchmark {bench.name!r}: the rule {dataclasses.asdict(r)} selects no sequence among "
+            f"the {len(scenes)} scenes of the dataset (e.g. {sorted(scenes)[:3]})"
+        )
     return names, info
 
 

@@ -28,14 +28,17 @@ from .options import EvalOptions
 from .report import _fmt
 
 #: --inputs name -> the row label of the paper's multi-modal table
-INPUT_ROWS = {"images": "Images Only", "geometry": "Images + Geometry", "doppler": "Images + Doppler",
-              "all": "Images + Geometry + Doppler"}
+INPUT_ROWS = {
+    "images": "Images Only",
+    "geometry": "Images + Geometry",
+    "doppler": "Images + Doppler",
+    "all": "Images + Geometry + Doppler",
+}
 #: the multi-modal table's benchmarks (its column groups), in the paper's order
 SWEEP_BENCHMARKS = ("kubric4d_static", "lsfodyssey")
 #: the multi-modal table's columns of one benchmark: Dynamic Points (EPE, APD), Scene Flow (EPE, tau)
 SWEEP_METRICS = ("epe", "apd", "flow_epe", "flow_inliers")
-SWEEP_HEADERS = ("Dynamic Points EPE (m) ↓", "Dynamic Points APD (%) ↑", "Scene Flow EPE (m) ↓",
-                 "Scene Flow τ (%) ↑")
+SWEEP_HEADERS = ("Dynamic Points EPE (m) ↓", "Dynamic Points APD (%) ↑", "Scene Flow EPE (m) ↓", "Scene Flow τ (%) ↑")
 
 #: evaluate(bench, opts) -> a runner.evaluate result (the model and hook bound by the caller)
 Evaluate = Callable[[Benchmark, EvalOptions], dict]
@@ -58,8 +61,10 @@ def _sweep_bench(bench: Benchmark) -> Benchmark:
 
 def inputs_sweep(benches: list[Benchmark], opts: EvalOptions, run: Evaluate) -> dict[str, dict[str, dict]]:
     """{inputs: {benchmark: result}} of every :data:`INPUT_ROWS` input set on every benchmark (motion tasks)."""
-    return {inputs: {b.name: run(_sweep_bench(b), dataclasses.replace(opts, inputs=inputs)) for b in benches}
-            for inputs in INPUT_ROWS}
+    return {
+        inputs: {b.name: run(_sweep_bench(b), dataclasses.replace(opts, inputs=inputs)) for b in benches}
+        for inputs in INPUT_ROWS
+    }
 
 
 def inputs_table(results: dict[str, dict[str, dict]]) -> str:
@@ -80,11 +85,14 @@ def inputs_table(results: dict[str, dict[str, dict]]) -> str:
 def write_inputs_sweep(out: Path, label: str, results: dict[str, dict[str, dict]]) -> Path:
     """``out/inputs_sweep.md`` (the table, titled with the run label) and ``out/inputs_sweep.json``."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "inputs_sweep.json").write_text(json.dumps({"checkpoint": label, "results": results}, indent=1,
-                                                      default=float))
+    (out / "inputs_sweep.json").write_text(
+        json.dumps({"checkpoint": label, "results": results}, indent=1, default=float)
+    )
     md = out / "inputs_sweep.md"
-    md.write_text(f"# Multi-modal inputs ({label})\n\nThe paper's tab:multi_modal layout; fractions in %.\n\n"
-                  + inputs_table(results))
+    md.write_text(
+        f"# Multi-modal inputs ({label})\n\nThe paper's tab:multi_modal layout; fractions in %.\n\n"
+        + inputs_table(results)
+    )
     return md
 
 
@@ -99,9 +107,16 @@ def views_rows(results: dict) -> list[dict]:
     for v, per in results.items():
         for name, r in per.items():
             windows = sum(s.get("windows", 0) for s in r["per_sequence"].values())
-            rows.append({"views": v, "benchmark": name, **{k: r["mean"].get(k) for k in SWEEP_METRICS},
-                         "windows": windows, "seconds_per_50_frames": r.get("seconds_per_50_frames"),
-                         "device": r.get("runtime_device") or ""})
+            rows.append(
+                {
+                    "views": v,
+                    "benchmark": name,
+                    **{k: r["mean"].get(k) for k in SWEEP_METRICS},
+                    "windows": windows,
+                    "seconds_per_50_frames": r.get("seconds_per_50_frames"),
+                    "device": r.get("runtime_device") or "",
+                }
+            )
     return rows
 
 
@@ -119,8 +134,11 @@ def write_views_sweep(out: Path, label: str, results: dict) -> tuple[Path, Path]
     md = [f"# EPE against the number of views ({label})", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         sec = r["seconds_per_50_frames"]
-        md.append(f"| {r['views']} | {r['benchmark']} | " + " | ".join(_fmt(k, r[k]) for k in SWEEP_METRICS)
-                  + f" | {r['windows']} | {'-' if sec is None else f'{sec:.3f}'} | {r['device'] or '-'} |")
+        md.append(
+            f"| {r['views']} | {r['benchmark']} | "
+            + " | ".join(_fmt(k, r[k]) for k in SWEEP_METRICS)
+            + f" | {r['windows']} | {'-' if sec is None else f'{sec:.3f}'} | {r['device'] or '-'} |"
+        )
     (out / "views_sweep.md").write_text("\n".join(md) + "\n")
     ppath = out / "views_sweep.png"
     plot_views(rows, ppath, label)
@@ -134,8 +152,11 @@ def plot_views(rows: list[dict], path: Path, title: str) -> Path:
     fig = Figure(figsize=(5.0, 3.5), dpi=100, layout="constrained")
     ax = fig.subplots()
     for name in dict.fromkeys(r["benchmark"] for r in rows):
-        pts = [(r["views"], r["epe"]) for r in rows if r["benchmark"] == name and r["epe"] is not None
-               and not math.isnan(r["epe"])]
+        pts = [
+            (r["views"], r["epe"])
+            for r in rows
+            if r["benchmark"] == name and r["epe"] is not None and not math.isnan(r["epe"])
+        ]
         if pts:
             ax.plot(*zip(*pts), marker="o", label=name)
     ax.set_xscale("log", base=2)
