@@ -48,16 +48,16 @@ metrics:
     column: "Scene Flow / EPE"
     direction: lower
     unit: m
-    ours: null
+    ours: flow_epe
     scale: 1.0
-    note: "EPE of the 3D scene-flow vectors; train.evaluate scores the points after motion only (no flow EPE yet)"
+    note: "EPE of the 3D scene-flow vectors (train.evaluate's flow_epe: predicted minus true flow, metres)"
   flow_inliers:
     column: "Scene Flow / inliers@0.1m"
     direction: higher
     unit: "%"
-    ours: null
+    ours: flow_inliers
     scale: 100.0
-    note: "percent of scene-flow vectors within 0.1 m; our 'inliers' is taken on the points after motion, not the flow"
+    note: "percent of scene-flow vectors within 0.1 m (train.evaluate's flow_inliers, a fraction, x100; its older 'inliers' is on the points after motion)"
   abs_rel:
     column: "AbsRel"
     direction: lower
