@@ -56,6 +56,23 @@ def restart_count() -> int:
     return int(os.environ.get("TORCHELASTIC_RESTART_COUNT", "0") or 0)
 
 
+def restart_store(rank: int, world_size: int, timeout: Any = None) -> dict:
+    """``init_process_group`` arguments for a group that torchrun restarted: its agent's store wrapped in a
+    prefix of the restart count. torchrun keeps one store across restarts, so without the prefix a new rank
+    can read a killed rank's gloo address (``Connection refused`` until the timeout): seen on this VM after
+    a SIGKILL of rank 1. Empty (torch's own env:// rendezvous) on the first start or without the agent's
+    store."""
+    if restart_count() == 0 or os.environ.get("TORCHELASTIC_USE_AGENT_STORE") != "True":
+        return {}
+    kw = {} if timeout is None else {"timeout": timeout}
+    store = dist.TCPStore(os.environ["MASTER_ADDR"], int(os.environ["MASTER_PORT"]), world_size, is_master=False, **kw)
+    return {
+        "store": dist.PrefixStore(f"any4d/attempt_{restart_count()}", store),
+        "rank": rank,
+        "world_size": world_size,
+    }
+
+
 def default_store():
     """The default process group's key-value store (torchrun's TCPStore), or None in one process."""
     if not (dist.is_available() and dist.is_initialized()):

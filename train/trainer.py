@@ -95,8 +95,9 @@ def setup_distributed(device: str, timeout_s: float | None = None) -> DistContex
     else:
         dev = torch.device("cpu")
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if use_cuda else "gloo", device_id=dev if use_cuda else None,
-                                timeout=None if timeout_s is None else timedelta(seconds=timeout_s))
+        timeout = None if timeout_s is None else timedelta(seconds=timeout_s)
+        dist.init_process_group("nccl" if use_cuda else "gloo", device_id=dev if use_cuda else None, timeout=timeout,
+                                **lifecycle.restart_store(rank, world, timeout))
     return DistContext(rank, world, local, dev)
 
 
