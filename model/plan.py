@@ -36,8 +36,11 @@ size on a GPU. ``python bench/gpu.py --plan`` prints the table.
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 from model.config import Any4DConfig
 
@@ -63,8 +66,15 @@ class _Ledger:
     _seg: list | None = None
     _shared: set = field(default_factory=set)
 
-    def op(self, part: str, flops: float, saved: float = 0.0, out: float = 0.0, input_grad: bool = True,
-           shared: str | None = None) -> None:
+    def op(
+        self,
+        part: str,
+        flops: float,
+        saved: float = 0.0,
+        out: float = 0.0,
+        input_grad: bool = True,
+        shared: str | None = None,
+    ) -> None:
         """A layer: forward ``flops``, ``saved`` bytes kept for backward (``shared``: a key of a tensor
         several layers save, counted once), ``out`` bytes of its output."""
         bwd = flops * (2.0 if input_grad else 1.0)
@@ -107,8 +117,18 @@ class _Ledger:
         self._seg = None
 
 
-def _block(led: _Ledger, part: str, seqs: float, length: float, dim: int, heads: int, mlp: int,
-           layerscale: bool, ckpt: bool, input_bytes: float) -> None:
+def _block(
+    led: _Ledger,
+    part: str,
+    seqs: float,
+    length: float,
+    dim: int,
+    heads: int,
+    mlp: int,
+    layerscale: bool,
+    ckpt: bool,
+    input_bytes: float,
+) -> None:
     """One pre-norm transformer block (``model.vit.Block``) over ``seqs`` sequences of ``length`` tokens."""
     a = 2 if led.bf16 else 4
     t = seqs * length
@@ -128,15 +148,36 @@ def _block(led: _Ledger, part: str, seqs: float, length: float, dim: int, heads:
     led.end()
 
 
-def _conv(led: _Ledger, part: str, n: float, cin: int, cout: int, k: int, out_px: float, in_px: float,
-          input_grad: bool = True, shared: str | None = None, transposed: bool = False) -> None:
+def _conv(
+    led: _Ledger,
+    part: str,
+    n: float,
+    cin: int,
+    cout: int,
+    k: int,
+    out_px: float,
+    in_px: float,
+    input_grad: bool = True,
+    shared: str | None = None,
+    transposed: bool = False,
+) -> None:
     """A k x k convolution over ``n`` maps (float32), output grid ``out_px`` pixels, input ``in_px``."""
     grid = in_px if transposed else out_px
     led.op(part, 2 * n * grid * cin * cout * k * k, n * cin * in_px * 4, n * cout * out_px * 4, input_grad, shared)
 
 
-def _dpt(led: _Ledger, cfg: Any4DConfig, name: str, n: float, h: int, w: int, height: int, width: int,
-         channels: int, ckpt: bool) -> None:
+def _dpt(
+    led: _Ledger,
+    cfg: Any4DConfig,
+    name: str,
+    n: float,
+    h: int,
+    w: int,
+    height: int,
+    width: int,
+    channels: int,
+    ckpt: bool,
+) -> None:
     hd, trf, enc = cfg.heads, cfg.transformer, cfg.encoder
     f, d, hid = hd.dpt_feature_dim, hd.dpt_layer_dims, hd.dpt_hidden_dim
     hw, h3w3 = h * w, math.ceil(h / 2) * math.ceil(w / 2)
@@ -185,7 +226,7 @@ def _walk(cfg: Any4DConfig, batch: int, views: int, height: int, width: int, bf1
     dims, dim_enc = cond.dense_dims, enc.embed_dim
     for channels in (3, 1, 3):
         _conv(led, "conditioning", n, channels * p * p, dims[0], 3, hw, hw, input_grad=False)
-        for cin, cout in zip(dims[:-1], dims[1:]):
+        for cin, cout in itertools.pairwise(dims):
             _conv(led, "conditioning", n, cin, cout, 3, hw, hw)
             led.op("conditioning", 0, n * cout * hw * 4)  # GELU
             _conv(led, "conditioning", n, cout, cout, 3, hw, hw)
@@ -196,7 +237,7 @@ def _walk(cfg: Any4DConfig, batch: int, views: int, height: int, width: int, bf1
         led.op("conditioning", 0, n * dim_enc * hw * 4 + n * hw * 8)  # its layer norm
     for cin, rows in ((4, n), (3, n), (1, n), (1, batch)):
         widths = (cin, *cond.mlp_dims, dim_enc)
-        for i, (x, y) in enumerate(zip(widths[:-1], widths[1:])):
+        for i, (x, y) in enumerate(itertools.pairwise(widths)):
             led.op("conditioning", 2 * rows * x * y, rows * (x + y) * 4, input_grad=i > 0)
         led.op("conditioning", 0, rows * dim_enc * 4)
     led.op("conditioning", 0, n * dim_enc * hw * 4 + n * hw * 8, shared=None)  # fusion norm input
@@ -207,8 +248,18 @@ def _walk(cfg: Any4DConfig, batch: int, views: int, height: int, width: int, bf1
     mlp = int(d * trf.mlp_ratio)
     for i in range(trf.depth):
         if i % 2 == 0:
-            _block(led, "transformer", batch, views * hw + 1, d, trf.num_heads, mlp, False, ckpt,
-                   batch * (views * hw + 1) * d * a)
+            _block(
+                led,
+                "transformer",
+                batch,
+                views * hw + 1,
+                d,
+                trf.num_heads,
+                mlp,
+                False,
+                ckpt,
+                batch * (views * hw + 1) * d * a,
+            )
         else:
             _block(led, "transformer", n, hw, d, trf.num_heads, mlp, False, ckpt, n * hw * d * a)
     for k in range(3):  # the final norm of the three outputs; their float32 copies feed the heads
@@ -248,6 +299,8 @@ class StepPlan:
     recompute_bytes: float
     """Activations of the largest checkpointed segment while it is recomputed (0 without checkpointing)."""
     transient_bytes: float
+    ddp_bytes: float
+    """DDP's gradient buckets (a second copy of the gradients unless ``gradient_as_bucket_view``); 0 on one process."""
     peak_bytes: float
     forward_flops: float
     backward_flops: float
@@ -269,14 +322,47 @@ class StepPlan:
 
     def summary(self) -> str:
         gib = 2**30
-        return (f"{self.batch} x {self.views_per_sample} views at {self.width}x{self.height}, {self.amp}, "
-                f"checkpointing {'on' if self.gradient_checkpointing else 'off'}: {self.parameters / 1e6:.1f} M params; "
-                f"activations {self.activation_bytes / gib:.1f} GiB; peak {self.peak_bytes / gib:.1f} GiB; "
-                f"{self.model_flops / 1e12:.1f} TFLOP/step (+{self.recompute_flops / 1e12:.1f} recomputed)")
+        ckpt = "on" if self.gradient_checkpointing else "off"
+        return (
+            f"{self.batch} x {self.views_per_sample} views at {self.width}x{self.height}, {self.amp}, "
+            f"checkpointing {ckpt}: {self.parameters / 1e6:.1f} M params; "
+            f"activations {self.activation_bytes / gib:.1f} GiB; peak {self.peak_bytes / gib:.1f} GiB; "
+            f"{self.model_flops / 1e12:.1f} TFLOP/step (+{self.recompute_flops / 1e12:.1f} recomputed)"
+        )
+
+    def table(self) -> list[str]:
+        """Markdown rows: memory by kind, FLOPs, and activations and FLOPs by part of the network."""
+        gib, tf = 2**30, 1e12
+        rows = [
+            "| quantity | value |",
+            "|---|---|",
+            (f"| step | {self.batch} samples x {self.views_per_sample} views at {self.width}x{self.height}, "
+            f"{self.amp}, gradient checkpointing {'on' if self.gradient_checkpointing else 'off'} |"),
+            f"| parameters | {self.parameters:,} |",
+            f"| patch tokens / step | {self.tokens:,} |",
+        ]
+        for name in ("weight", "grad", "optimizer", "ddp", "activation", "recompute", "transient", "peak"):
+            rows.append(f"| {name} memory | {getattr(self, name + '_bytes') / gib:.2f} GiB |")
+        rows += [
+            f"| forward | {self.forward_flops / tf:.2f} TFLOP |",
+            f"| backward | {self.backward_flops / tf:.2f} TFLOP |",
+            f"| recomputation | {self.recompute_flops / tf:.2f} TFLOP |",
+            f"| model FLOPs / step (MFU's numerator) | {self.model_flops / tf:.2f} TFLOP |",
+            "",
+            "| part | forward TFLOP | backward TFLOP | saved without checkpointing GiB |",
+            "|---|---|---|---|",
+        ]
+        for part, v in self.parts.items():
+            rows.append(
+                f"| {part} | {v['forward_flops'] / tf:.2f} | {v['backward_flops'] / tf:.2f} | "
+                f"{v['saved_bytes'] / gib:.2f} |"
+            )
+        return rows
 
 
+@functools.lru_cache(maxsize=8)
 def count_parameters(cfg: Any4DConfig) -> int:
-    """Parameters of the network of ``cfg`` (built on the meta device: no memory)."""
+    """Parameters of the network of ``cfg`` (built on the meta device: no memory; cached per config)."""
     import torch
 
     from model.any4d import Any4D
@@ -285,10 +371,19 @@ def count_parameters(cfg: Any4DConfig) -> int:
         return sum(p.numel() for p in Any4D(cfg).parameters())
 
 
-def plan_step(cfg: Any4DConfig, views_per_gpu: int = 24, views_per_sample: int = 4, width: int = 518,
-              height: int = 392, amp: str = "bf16", gradient_checkpointing: bool | None = None) -> StepPlan:
+def plan_step(
+    cfg: Any4DConfig,
+    views_per_gpu: int = 24,
+    views_per_sample: int = 4,
+    width: int = 518,
+    height: int = 392,
+    amp: str = "bf16",
+    gradient_checkpointing: bool | None = None,
+    ddp_buckets: bool = False,
+) -> StepPlan:
     """The predicted cost of one training step; batch = max(1, views_per_gpu // views_per_sample) as the
-    loader's. ``amp``: ``bf16`` or ``none``; ``gradient_checkpointing`` defaults to the config's."""
+    loader's. ``amp``: ``bf16`` or ``none``; ``gradient_checkpointing`` defaults to the config's;
+    ``ddp_buckets``: count DDP's bucket copy of the gradients (several processes, no ``gradient_as_bucket_view``)."""
     if amp not in ("bf16", "none"):
         raise ValueError(f"amp must be 'bf16' or 'none', got {amp!r}")
     p = cfg.encoder.patch_size
@@ -308,8 +403,71 @@ def plan_step(cfg: Any4DConfig, views_per_gpu: int = 24, views_per_sample: int =
     else:
         activations, recompute, transient = led.saved, 0.0, 2.0 * led.largest
     tail = led.parts["losses"][2]  # released by the losses' backward before any segment is recomputed
-    peak = weights * 4 + max(activations, activations - tail + recompute) + transient
+    ddp = weights if ddp_buckets else 0.0
+    peak = weights * 4 + ddp + max(activations, activations - tail + recompute) + transient
     parts = {k: {"forward_flops": v[0], "backward_flops": v[1], "saved_bytes": v[2]} for k, v in led.parts.items()}
-    return StepPlan(batch, views_per_sample, width, height, amp, ckpt, params,
-                    batch * views_per_sample * (height // p) * (width // p), weights, weights, 2 * weights,
-                    activations, recompute, transient, peak, led.fwd, led.bwd, led.recompute, parts)
+    return StepPlan(
+        batch,
+        views_per_sample,
+        width,
+        height,
+        amp,
+        ckpt,
+        params,
+        batch * views_per_sample * (height // p) * (width // p),
+        weights,
+        weights,
+        2 * weights,
+        activations,
+        recompute,
+        transient,
+        ddp,
+        peak,
+        led.fwd,
+        led.bwd,
+        led.recompute,
+        parts,
+    )
+
+
+def worst_case(
+    cfg: Any4DConfig,
+    sizes: list[tuple[int, int]],
+    min_views: int,
+    max_views: int,
+    views_per_gpu: int,
+    amp: str,
+    gradient_checkpointing: bool | None = None,
+    ddp_buckets: bool = False,
+) -> StepPlan:
+    """The step of largest planned peak memory over the batch shapes a loader can draw: every view count in
+    [min_views, max_views] (batch = max(1, views_per_gpu // n)) at every (W, H) of ``sizes``."""
+    plans = [
+        plan_step(cfg, views_per_gpu, n, w, h, amp, gradient_checkpointing, ddp_buckets)
+        for n in range(min_views, max_views + 1)
+        for w, h in sizes
+    ]
+    return max(plans, key=lambda p: p.peak_bytes)
+
+
+def summary_lines(train_config: Any, world_size: int = 1, gpu_gib: float = 80.0, headroom: float = 0.1) -> list[str]:
+    """Lines for ``train.launch --dry-run``: the planned worst-case step of one rank of ``train_config`` (a
+    ``train.config.TrainConfig``: its model, mixture views and resolution table, amp and checkpointing) and
+    whether it fits ``gpu_gib`` GiB with ``headroom`` to spare. Ranks draw their own shapes, so the worst case
+    is what must fit on every rank."""
+    from loaders.mixture import load_mixture
+    from model.config import make_config
+
+    tc = train_config
+    cfg = make_config(tc.model, {**tc.model_overrides, "gradient_checkpointing": tc.gradient_checkpointing})
+    mix = load_mixture(tc.mixture, tc.data, {"seed": tc.seed, **tc.mixture_overrides})
+    v, sizes = mix.views, list(mix.resolution.table())
+    amp = tc.amp if tc.device != "cpu" else "none"  # autocast runs on CUDA only (train.trainer)
+    plan = worst_case(cfg, sizes, v.min_views, v.max_views, v.max_views_per_gpu, amp, None, world_size > 1)
+    budget = gpu_gib * (1.0 - headroom)
+    fits = plan.peak_bytes / 2**30 <= budget
+    return [
+        f"plan (model.plan, worst case of {len(sizes)} sizes x views {v.min_views}-{v.max_views}): " + plan.summary(),
+        (f"plan: peak {plan.peak_bytes / 2**30:.1f} GiB {'fits' if fits else 'DOES NOT fit'} {gpu_gib:.0f} GiB "
+        f"with {headroom:.0%} headroom ({budget:.1f} GiB)"),
+    ]
