@@ -46,6 +46,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # needed by deterministic cuBLAS (part determinism)
 
 import argparse
+import dataclasses
 import json
 import math
 import platform
@@ -101,7 +102,7 @@ class Setting:
 
 def setting(smoke: bool) -> Setting:
     if smoke:
-        return Setting("tiny", torch.device("cpu"), 2, (56, 42), 1, 2, 56, 1, 1, (64, 48, 8), 4, 1, 60.0)
+        return Setting("tiny", torch.device("cpu"), 2, (56, 42), 1, 2, 56, 1, 0, (64, 48, 8), 2, 0, 60.0)
     return Setting("paper", torch.device("cuda"), 50, (518, 294), 6, 4, 518, 5, 2, (518, 392, 24), 20, 4, 480.0)
 
 
@@ -113,6 +114,7 @@ class Run:
     s: Setting
     t0: float = field(default_factory=time.perf_counter)
     results: dict = field(default_factory=dict)
+    data: Path | None = None  # a data root with synthetic/ shards made elsewhere (default: converted here)
 
     def left(self) -> float:
         return self.s.budget_s - (time.perf_counter() - self.t0)
@@ -302,59 +304,64 @@ def part_inference(r: Run) -> dict:
     return out
 
 
-def part_train_step(r: Run) -> dict:
+def _train_setting(s: Setting, ckpt: bool, peak: float | None) -> dict:
+    """One training-step setting (a function, so that its tensors are freed when it returns or raises)."""
     from torch.utils.flop_counter import FlopCounterMode
 
+    torch.manual_seed(0)
+    model = build_model(s.config, {"gradient_checkpointing": ckpt}).to(s.device).train()
+    step, _ = make_step(model, s)
+    sizes = train_sizes(s, s.warmup + s.steps, seed=1)
+    losses, times = [], []
+    for i, (w, h) in enumerate(sizes):
+        batch = synthetic_batch(s, w, h, i)  # one resident batch at a time (not timed)
+        if i == s.warmup:
+            reset_peak(s.device)
+        sync(s.device)
+        t = time.perf_counter()
+        losses.append(step(batch))
+        sync(s.device)
+        if i >= s.warmup:
+            times.append(time.perf_counter() - t)
+        del batch
+    peak_mem = peak_gib(s.device)
+    timed_sizes = sizes[s.warmup :]
+    amp = "bf16" if s.amp else "none"
+    plans = [plan_step(model.cfg, s.samples * s.views, s.views, w, h, amp, ckpt) for w, h in timed_sizes]
+    tokens = sum(p.tokens for p in plans)
+    # FLOPs counted on one sample at the largest drawn size, as the step runs (recomputation included), next
+    # to the plan's hardware FLOPs of that step: the check that the plan's model FLOPs (MFU's numerator) hold
+    one = dataclasses.replace(s, samples=1)
+    w, h = max(sizes, key=lambda x: x[0] * x[1])
+    with FlopCounterMode(display=False) as fc:
+        step(synthetic_batch(one, w, h, 99))
+    plan_one = plan_step(model.cfg, s.views, s.views, w, h, amp, ckpt)
+    rec = {
+        "step_s": statistics.median(times),
+        "step_s_all": times,
+        "sizes": timed_sizes,
+        "peak_gib": peak_mem,
+        "plan_peak_gib_max": max(p.peak_bytes for p in plans) / 2**30,
+        "tokens_per_s": tokens / sum(times),
+        "counted_flops_at": [1, s.views, w, h],
+        "counted_flops": fc.get_total_flops(),
+        "plan_hardware_flops_at_counted": plan_one.hardware_flops,
+        "losses_finite": bool(all(math.isfinite(float(x)) for x in losses)),
+    }
+    if peak:
+        # the plan's model FLOPs of each timed step (checked against the count above) over the time
+        rec["mfu"] = sum(p.model_flops for p in plans) / sum(times) / (peak * 1e12)
+    return rec
+
+
+def part_train_step(r: Run) -> dict:
     s = r.s
     _, peak = peak_tflops(s.device)
     out: dict = {"samples": s.samples, "views": s.views, "base": s.base, "bf16": s.amp}
     for ckpt in (False, True):
         key = "ckpt_on" if ckpt else "ckpt_off"
         try:
-            torch.manual_seed(0)
-            model = build_model(s.config, {"gradient_checkpointing": ckpt}).to(s.device).train()
-            step, _ = make_step(model, s)
-            sizes = train_sizes(s, s.warmup + s.steps, seed=1)
-            losses, times = [], []
-            for i, (w, h) in enumerate(sizes):
-                batch = synthetic_batch(s, w, h, i)  # one resident batch at a time (not timed)
-                if i == s.warmup:
-                    reset_peak(s.device)
-                sync(s.device)
-                t = time.perf_counter()
-                losses.append(step(batch))
-                sync(s.device)
-                if i >= s.warmup:
-                    times.append(time.perf_counter() - t)
-                del batch
-            timed_sizes = sizes[s.warmup :]
-            amp = "bf16" if s.amp else "none"
-            plans = [plan_step(model.cfg, s.samples * s.views, s.views, w, h, amp, ckpt) for w, h in timed_sizes]
-            tokens = sum(p.tokens for p in plans)
-            # FLOPs counted on one step at the largest drawn size, without recomputation (the model FLOPs)
-            w, h = max(sizes, key=lambda x: x[0] * x[1])
-            model.set_gradient_checkpointing(False)
-            with FlopCounterMode(display=False) as fc:
-                step(synthetic_batch(s, w, h, 99))
-            model.set_gradient_checkpointing(ckpt)
-            plan = plan_step(model.cfg, s.samples * s.views, s.views, w, h, amp, ckpt)
-            rec = {
-                "step_s": statistics.median(times),
-                "step_s_all": times,
-                "sizes": timed_sizes,
-                "peak_gib": peak_gib(s.device),
-                "tokens_per_s": tokens / sum(times),
-                "counted_flops_at": [w, h],
-                "counted_flops": fc.get_total_flops(),
-                "plan_model_flops_at_counted": plan.model_flops,
-                "plan_peak_gib_at_counted": plan.peak_bytes / 2**30,
-                "losses_finite": bool(all(math.isfinite(float(x)) for x in losses)),
-            }
-            if peak:
-                # the plan's model FLOPs of each timed step (checked against the count above) over the time
-                rec["mfu"] = sum(p.model_flops for p in plans) / sum(times) / (peak * 1e12)
-            out[key] = rec
-            del model, step
+            out[key] = _train_setting(s, ckpt, peak)
         except torch.OutOfMemoryError as exc:
             out[key] = {"out_of_memory": str(exc).splitlines()[0]}
         if s.device.type == "cuda":
@@ -388,8 +395,8 @@ def part_bf16_error(r: Run) -> dict:
 def part_determinism(r: Run) -> dict:
     from train.config import TrainConfig
 
-    s = r.s
-    w, h = train_sizes(s, 1, seed=4)[0]
+    s = dataclasses.replace(r.s, samples=1)  # bitwise equality needs no full batch: 1 sample at the smallest size
+    w, h = min(train_sizes(s, 8, seed=4), key=lambda x: x[0] * x[1])
     out: dict = {
         "train_config_has_deterministic": hasattr(TrainConfig, "deterministic")
         or "deterministic" in getattr(TrainConfig, "__dataclass_fields__", {})
@@ -400,7 +407,7 @@ def part_determinism(r: Run) -> dict:
             params = []
             for _ in range(2):
                 torch.manual_seed(0)
-                model = build_model(s.config, {"gradient_checkpointing": True}).to(s.device).train()
+                model = build_model(s.config, {"gradient_checkpointing": s.device.type == "cuda"}).to(s.device).train()
                 step, _ = make_step(model, s)
                 loss = step(synthetic_batch(s, w, h, 5))
                 params.append((float(loss), torch.cat([p.detach().flatten().float() for p in model.parameters()])))
@@ -422,37 +429,34 @@ def _fixture(r: Run) -> Path:
     """WORK/data/synthetic: one synthetic scene converted to shards (made once per run)."""
     from datagen.convert import run
 
+    if r.data is not None:
+        return r.data
     data = r.out / "work" / "data"
     if not (data / "synthetic" / "index.json").exists():
         w, h, n = r.s.fixture
-        assert (
-            run(
-                [
-                    "--dataset",
-                    "synthetic",
-                    "--out",
-                    str(data / "synthetic"),
-                    "--num-scenes",
-                    "1",
-                    "--width",
-                    str(w),
-                    "--height",
-                    str(h),
-                    "--num-frames",
-                    str(n),
-                    "--clip-length",
-                    "8",
-                    "--no-progress",
-                ]
-            )
-            == 0
-        )
+        argv = [
+            "--dataset",
+            "synthetic",
+            "--out",
+            str(data / "synthetic"),
+            "--num-scenes",
+            "1",
+            "--width",
+            str(w),
+            "--height",
+            str(h),
+            "--num-frames",
+            str(n),
+            "--clip-length",
+            "8",
+            "--no-progress",
+        ]
+        if run(argv) != 0:
+            raise RuntimeError(f"datagen.convert {' '.join(argv)} failed (it renders with pyrender; pass --data)")
     return data
 
 
 def _packed(r: Run, sensors=None, n: int = 3) -> list:
-    import dataclasses
-
     from loaders import build_loader, load_mixture
 
     s = r.s
@@ -548,11 +552,11 @@ def part_sync_debug(r: Run) -> dict:
 def part_checkpoint(r: Run) -> dict:
     from train.checkpoint import optimizer_to_flat, write_checkpoint
 
-    s = r.s
+    s = dataclasses.replace(r.s, samples=1)  # one small step makes the AdamW state
     torch.manual_seed(0)
     model = build_model(s.config).to(s.device).train()
     step, opt = make_step(model, s)
-    w, h = train_sizes(s, 1, seed=6)[0]
+    w, h = min(train_sizes(s, 8, seed=6), key=lambda x: x[0] * x[1])
     model.set_gradient_checkpointing(True)
     step(synthetic_batch(s, w, h, 7))  # AdamW state exists
     run_dir = r.out / "work" / "ckpt"
@@ -613,6 +617,7 @@ def part_launch(r: Run) -> dict:
     )
     waits = [x["data_wait"] for x in lines if x["step"] > 1]
     return {
+        "first_run": "stops itself after step half way (exit_after_step: exit code 3, torchrun then reports failure)",
         "processes": 1,
         "nccl": "not initialised: the trainer makes a process group only when WORLD_SIZE > 1",
         "first_rc": first.returncode,
@@ -706,6 +711,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="results folder (default: a new temporary folder)")
     p.add_argument("--smoke", action="store_true", help="CPU, tiny config, small sizes: the same code in < 1 min")
     p.add_argument("--plan", action="store_true", help="print model.plan's table and exit (no device needed)")
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="data root holding synthetic/ shards (default: one scene rendered and converted into --out)",
+    )
     p.add_argument("--parts", nargs="*", default=None, help=f"subset of {list(PARTS)}")
     p.add_argument("--config", default="paper", help="--plan: model config")
     p.add_argument("--views", type=int, default=24, help="--plan: views per GPU")
@@ -723,7 +734,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: no CUDA device visible; use --smoke on a CPU (or --plan)", file=sys.stderr)
         return 2
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_gpu_"))
-    run = Run(out, s)
+    run = Run(out, s, data=args.data)
     for name in args.parts or list(PARTS):
         fn, estimate = PARTS[name]
         run.part(name, fn, -math.inf if args.smoke else estimate)  # the smoke run never skips
