@@ -255,7 +255,7 @@ def worker_cpu(work: Path, over: dict, batches: int) -> float:
     return 1e3 * (tn - t1) / (vn - v1)
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=24, help="frames of the synthetic scene (clips of 8)")
     p.add_argument("--batches", type=int, default=12)
@@ -267,15 +267,13 @@ def main() -> None:
     p.add_argument("--expand-device", default="cpu", help="where to time the expansion (cpu, cuda, cuda:1, ...)")
     p.add_argument("--worker", action="store_true", help="also measure the CPU time per view inside one DataLoader worker")
     p.add_argument("--exr-compression", default="zip", choices=["zip", "zstd"], help="EXR compression of the shards")
-    args = p.parse_args()
-    pin_one_core()
-    from datagen.format import iter_clips
-    from datagen.format.reader import Clip
-    from datagen.synthetic import SceneConfig, generate_scene
-    from loaders import build_loader, load_mixture
+    return p.parse_args()
 
-    tmp = tempfile.TemporaryDirectory() if args.work is None else None
-    work = Path(tmp.name) if tmp else args.work
+
+def prepare_fixtures(args: argparse.Namespace, work: Path) -> dict[str, Path]:
+    """The shards under WORK/data and the native layouts (small, and padded to realistic size); name -> root."""
+    from datagen.synthetic import SceneConfig, generate_scene
+
     t0 = time.perf_counter()
     synthetic_shards(work, args.frames, args.exr_compression)
     natives = {"small": work / "native" / "synth0000"}
@@ -291,15 +289,22 @@ def main() -> None:
         with np.load(root / "anno.npz") as z:
             shapes = {k: z[k].shape for k in ("trajs_2d", "intrinsics")}
         print(f"native {name}: anno.npz {(root / 'anno.npz').stat().st_size / 1e6:.1f} MB, trajs_2d {shapes['trajs_2d']}")
+    return natives
 
+
+def loader_overrides(args: argparse.Namespace) -> dict:
+    """Mixture overrides of the measured loader: W x H, every modality given, no worker processes."""
     all_on = {"any_probability": 1.0, "view_dropout": 0.0, "sparse_depth_probability": 0.0,
               **{f"keep_{m}": 1.0 for m in ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")}}
-    over = {"batches_per_epoch": args.batches, "num_workers": 0, "resolution": {"sizes": [[W, H]]},
+    return {"batches_per_epoch": args.batches, "num_workers": 0, "resolution": {"sizes": [[W, H]]},
             "views": {"min_views": args.views, "max_views": args.views, "max_views_per_gpu": 8},
             "conditioning": all_on}
-    cfg = load_mixture("synthetic", work / "data", {**over, "streams": {"verify": "none"}})
-    cfg_verify = load_mixture("synthetic", work / "data", {**over, "streams": {"verify": "sha256"}})
-    list(build_loader(load_mixture("synthetic", work / "data", {**over, "batches_per_epoch": 1})))  # warm-up
+
+
+def verified_runner(cfg_verify):
+    """A function running the loader with sha256 verification: (its CPU seconds, the CPU seconds spent in
+    ``loaders.streams.sha256_mapped``, the bytes hashed). Installs the timing wrapper of sha256_mapped."""
+    from loaders import build_loader
     from loaders import streams as loader_streams
 
     hashed = {"cpu": 0.0, "bytes": 0}
@@ -323,55 +328,61 @@ def main() -> None:
             pass
         return time.process_time() - t0, hashed["cpu"], hashed["bytes"]
 
-    index = {c.keys[k]: c.meta(k)["frame_index"] for u in sorted((work / "data" / "synthetic" / "shards").glob("*.tar"))
-             for c in iter_clips(u) for k in range(len(c))}
+    return verified_run
 
-    rows = []
-    for rep in range(args.repeat):
-        calls, orig = [], Clip.frame
 
-        def spy(self, i, fields=("rgb", "depth", "mask")):
-            calls.append((self, i, tuple(fields)))
-            return orig(self, i, fields)
+def measure_run(rep: int, cfg, verified_run, natives: dict, index: dict, expand_device: str) -> tuple[dict, int, list]:
+    """One run of (a), (a) verified, (b), the expansion and (c), printed; (figures, views, the decode calls)."""
+    from datagen.format.reader import Clip
+    from loaders import build_loader
 
-        if rep % 2:  # alternate the order of the verified and unverified runs
-            r_verify = verified_run()
-        Clip.frame = spy
-        keys, views, kept = [], 0, []
-        t0, w0 = time.process_time(), time.perf_counter()
-        for batch in build_loader(cfg, packed=True):
-            views += batch["shape"][0] * batch["shape"][1]
-            keys.append(batch["key"])
-            if len(kept) < 2:
-                kept.append(batch)
-        t_loader, w_loader = time.process_time() - t0, time.perf_counter() - w0
-        Clip.frame = orig
-        if not rep % 2:
-            r_verify = verified_run()
-        t0 = time.process_time()
-        for clip, i, fields in calls:
-            clip.frame(i, fields)
-        t_decode = time.process_time() - t0
-        t_expand = time_expand(kept, args.expand_device)
-        r = {"a": t_loader, "a_wall": w_loader, "b": t_decode, "e": t_expand, "av": r_verify[0], "h": r_verify[1],
-             "hbytes": r_verify[2]}
-        outs = {}
-        for name, root in natives.items():
-            r[name], outs[name] = run_native(root, keys, index, cfg)
-        if "real" in outs:  # padding is never sampled: identical batches
-            assert outs["small"] == outs["real"], "the two baselines made different batches"
-        rows.append(r)
-        ms = lambda t: 1e3 * t / views  # noqa: E731
-        line = (f"run {rep}: (a) {views / t_loader:6.1f} views/s {ms(t_loader):6.2f} ms/view (wall {ms(w_loader):6.2f}) | "
-                f"(b) {ms(t_decode):5.2f} ms/view, a/b {t_loader / t_decode:4.2f}x | (c small) {ms(r['small']):6.2f} ms/view, "
-                f"a vs c {r['small'] / t_loader:4.2f}x")
-        line += (f" | verified {views / r['av']:6.1f} views/s, hashing {1e3 * r['h']:5.2f} ms of {r['hbytes'] / 2**20:.1f} MiB"
-                 f" = {100 * r['h'] / r['av']:4.2f} % of its CPU, on-off {100 * (r['av'] - t_loader) / t_loader:+5.1f} %")
-        line += f" | expand ({args.expand_device}) {1e3 * t_expand:5.2f} ms/view"
-        if "real" in r:
-            line += f" | (c real) {ms(r['real']):6.2f} ms/view, a vs c {r['real'] / t_loader:4.2f}x"
-        print(line, flush=True)
+    calls, orig = [], Clip.frame
 
+    def spy(self, i, fields=("rgb", "depth", "mask")):
+        calls.append((self, i, tuple(fields)))
+        return orig(self, i, fields)
+
+    if rep % 2:  # alternate the order of the verified and unverified runs
+        r_verify = verified_run()
+    Clip.frame = spy
+    keys, views, kept = [], 0, []
+    t0, w0 = time.process_time(), time.perf_counter()
+    for batch in build_loader(cfg, packed=True):
+        views += batch["shape"][0] * batch["shape"][1]
+        keys.append(batch["key"])
+        if len(kept) < 2:
+            kept.append(batch)
+    t_loader, w_loader = time.process_time() - t0, time.perf_counter() - w0
+    Clip.frame = orig
+    if not rep % 2:
+        r_verify = verified_run()
+    t0 = time.process_time()
+    for clip, i, fields in calls:
+        clip.frame(i, fields)
+    t_decode = time.process_time() - t0
+    t_expand = time_expand(kept, expand_device)
+    r = {"a": t_loader, "a_wall": w_loader, "b": t_decode, "e": t_expand, "av": r_verify[0], "h": r_verify[1],
+         "hbytes": r_verify[2]}
+    outs = {}
+    for name, root in natives.items():
+        r[name], outs[name] = run_native(root, keys, index, cfg)
+    if "real" in outs:  # padding is never sampled: identical batches
+        assert outs["small"] == outs["real"], "the two baselines made different batches"
+    ms = lambda t: 1e3 * t / views  # noqa: E731
+    line = (f"run {rep}: (a) {views / t_loader:6.1f} views/s {ms(t_loader):6.2f} ms/view (wall {ms(w_loader):6.2f}) | "
+            f"(b) {ms(t_decode):5.2f} ms/view, a/b {t_loader / t_decode:4.2f}x | (c small) {ms(r['small']):6.2f} ms/view, "
+            f"a vs c {r['small'] / t_loader:4.2f}x")
+    line += (f" | verified {views / r['av']:6.1f} views/s, hashing {1e3 * r['h']:5.2f} ms of {r['hbytes'] / 2**20:.1f} MiB"
+             f" = {100 * r['h'] / r['av']:4.2f} % of its CPU, on-off {100 * (r['av'] - t_loader) / t_loader:+5.1f} %")
+    line += f" | expand ({expand_device}) {1e3 * t_expand:5.2f} ms/view"
+    if "real" in r:
+        line += f" | (c real) {ms(r['real']):6.2f} ms/view, a vs c {r['real'] / t_loader:4.2f}x"
+    print(line, flush=True)
+    return r, views, calls
+
+
+def print_summary(args: argparse.Namespace, rows: list[dict], views: int, calls: list, natives: dict, n_frames: int) -> None:
+    """Median and range over the runs of every figure, with the issues' targets."""
     def rng(f):
         v = sorted(f(r) for r in rows)
         return f"{np.median(v):.2f} (range {v[0]:.2f}-{v[-1]:.2f})" if len(v) > 1 else f"{v[0]:.2f}"
@@ -382,7 +393,6 @@ def main() -> None:
           f"   target >= 100 views/s")
     print(f"(b) decode, same fields    : {rng(lambda r: views / r['b'])} views/s ({rng(lambda r: 1e3 * r['b'] / views)} ms/view)"
           f"   loader/decode {rng(lambda r: r['a'] / r['b'])}x   target <= 1.3x")
-    n_frames = len(index)
     print(f"    verify (sha256)        : hashing {rng(lambda r: 1e3 * r['h'])} ms per run "
           f"({rows[0]['hbytes'] / 2**20:.1f} MiB, {rng(lambda r: r['hbytes'] / 2**20 / r['h'])} MiB/s) = "
           f"{rng(lambda r: 100 * r['h'] / r['av'])} % of the verified loader's CPU   target <= 5 %; "
@@ -398,6 +408,30 @@ def main() -> None:
         print(f"(c) native, {label:15s}: {rng(lambda r: views / r[name])} views/s "
               f"({rng(lambda r: 1e3 * r[name] / views)} ms/view)"
               f"   loader/baseline {rng(lambda r: r[name] / r['a'])}x   target >= 3x")
+
+
+def main() -> None:
+    """Fixtures, the loader configs and a warm-up, ``--repeat`` alternating runs, the summary."""
+    args = parse_args()
+    pin_one_core()
+    from datagen.format import iter_clips
+    from loaders import build_loader, load_mixture
+
+    tmp = tempfile.TemporaryDirectory() if args.work is None else None
+    work = Path(tmp.name) if tmp else args.work
+    natives = prepare_fixtures(args, work)
+    over = loader_overrides(args)
+    cfg = load_mixture("synthetic", work / "data", {**over, "streams": {"verify": "none"}})
+    cfg_verify = load_mixture("synthetic", work / "data", {**over, "streams": {"verify": "sha256"}})
+    list(build_loader(load_mixture("synthetic", work / "data", {**over, "batches_per_epoch": 1})))  # warm-up
+    verified_run = verified_runner(cfg_verify)
+    index = {c.keys[k]: c.meta(k)["frame_index"] for u in sorted((work / "data" / "synthetic" / "shards").glob("*.tar"))
+             for c in iter_clips(u) for k in range(len(c))}
+    rows = []
+    for rep in range(args.repeat):
+        r, views, calls = measure_run(rep, cfg, verified_run, natives, index, args.expand_device)
+        rows.append(r)
+    print_summary(args, rows, views, calls, natives, len(index))
     if args.worker:
         print(f"(w) in a DataLoader worker : {worker_cpu(work, over, args.batches):.2f} ms/view of the worker's CPU time "
               f"(packed batch plus its copy into the shared-memory arena; spawn start-up subtracted)")
