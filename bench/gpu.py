@@ -600,7 +600,10 @@ def _launch(r: Run, run_dir: Path, extra: list[str], resume: bool) -> subprocess
     ]
     if resume:
         cmd += ["--resume", "auto"]
-    return subprocess.run(cmd, check=False, cwd=ROOT, capture_output=True, text=True, timeout=max(300.0, r.left()))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"} if s.device.type == "cpu" else None  # as main's smoke setting
+    return subprocess.run(
+        cmd, check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=max(300.0, r.left())
+    )
 
 
 def part_launch(r: Run) -> dict:
@@ -735,9 +738,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_gpu_"))
     run = Run(out, s, data=args.data)
-    for name in args.parts or list(PARTS):
-        fn, estimate = PARTS[name]
-        run.part(name, fn, -math.inf if args.smoke else estimate)  # the smoke run never skips
+    threads = torch.get_num_threads()
+    if args.smoke:  # one thread: on a shared 2-core machine two OpenMP threads per op thrash (10-30x slower steps)
+        torch.set_num_threads(1)
+    try:
+        for name in args.parts or list(PARTS):
+            fn, estimate = PARTS[name]
+            run.part(name, fn, -math.inf if args.smoke else estimate)  # the smoke run never skips
+    finally:
+        torch.set_num_threads(threads)
     print(f"[bench/gpu] results in {out} ({time.perf_counter() - run.t0:.0f} s)", file=sys.stderr)
     return 0
 

@@ -85,7 +85,17 @@ B, V, H, W = 1, 2, 84, 112
 
 
 def _measure(model, batch: dict, amp: str, backward: bool) -> tuple[int, int, int]:
-    """(bytes alive at the end of forward + losses, peak bytes, FLOPs counted) of one step on ``batch``."""
+    """(bytes alive at the end of forward + losses, peak bytes, FLOPs counted) of one step on ``batch``, on one
+    thread (two OpenMP threads per op thrash on the shared 2-core test machine)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _measure_step(model, batch, amp, backward)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _measure_step(model, batch: dict, amp: str, backward: bool) -> tuple[int, int, int]:
     with LiveBytes() as mem, FlopCounterMode(display=False) as flops:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp == "bf16"):
             pred = model(batch)
