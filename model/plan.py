@@ -336,8 +336,10 @@ class StepPlan:
         rows = [
             "| quantity | value |",
             "|---|---|",
-            (f"| step | {self.batch} samples x {self.views_per_sample} views at {self.width}x{self.height}, "
-            f"{self.amp}, gradient checkpointing {'on' if self.gradient_checkpointing else 'off'} |"),
+            (
+                f"| step | {self.batch} samples x {self.views_per_sample} views at {self.width}x{self.height}, "
+                f"{self.amp}, gradient checkpointing {'on' if self.gradient_checkpointing else 'off'} |"
+            ),
             f"| parameters | {self.parameters:,} |",
             f"| patch tokens / step | {self.tokens:,} |",
         ]
@@ -468,6 +470,8 @@ def summary_lines(train_config: Any, world_size: int = 1, gpu_gib: float = 80.0,
     fits = plan.peak_bytes / 2**30 <= budget
     return [
         f"plan (model.plan, worst case of {len(sizes)} sizes x views {v.min_views}-{v.max_views}): " + plan.summary(),
-        (f"plan: peak {plan.peak_bytes / 2**30:.1f} GiB {'fits' if fits else 'DOES NOT fit'} {gpu_gib:.0f} GiB "
-        f"with {headroom:.0%} headroom ({budget:.1f} GiB)"),
+        (
+            f"plan: peak {plan.peak_bytes / 2**30:.1f} GiB {'fits' if fits else 'DOES NOT fit'} {gpu_gib:.0f} GiB "
+            f"with {headroom:.0%} headroom ({budget:.1f} GiB)"
+        ),
     ]
