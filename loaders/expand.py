@@ -32,30 +32,12 @@ from datagen.format import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_VALID
 from .augment import LUMA, jitter_matrices
 from .batch import COVERAGE_CODES, PASSTHROUGH, STRING_KEYS, from_arena
 from .noise import uniform_hash  # noqa: F401  (re-exported: the sparse-depth pattern)
-from .sensors import apply_sensors, sensor_groups
+from .rays import pixel_rays as _rays
+from .rays import unit_rays
+from .sensors import SensorInputs, apply_sensors, sensor_groups
 
 #: The conditioning inputs the sensor simulators may replace.
 COND_KEYS = ("cond_ray_dirs", "cond_depth_along_ray", "cond_cam_quats", "cond_cam_trans", "cond_doppler")
-
-def _rays(K: torch.Tensor, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """x and y (z = 1) of the rays through pixel centres, (B, V, H, W) float32, from K (B, V, 3, 3) float64."""
-    Kinv = torch.linalg.inv(K)
-    u = torch.arange(W, device=K.device, dtype=torch.float64)
-    v = torch.arange(H, device=K.device, dtype=torch.float64)
-
-    def comp(k: int) -> torch.Tensor:  # Kinv[k, 0] u + (Kinv[k, 1] v + Kinv[k, 2]): row + column
-        row = (Kinv[..., k, 0, None] * u).to(torch.float32)  # (B, V, W)
-        col = (Kinv[..., k, 1, None] * v + Kinv[..., k, 2, None]).to(torch.float32)  # (B, V, H)
-        return row[..., None, :] + col[..., :, None]
-
-    return comp(0), comp(1)
-
-
-def unit_rays(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(unit rays (B, V, 3, H, W), |r| (B, V, H, W)) of the rays (x, y, 1) (B, V, H, W)."""
-    norm = torch.sqrt(x * x + y * y + 1.0)
-    return torch.stack([x / norm, y / norm, 1.0 / norm], 2), norm
-
 
 def _nearest_picks(box: list[int], H: int, W: int, dev) -> tuple[torch.Tensor, torch.Tensor]:
     x0, y0, cw, ch = box
@@ -161,8 +143,8 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     if exact_inputs:
         for k in COND_KEYS:
             out[f"exact_{k}"] = out[k].clone()
-    apply_sensors(p, out, groups, x=x, y=y, dz=dz, valid=valid, unit=unit, norm=norm, keep=keep,
-                  doppler_vr=r["doppler_vr"])
+    inputs = SensorInputs(x=x, y=y, dz=dz, valid=valid, unit=unit, norm=norm, keep=keep, doppler_vr=r["doppler_vr"])
+    apply_sensors(p, out, groups, inputs)
 
     image_ok = (mask[:, 0] & MASK_IMAGE_INVALID) == 0
     flow, flow_valid = _flow(p, valid[:, 0], image_ok, r["ref_inst"], x[:, 0], y[:, 0], dz[:, 0], B, V, H, W)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -25,37 +24,16 @@ from torch import nn
 
 from model.any4d import Any4D
 from model.config import Any4DConfig, config_from_dict
+from model.load_report import LoadReport
+from model.official import load_official as _load_official
+
+__all__ = ["LoadReport", "load_state_dict_checked", "load_dinov2_weights", "save_weights", "load_weights",
+           "load_model", "load_official", "read_saved_config"]
 
 logger = logging.getLogger(__name__)
 
 #: Keys of the hub DINOv2 checkpoints with no counterpart in our encoder.
 DINOV2_IGNORED_KEYS = frozenset({"mask_token"})
-
-
-@dataclass
-class LoadReport:
-    """Outcome of loading a state dict: key names loaded, missing from the file, unexpected in it,
-    and keys present in both with different shapes."""
-
-    loaded: list[str] = field(default_factory=list)
-    missing: list[str] = field(default_factory=list)
-    unexpected: list[str] = field(default_factory=list)
-    shape_mismatch: list[str] = field(default_factory=list)
-    ignored: list[str] = field(default_factory=list)
-    """Keys of the file deliberately not loaded (known to have no counterpart here)."""
-
-    @property
-    def ok(self) -> bool:
-        return not (self.missing or self.unexpected or self.shape_mismatch)
-
-    def summary(self) -> str:
-        parts = [f"{len(self.loaded)} loaded"]
-        for name in ("missing", "unexpected", "shape_mismatch", "ignored"):
-            keys = getattr(self, name)
-            if keys:
-                shown = ", ".join(keys[:8]) + (", ..." if len(keys) > 8 else "")
-                parts.append(f"{len(keys)} {name}: {shown}")
-        return "; ".join(parts)
 
 
 def _read_state_dict(path: Path) -> dict[str, torch.Tensor]:
@@ -136,6 +114,4 @@ def load_model(path: str | Path, device: str | torch.device = "cpu") -> Any4D:
 def load_official(path: str | Path, config: str | Any4DConfig = "paper", source: str = "auto", strict: bool = True):
     """``model.official.load_official``: an official Any4D or MapAnything checkpoint in our network,
     ``(model, report)`` (see that module)."""
-    from model.official import load_official as _load_official  # model.official builds on this module
-
     return _load_official(path, config, source, strict)

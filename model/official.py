@@ -38,8 +38,8 @@ import torch
 from safetensors.torch import load_file
 
 from model.any4d import Any4D
-from model.checkpoint import LoadReport
 from model.config import Any4DConfig, make_config
+from model.load_report import LoadReport
 from model.torch_file import load_torch_file
 
 SOURCES = ("auto", "any4d", "mapanything")

@@ -20,11 +20,13 @@ from .config import (PRESETS, SUITES, DepthCameraConfig, IntrinsicsErrorConfig, 
                      RadarConfig, SensorInputError, SensorsConfig)
 from .depth_camera import simulate_depth_camera
 from .lidar import simulate_lidar
+from .models import MODALITIES, SENSOR_MODELS, SensorGroup, SensorInputs
 from .radar import simulate_radar
 
 __all__ = ["SensorInputError", "SensorsConfig", "LidarConfig", "DepthCameraConfig", "PoseDriftConfig", "IntrinsicsErrorConfig",
            "RadarConfig", "PRESETS", "SUITES", "apply_sensors", "simulate_lidar", "simulate_depth_camera",
-           "simulate_pose", "perturb_intrinsics", "simulate_radar", "sensor_groups"]
+           "simulate_pose", "perturb_intrinsics", "simulate_radar", "sensor_groups", "SENSOR_MODELS",
+           "SensorGroup", "SensorInputs"]
 
 
 def sensor_groups(p: dict) -> dict[SensorsConfig, list[int]]:
@@ -38,52 +40,22 @@ def sensor_groups(p: dict) -> dict[SensorsConfig, list[int]]:
     return groups
 
 
-def apply_sensors(p: dict, out: dict, groups: dict[SensorsConfig, list[int]], *, x: torch.Tensor, y: torch.Tensor,
-                  dz: torch.Tensor, valid: torch.Tensor, unit: torch.Tensor, norm: torch.Tensor, keep: torch.Tensor,
-                  doppler_vr: torch.Tensor) -> None:
+def apply_sensors(p: dict, out: dict, groups: dict[SensorsConfig, list[int]], inputs: SensorInputs) -> None:
     """Overwrite ``out``'s cond_* planes and tables in place for the samples with simulated sensors
-    (``groups``: :func:`sensor_groups` of the packed batch).
-
-    x, y, norm (B, V, H, W): the true rays' x and y at z = 1 and |r|; unit (B, V, 3, H, W) the unit rays;
-    dz (B, V, H, W) z depth (0 where invalid); valid (B, V, H, W); keep (B, V, H, W) the sparse-depth
-    pattern; doppler_vr (B, V, H, W) radial velocity, NaN = unknown."""
+    (``groups``: :func:`sensor_groups` of the packed batch; ``inputs``: the batch's true geometry). Each
+    group runs the models (``SENSOR_MODELS``) of the blocks its config gives, in the registry's order."""
     if not groups:
         return
-    from ..expand import _rays, unit_rays  # the same ray construction as the exact inputs
-
     B, V, H, W = p["shape"]
-    dev = dz.device
-    zero = torch.zeros((), dtype=torch.float32, device=dev)
-    flag = lambda name, idx: out[f"has_{name}"][idx].to(torch.bool)  # noqa: E731  (n, V)
+    dev = inputs.dz.device
     for k in ("cond_cam_quats", "cond_cam_trans"):  # passthrough tables: never write into the packed batch
         out[k] = out[k].clone()
     for cfg, rows in groups.items():
         idx = torch.tensor(rows, device=dev, dtype=torch.int64)
-        n = len(rows)
-        seeds = p["sensor_seed"][idx].to(torch.int64)  # (n, V)
-        K = p["K_pix"][idx].to(torch.float64)
-        flat = lambda t: t[idx].reshape(n * V, *t.shape[2:])  # noqa: E731
-        if cfg.intrinsics is not None:
-            u_err = unit_rays(*_rays(perturb_intrinsics(cfg.intrinsics, K, seeds), H, W))[0]
-            out["cond_ray_dirs"][idx] = torch.where(flag("ray_dirs", idx)[..., None, None, None], u_err, zero)
-        if cfg.lidar is not None or cfg.depth_camera is not None:
-            if cfg.lidar is not None:
-                d = simulate_lidar(cfg.lidar, flat(dz), flat(valid), flat(x), flat(y), K.reshape(n * V, 3, 3),
-                                   seeds.reshape(-1)).view(n, V, H, W)
-            else:
-                zm = simulate_depth_camera(cfg.depth_camera, flat(dz), flat(valid), K[..., 0, 0].reshape(-1),
-                                           seeds.reshape(-1)).view(n, V, H, W)
-                d = zm * norm[idx]
-            give = flag("depth_along_ray", idx)[..., None, None] & keep[idx]
-            out["cond_depth_along_ray"][idx] = torch.where(give, d, zero)[:, :, None]
-        if cfg.pose is not None:
-            q, t = simulate_pose(cfg.pose, out["gt_cam_quats"][idx], out["gt_cam_trans"][idx], p["view_time"][idx],
-                                 seeds[:, 0])
-            out["cond_cam_quats"][idx] = torch.where(flag("cam_quats", idx)[..., None], q, zero)
-            out["cond_cam_trans"][idx] = torch.where(flag("cam_trans", idx)[..., None], t, zero)
-        if cfg.radar is not None:
-            vm, ret = simulate_radar(cfg.radar, flat(dz), flat(valid), flat(doppler_vr), flat(x), flat(y),
-                                     K.reshape(n * V, 3, 3), seeds.reshape(-1))
-            vm, ret = vm.view(n, V, H, W), ret.view(n, V, H, W)
-            give = flag("doppler", idx)[..., None, None] & ret
-            out["cond_doppler"][idx] = torch.where(give[:, :, None], unit[idx] * vm[:, :, None], zero) + 0.0
+        group = SensorGroup(idx=idx, seeds=p["sensor_seed"][idx].to(torch.int64), K=p["K_pix"][idx].to(torch.float64),
+                            view_time=p["view_time"][idx], H=H, W=W,
+                            has={m: out[f"has_{m}"][idx].to(torch.bool) for m in MODALITIES})
+        for name, model in SENSOR_MODELS.items():
+            block = getattr(cfg, name)
+            if block is not None:
+                model(block, group, inputs, out)
