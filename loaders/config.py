@@ -11,12 +11,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from .sensors.config import SensorsConfig, has_presets, preset
+import cfg
+from cfg.validate import check as _check
+from cfg.validate import integer as _int
+from cfg.validate import interval as _range
+from cfg.validate import probability as _prob
+
+from .sensors.config import BLOCK_PRESETS, SensorsConfig
 
 #: Error policies (see :mod:`loaders.errors`).
 ERROR_POLICIES = ("raise", "skip")
@@ -34,24 +38,6 @@ ASPECTS_518 = ((518, 518), (518, 392), (518, 336), (518, 294), (518, 252), (518,
                (392, 518), (336, 518), (294, 518), (252, 518))
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _check(cond: bool, where: str, msg: str) -> None:
-    if not cond:
-        raise ValueError(f"{where}: {msg}")
-
-
-def _prob(v: float, where: str) -> None:
-    _check(isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0, where,
-           f"must be a probability in [0, 1], got {v!r}")
-
-
-def _int(v, where: str, lo: int) -> None:
-    _check(isinstance(v, int) and not isinstance(v, bool) and v >= lo, where, f"must be an int >= {lo}, got {v!r}")
-
-
-def _range(v, where: str, lo: float, hi: float) -> None:
-    _check(len(v) == 2 and lo <= v[0] <= v[1] <= hi, where, f"must be (min, max) with {lo} <= min <= max <= {hi}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -319,49 +305,6 @@ class LoaderConfig:
 
 
 def from_dict(cls, d: Mapping[str, Any], where: str):
-    """Dataclass ``cls`` from a mapping, recursively, rejecting unknown keys."""
-    if not isinstance(d, Mapping):
-        raise TypeError(f"{where}: expected a mapping, got {type(d).__name__}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(d) - names
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(names)}")
-    hints = typing.get_type_hints(cls)
-    return cls(**{k: _convert(hints[k], v, f"{where}.{k}") for k, v in d.items()})
-
-
-def _convert(tp, v, where: str):
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if dataclasses.is_dataclass(tp):
-        if isinstance(v, tp):
-            return v
-        if has_presets(tp) and isinstance(v, str):  # a preset by name (loaders.sensors.config)
-            return preset(tp, v, where)
-        if has_presets(tp) and isinstance(v, Mapping) and "preset" in v:  # a preset with overrides
-            base = preset(tp, v["preset"], f"{where}.preset")
-            rest = {k: x for k, x in v.items() if k != "preset"}
-            known = {f.name for f in dataclasses.fields(tp)}
-            unknown = set(rest) - known
-            if unknown:
-                raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-            hints = typing.get_type_hints(tp)
-            return dataclasses.replace(base, **{k: _convert(hints[k], x, f"{where}.{k}") for k, x in rest.items()})
-        return from_dict(tp, v, where)
-    if origin in (typing.Union, types.UnionType):
-        if v is None and type(None) in args:
-            return None
-        (inner,) = [a for a in args if a is not type(None)]
-        return _convert(inner, v, where)
-    if origin is tuple:
-        if isinstance(v, (str, bytes)) or not isinstance(v, (list, tuple)):
-            raise TypeError(f"{where}: expected a list, got {type(v).__name__}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], x, f"{where}[{i}]") for i, x in enumerate(v))
-        if len(v) != len(args):
-            raise ValueError(f"{where}: expected {len(args)} items, got {len(v)}")
-        return tuple(_convert(a, x, f"{where}[{i}]") for i, (a, x) in enumerate(zip(args, v)))
-    if tp is float and isinstance(v, int) and not isinstance(v, bool):
-        return float(v)
-    if tp in (int, float, str, bool) and not (isinstance(v, tp) and not (tp is not bool and isinstance(v, bool))):
-        raise TypeError(f"{where}: expected {tp.__name__}, got {v!r}")
-    return v
+    """Dataclass ``cls`` from a mapping, recursively, rejecting unknown keys (:func:`cfg.from_dict`; the
+    sensor blocks and the ``sensors`` section also take preset names, ``loaders.sensors.config``)."""
+    return cfg.from_dict(cls, d, where, presets=BLOCK_PRESETS)

@@ -3,15 +3,22 @@
 One dataclass per component, each validated in ``__post_init__``; ``Any4DConfig`` groups them.
 ``CONFIGS`` maps a name to a ready configuration (``paper``: the published architecture; ``tiny``:
 a few narrow layers for CPU tests). ``make_config(name, overrides)`` applies a nested dict of
-overrides and rejects keys that do not exist.
+overrides and rejects keys that do not exist (``cfg.replace``); ``parse_overrides`` (``cfg``) reads
+``a.b=value`` items into such a dict.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from typing import Any, Mapping
+
+from cfg import ConfigTypeError, UnknownKeyError, parse_overrides
+from cfg import replace as replace_fields
+
+__all__ = ["ACTIVATION_NAMES", "DOPPLER_SCALES", "REF_VIEW_EMBEDDINGS", "EncoderConfig", "ConditioningConfig",
+           "TransformerConfig", "HeadsConfig", "Any4DConfig", "CONFIGS", "config_from_dict", "make_config",
+           "parse_overrides"]
 
 #: Activations a DPT output group may use (implemented in ``model.dpt.ACTIVATIONS``).
 ACTIVATION_NAMES = ("linear", "exp", "one_plus_exp", "unit")
@@ -272,25 +279,18 @@ CONFIGS: dict[str, Any4DConfig] = {
 
 
 def _apply(obj: Any, overrides: Mapping[str, Any], path: str) -> Any:
-    fields = {f.name for f in dataclasses.fields(obj)}
-    unknown = sorted(set(overrides) - fields)
-    if unknown:
+    """``obj`` with nested ``overrides`` replaced (:func:`cfg.replace`; lists become the fields' tuples, the
+    values are checked by the dataclasses' ``__post_init__``), errors worded for the network's config."""
+    try:
+        return replace_fields(obj, overrides, path, strict=False)
+    except UnknownKeyError as e:
         raise ValueError(
-            f"unknown config key(s) {unknown} in {path or 'Any4DConfig'}; valid keys: {sorted(fields)}"
-        )
-    changes = {}
-    for key, value in overrides.items():
-        current = getattr(obj, key)
-        sub = f"{path}.{key}" if path else key
-        if dataclasses.is_dataclass(current):
-            if not isinstance(value, Mapping):
-                raise ValueError(f"config section {sub!r} must be overridden with a dict, got {value!r}")
-            changes[key] = _apply(current, value, sub)
-        else:
-            if isinstance(current, tuple) and isinstance(value, list):
-                value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
-            changes[key] = value
-    return dataclasses.replace(obj, **changes)
+            f"unknown config key(s) {e.unknown} in {e.path or 'Any4DConfig'}; valid keys: {e.known}"
+        ) from None
+    except ConfigTypeError as e:
+        if e.expected != "a mapping":
+            raise
+        raise ValueError(f"config section {e.path!r} must be overridden with a dict, got {e.value!r}") from None
 
 
 def config_from_dict(data: Mapping[str, Any]) -> Any4DConfig:
@@ -307,28 +307,3 @@ def make_config(name: str, overrides: Mapping[str, Any] | None = None) -> Any4DC
     if name not in CONFIGS:
         raise ValueError(f"unknown Any4D config {name!r}; known: {sorted(CONFIGS)}")
     return _apply(CONFIGS[name], overrides or {}, "")
-
-
-def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``["heads.canonical_quats=false", "transformer.depth=6"]`` -> ``{"heads": {...}, "transformer": {...}}``.
-
-    Values are read as JSON (``true``, ``3``, ``1e-5``, ``[1, 2]``, ``null``), else kept as plain
-    strings; nothing is evaluated. ValueError for an item without ``=``."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key or any(not part for part in key.split(".")):
-            raise ValueError(f"override must be KEY=VALUE with a dotted KEY, got {item!r}")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        node = out
-        *parents, leaf = key.split(".")
-        for part in parents:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ValueError(f"override {item!r} conflicts with an earlier value of {part!r}")
-            node = child
-        node[leaf] = value
-    return out

@@ -54,7 +54,6 @@ the target is ``gt_valid`` and the default weight is 1.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -62,6 +61,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
+from cfg import validate
 from model.compose import compose_points
 
 TERMS = ("rays", "rot", "trans", "depth", "pointmap", "scene_flow", "scale", "mask")
@@ -99,19 +99,12 @@ class LossConfig:
         full = {}
         for name in TERMS:
             w = self.weights.get(name, 1.0)
-            if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
-                raise ValueError(f"LossConfig.weights[{name!r}] must be a finite number >= 0, got {w!r}")
+            validate.number(w, f"LossConfig.weights[{name!r}]", 0.0)
             full[name] = float(w)
         object.__setattr__(self, "weights", full)
         for name in ("dynamic_weight", "dynamic_threshold", "eps"):
-            _check_positive(name, getattr(self, name))
-        if self.confidence_alpha is not None:
-            _check_positive("confidence_alpha", self.confidence_alpha)
-
-
-def _check_positive(name: str, value: object) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"LossConfig.{name} must be a finite number > 0, got {value!r}")
+            validate.number(getattr(self, name), f"LossConfig.{name}", 0.0, lo_open=True)
+        validate.optional_number(self.confidence_alpha, "LossConfig.confidence_alpha", 0.0)
 
 
 @dataclass

@@ -7,12 +7,13 @@ scenes and converts one scene into a :class:`~datagen.format.SceneWriter`. Itera
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
+import cfg
 import manifests
+from cfg import validate
 
 from ..format import Coverage, SceneWriter
 
@@ -50,21 +51,16 @@ class ConvertOptions:
 
     def __post_init__(self):
         for name in ("clip_length", "clip_stride"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"option {name} must be >= 1, got {getattr(self, name)}")
-        if self.max_side < 0 or self.track_cap < 0:
-            raise ValueError("options max_side and track_cap must be >= 0")
-        if self.exr_compression not in ("zip", "zstd"):
-            raise ValueError(f"option exr_compression must be 'zip' or 'zstd', got {self.exr_compression!r}")
+            validate.check(getattr(self, name) >= 1, f"options.{name}", f"must be >= 1, got {getattr(self, name)}")
+        for name in ("max_side", "track_cap"):
+            validate.check(getattr(self, name) >= 0, f"options.{name}", f"must be >= 0, got {getattr(self, name)}")
+        validate.choice(self.exr_compression, "options.exr_compression", ("zip", "zstd"))
 
     @classmethod
     def from_dict(cls, d: dict) -> "ConvertOptions":
-        """Build from a dict, rejecting unknown keys (never ignored)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} option(s) {sorted(unknown)}; known: {sorted(names)}")
-        return cls(**d)
+        """Build from a dict, rejecting unknown keys (never ignored; :func:`cfg.from_dict`, the values checked by
+        ``__post_init__``)."""
+        return cfg.from_dict(cls, d, f"{cls.__name__} options", strict=False)
 
 
 class Converter:

@@ -13,8 +13,11 @@ otherwise; velocities in the dataset's Doppler units per second (the radar needs
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
+
+from cfg.validate import check as _check
+from cfg.validate import number as _num
+from cfg.validate import optional_number as _opt
 
 DEPTH_CAMERA_KINDS = ("stereo", "tof")
 
@@ -22,22 +25,6 @@ DEPTH_CAMERA_KINDS = ("stereo", "tof")
 class SensorInputError(ValueError):
     """A dataset cannot feed its configured simulated sensors (no timestamps for the pose drift, Doppler not
     in m/s for the radar, metre-valued noise on a non-metric dataset); names the shard and frames."""
-
-
-def _check(cond: bool, where: str, msg: str) -> None:
-    if not cond:
-        raise ValueError(f"{where}: {msg}")
-
-
-def _num(v, where: str, lo: float = 0.0, hi: float = math.inf, lo_open: bool = False) -> None:
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v <= hi \
-        and (v > lo if lo_open else v >= lo)
-    _check(ok, where, f"must be a number {'>' if lo_open else '>='} {lo}{'' if hi == math.inf else f' and <= {hi}'}, got {v!r}")
-
-
-def _opt(v, where: str, lo: float = 0.0, lo_open: bool = True) -> None:
-    if v is not None:
-        _num(v, where, lo, lo_open=lo_open)
 
 
 @dataclass(frozen=True)
@@ -311,17 +298,21 @@ SUITES: dict[str, SensorsConfig] = {
 }
 
 
+#: The preset tables ``cfg.from_dict`` resolves names in: each block's PRESETS, and SUITES for the section.
+BLOCK_PRESETS: dict[type, dict[str, object]] = {**PRESETS, SensorsConfig: SUITES}
+
+
 def preset(cls: type, name: str, where: str):
     """The preset ``name`` of block ``cls`` (or of the suites when ``cls`` is SensorsConfig)."""
-    table = SUITES if cls is SensorsConfig else PRESETS.get(cls, {})
+    table = BLOCK_PRESETS.get(cls, {})
     if name not in table:
         raise ValueError(f"{where}: unknown preset {name!r}; known: {sorted(table)}")
     return table[name]
 
 
 def has_presets(cls: type) -> bool:
-    return cls is SensorsConfig or cls in PRESETS
+    return cls in BLOCK_PRESETS
 
 
 __all__ = ["SensorInputError", "LidarConfig", "DepthCameraConfig", "PoseDriftConfig", "IntrinsicsErrorConfig", "RadarConfig",
-           "SensorsConfig", "PRESETS", "SUITES", "preset", "has_presets"]
+           "SensorsConfig", "PRESETS", "SUITES", "BLOCK_PRESETS", "preset", "has_presets"]
