@@ -15,6 +15,7 @@ from typing import Any, Mapping
 
 from cfg import ConfigTypeError, UnknownKeyError, parse_overrides
 from cfg import replace as replace_fields
+from cfg.validate import is_int
 
 __all__ = ["ACTIVATION_NAMES", "DOPPLER_SCALES", "REF_VIEW_EMBEDDINGS", "EncoderConfig", "ConditioningConfig",
            "TransformerConfig", "HeadsConfig", "Any4DConfig", "CONFIGS", "config_from_dict", "make_config",
@@ -49,9 +50,7 @@ def _check_positive(obj: object, *names: str) -> None:
 
 def _check_dims(obj: object, name: str, min_len: int = 1) -> None:
     dims = getattr(obj, name)
-    if not isinstance(dims, tuple) or len(dims) < min_len or not all(
-        isinstance(d, int) and not isinstance(d, bool) and d > 0 for d in dims
-    ):
+    if not isinstance(dims, tuple) or len(dims) < min_len or not all(is_int(d) and d > 0 for d in dims):
         raise ValueError(
             f"{type(obj).__name__}.{name} must be a tuple of >= {min_len} positive ints, got {dims!r}"
         )
