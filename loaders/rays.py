@@ -10,9 +10,12 @@ from __future__ import annotations
 import torch
 
 
-def pixel_rays(K: torch.Tensor, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """x and y (z = 1) of the rays through pixel centres, (B, V, H, W) float32, from K (B, V, 3, 3) float64."""
-    Kinv = torch.linalg.inv(K)
+def pixel_rays(K: torch.Tensor, H: int, W: int, Kinv: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """x and y (z = 1) of the rays through pixel centres, (B, V, H, W) float32, from K (B, V, 3, 3) float64.
+
+    ``Kinv``: K's inverse (float64, on K's device) when the caller has it already (e.g. computed on the host:
+    ``torch.linalg.inv`` on CUDA reads an error flag back); None: inverted here."""
+    Kinv = torch.linalg.inv(K) if Kinv is None else Kinv
     u = torch.arange(W, device=K.device, dtype=torch.float64)
     v = torch.arange(H, device=K.device, dtype=torch.float64)
 
