@@ -4,6 +4,7 @@ file count, lazy ones inside functions too), and the layering that docs/architec
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -21,6 +22,7 @@ def _modules() -> dict[str, Path]:
     return out
 
 
+@functools.lru_cache(maxsize=1)
 def _import_graph() -> dict[str, set[str]]:
     """Module -> the project modules it imports (``from pkg import name`` counts ``pkg.name`` when that is a
     module, else ``pkg``)."""
