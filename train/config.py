@@ -18,33 +18,25 @@ Presets (``PRESETS``, name -> builder):
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
+from cfg import merge_nested, parse_overrides
+from cfg.validate import check as _check
+from cfg.validate import integer as _int
+from cfg.validate import number
 from loaders.config import from_dict as _from_dict
 from loaders.mixture import PRESETS as MIXTURES
-from loaders.mixture import merge_nested
 from model.config import CONFIGS as MODEL_CONFIGS
-from model.config import parse_overrides
 
 AMP_MODES = ("bf16", "none")
 DEVICES = ("auto", "cpu", "cuda")
 OFFICIAL_SOURCES = ("auto", "any4d", "mapanything")
 
 
-def _check(cond: bool, where: str, msg: str) -> None:
-    if not cond:
-        raise ValueError(f"{where}: {msg}")
-
-
 def _num(v: Any, where: str, lo: float = 0.0, strict: bool = False) -> None:
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and (v > lo if strict else v >= lo)
-    _check(ok, where, f"must be a number {'>' if strict else '>='} {lo}, got {v!r}")
-
-
-def _int(v: Any, where: str, lo: int) -> None:
-    _check(isinstance(v, int) and not isinstance(v, bool) and v >= lo, where, f"must be an int >= {lo}, got {v!r}")
+    """``cfg.validate.number``: a finite number >= lo (> lo with ``strict``)."""
+    number(v, where, lo, lo_open=strict)
 
 
 @dataclass(frozen=True)
