@@ -16,8 +16,17 @@ from __future__ import annotations
 import torch
 
 from .camera import perturb_intrinsics, simulate_pose
-from .config import (PRESETS, SUITES, DepthCameraConfig, IntrinsicsErrorConfig, LidarConfig, PoseDriftConfig,
-                     RadarConfig, SensorInputError, SensorsConfig)
+from .config import (
+    PRESETS,
+    SUITES,
+    DepthCameraConfig,
+    IntrinsicsErrorConfig,
+    LidarConfig,
+    PoseDriftConfig,
+    RadarConfig,
+    SensorInputError,
+    SensorsConfig,
+)
 from .depth_camera import simulate_depth_camera
 from .lidar import simulate_lidar
 from .models import MODALITIES, SENSOR_MODELS, SensorGroup, SensorInputs
