@@ -5,12 +5,13 @@ Format and meaning of every key: the manifest's header and docs/evaluation.md ("
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+import cfg
 
 from .errors import ManifestError
 
@@ -45,14 +46,26 @@ DEPTH_METRICS = ("abs_rel", "delta_1.25")
 DEPTH_ALIGN = ("scale&shift", "scale", "scale_lstsq", "median", "metric")
 
 
-def _fields(cls, d: Any, where: str) -> dict:
+def _mapping(d: Any, where: str) -> dict:
     if not isinstance(d, dict):
         raise ManifestError(f"{where}: expected a mapping, got {type(d).__name__}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ManifestError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(names)}")
-    return dict(d)
+    return d
+
+
+def _benchmark(name: str, entry: Any) -> "Benchmark":
+    """One manifest entry as a Benchmark (:func:`cfg.from_dict`: unknown keys rejected with their path, lists to
+    tuples; the values are checked by the dataclasses), every error a ManifestError."""
+    where = f"benchmark {name!r}"
+    d = dict(_mapping(entry, where))
+    if "name" in d:
+        raise ManifestError(f"{where}: unknown key(s) ['name']")
+    d["sequences"] = _mapping(d.get("sequences") or {}, f"{where}: sequences")
+    try:
+        return cfg.from_dict(Benchmark, {**d, "name": name}, where, strict=False)
+    except cfg.UnknownKeyError as e:
+        raise ManifestError(f"{e.path}: unknown key(s) {e.unknown}; allowed: {e.known}") from None
+    except TypeError as e:  # a missing field, or a value of the wrong kind
+        raise ManifestError(f"{where}: {e}") from e
 
 
 @dataclass(frozen=True)
@@ -150,22 +163,7 @@ def parse_benchmarks(data: Any) -> dict[str, Benchmark]:
             f"manifest: expected exactly the top-level key 'benchmarks', got "
             f"{sorted(data) if isinstance(data, dict) else type(data).__name__}"
         )
-    out = {}
-    for name, entry in (data["benchmarks"] or {}).items():
-        d = _fields(Benchmark, entry, f"benchmark {name!r}")
-        if "name" in d:
-            raise ManifestError(f"benchmark {name!r}: unknown key(s) ['name']")
-        seq = _fields(SequenceRule, d.pop("sequences", {}) or {}, f"benchmark {name!r}: sequences")
-        if "names" in seq:
-            seq["names"] = tuple(seq["names"])
-        for k in ("metrics", "resolution", "assumed"):
-            if k in d:
-                d[k] = tuple(d[k])
-        try:
-            out[name] = Benchmark(name=name, sequences=SequenceRule(**seq), **d)
-        except TypeError as e:
-            raise ManifestError(f"benchmark {name!r}: {e}") from e
-    return out
+    return {name: _benchmark(name, entry) for name, entry in (data["benchmarks"] or {}).items()}
 
 
 def load_benchmarks(path: str | Path = MANIFEST) -> dict[str, Benchmark]:
