@@ -10,8 +10,9 @@
   worked example.
 * Without GPUs: the ``smoke`` preset on the CPU with 2 gloo processes (unless told otherwise).
 * ``--dry-run`` writes ``RUN_DIR/config.json``, prints it and the exact torchrun command (which then runs
-  as is), warns about what a real launch would refuse (missing data, no GPU for ``device: cuda``), and
-  starts nothing.
+  as is), the memory plan of the worst-case step of one rank (``train.planning``: peak GiB and whether it
+  fits an 80 GB GPU with 10 % headroom), warns about what a real launch would refuse (missing data, no GPU
+  for ``device: cuda``), and starts nothing.
 
 Checked before anything starts (one ``prog: error:`` line, exit code 2): an unknown preset or config
 key, a data folder that lacks a dataset of the mixture (naming the converter command that makes it), a
@@ -44,6 +45,7 @@ import torch
 from loaders.mixture import load_mixture
 from train import lifecycle
 from train.config import PRESETS, TrainConfig, resolve_config, resume_conflicts
+from train.planning import summary_lines
 
 #: Converter registry name of a mixture dataset folder, when it differs from the folder name.
 _CONVERTER = {"gcd_kubric": "kubric --variant gcd", "cotracker3_kubric": "kubric --variant cotracker",
@@ -208,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
             Path(cfg.out).mkdir(parents=True, exist_ok=True)
             config_path.write_text(text)
         print(text, end="")
+        for line in plan_lines(cfg, world):
+            print(f"# {line}")
         print(f"# {world} processes ({args.nnodes} node(s) x {nproc}); config {config_path}; on every node run:")
         print(shlex.join(cmd))
         return 0
@@ -219,6 +223,16 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if lock is not None:
             lock.release()
+
+
+def plan_lines(cfg: TrainConfig, world: int) -> list[str]:
+    """The memory plan of the dry run (``train.planning``), or one line saying why there is none: the plan
+    reads the mixture's view and size tables, which a broken mixture override may not give; the dry run
+    then still prints its command (the real launch reports the mixture's error)."""
+    try:
+        return summary_lines(cfg, world_size=world)
+    except (ValueError, TypeError, KeyError) as exc:
+        return [f"plan: not available ({exc})"]
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from model import build_model
 from model.config import make_config
-from model.plan import count_parameters, plan_step, summary_lines
+from model.plan import count_parameters, plan_step
 from train.losses import LossConfig, any4d_loss
 
 #: The paper architecture's parameter count (Any-4D/Any4D at aa9f1b0, as model/config.py states).
@@ -150,14 +150,3 @@ def test_invalid_sizes_raise():
         plan_step(cfg, 6, 3, 112, 84, amp="fp16")
     with pytest.raises(ValueError, match="views"):
         plan_step(cfg, 0, 3, 112, 84)
-
-
-def test_summary_lines_for_the_launcher_name_the_worst_case_and_the_verdict():
-    from train.config import resolve_config
-
-    off, on = (
-        summary_lines(resolve_config("paper", [f"gradient_checkpointing={c}"]), world_size=8) for c in ("false", "true")
-    )
-    # activations of 24 views at 518 x 518 without checkpointing alone exceed 80 GiB (issue 25's reading)
-    assert "518x518" in off[0] and "DOES NOT fit 80 GiB" in off[1]
-    assert "checkpointing on" in on[0] and " fits 80 GiB" in on[1]

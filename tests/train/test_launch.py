@@ -19,6 +19,7 @@ import torch
 from train import launch, lifecycle
 from train.checkpoint import latest_checkpoint, write_checkpoint
 from train.config import TrainConfig, resolve_config
+from train.planning import summary_lines
 
 PROG = "python -m train.launch: error: "
 
@@ -59,6 +60,9 @@ def test_dry_run_writes_the_config_its_command_reads(capsys, tmp_path):
     if not torch.cuda.is_available():
         assert "device=cuda) but no GPU is visible on this machine: the command below fails here" in stderr
     assert not (out / lifecycle.LOCK_FILE).exists()  # a dry run owns nothing
+    # the memory plan of the paper preset's worst-case step (model.plan via train.planning), as comment lines
+    plan = [ln for ln in stdout.splitlines() if ln.startswith("# plan")]
+    assert len(plan) == 2 and "518x518" in plan[0] and "GiB with 10% headroom" in plan[1]
 
 
 def test_dry_run_command_carries_the_lifecycle_flags(capsys, tmp_path):
@@ -263,3 +267,12 @@ def test_hang_message_prefers_the_rank_that_stopped_responding():
     msg = lifecycle.describe_hang(0, 20.0, 10.0, beats, now=1000.0, alive={0: 999.5, 1: 988.0})
     assert "rank 1 is behind (last completed step 7; its process stopped responding 12 s ago)" in msg
     assert "rank 0 is behind" in lifecycle.describe_hang(1, 20.0, 10.0, beats, now=1000.0, alive={0: 990.0, 1: 999.0})
+
+
+def test_summary_lines_for_the_launcher_name_the_worst_case_and_the_verdict():
+    off, on = (
+        summary_lines(resolve_config("paper", [f"gradient_checkpointing={c}"]), world_size=8) for c in ("false", "true")
+    )
+    # activations of 24 views at 518 x 518 without checkpointing alone exceed 80 GiB (issue 25's reading)
+    assert "518x518" in off[0] and "DOES NOT fit 80 GiB" in off[1]
+    assert "checkpointing on" in on[0] and " fits 80 GiB" in on[1]
