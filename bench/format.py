@@ -1,4 +1,4 @@
-"""Benchmark of shard format v1: frames/s to write and to read (decode every field), bytes per frame.
+"""Benchmark of shard format v2: frames/s to write and to read (decode every field), bytes per frame.
 
     python bench/format.py [--width 518 --height 392 --frames 16 --repeats 3]
 

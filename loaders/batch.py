@@ -168,6 +168,11 @@ class BatchBuffers:
         for b, r in enumerate(self.ragged):
             if r is None:
                 continue
+            for k, (tail, dt, _) in PACKED_RAGGED.items():  # the table's declared dtype and trailing shape
+                a = r[k]
+                if a.dtype != dt or a.shape[a.ndim - len(tail):] != tail:
+                    raise TypeError(f"ragged {k} of sample {b}: {a.dtype} {a.shape}, expected {np.dtype(dt)} (..., "
+                                    f"{', '.join(map(str, tail))})")
             s, t = r["motion"].shape[1], r["track_pix"].shape[1]
             out["inst_ids"][b, :s - 2] = r["inst_ids"]
             out["motion"][b, :, :s] = r["motion"]

@@ -1,4 +1,4 @@
-"""BlendedMVS / BlendedMVG (Yao et al., CVPR 2020), low-res MVSNet-format release -> shard format v1.
+"""BlendedMVS / BlendedMVG (Yao et al., CVPR 2020), low-res MVSNet-format release -> shard format v2.
 
 Static multi-view scenes rendered from textured meshes: per view an image, a rendered planar depth map
 and a camera; not metric (each scene is in its own SfM scale). See docs/datasets.md (BlendedMVS).

@@ -1,4 +1,4 @@
-"""Dynamic Replica (facebookresearch/dynamic_stereo) -> shard format v1.
+"""Dynamic Replica (facebookresearch/dynamic_stereo) -> shard format v2.
 
 Input: ``--root`` holding ``<split>/frame_annotations_<split>.jgz`` and the split's sequence folders
 (layout in docs/datasets.md (Dynamic Replica) and FORMATS.md). One scene = one sequence of one split

@@ -1,4 +1,4 @@
-"""ScanNet++ DSLR (scannetpp/scannetpp) -> shard format v1: static, metric, multi-view clips.
+"""ScanNet++ DSLR (scannetpp/scannetpp) -> shard format v2: static, metric, multi-view clips.
 
 Input: ``--root`` holding ``data/<scene>/`` (and ``splits/<split>.txt`` for ``--split``); per scene
 ``dslr/resized_images/*.JPG`` (fisheye), ``dslr/resized_anon_masks/*.png`` (255 = valid),

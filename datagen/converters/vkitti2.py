@@ -1,4 +1,4 @@
-"""Virtual KITTI 2 (Cabon, Murray, Humenberger 2020; v2.0.3) -> shard format v1.
+"""Virtual KITTI 2 (Cabon, Murray, Humenberger 2020; v2.0.3) -> shard format v2.
 
 Input: ``--root`` holding ``SceneXX/<variation>/`` folders (one merged tree), or the download's parallel
 trees ``vkitti_2.0.3_<part>/SceneXX/<variation>/...`` side by side (each file is looked up in the merged
