@@ -25,6 +25,9 @@ float32 rounding of the arithmetic.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import torch
 
 from datagen.format import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_VALID
@@ -37,9 +40,34 @@ from .sensors import apply_sensors, sensor_groups
 #: The conditioning inputs the sensor simulators may replace.
 COND_KEYS = ("cond_ray_dirs", "cond_depth_along_ray", "cond_cam_quats", "cond_cam_trans", "cond_doppler")
 
-def _rays(K: torch.Tensor, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """x and y (z = 1) of the rays through pixel centres, (B, V, H, W) float32, from K (B, V, 3, 3) float64."""
-    Kinv = torch.linalg.inv(K)
+
+@contextlib.contextmanager
+def exact_float32() -> Iterator[None]:
+    """Full float32 matmuls and convolutions inside, whatever the process chose for the model (the trainer
+    turns TF32 on, ~5e-4 relative): the targets never depend on the model's precision setting. Saves and
+    restores ``torch.backends.cuda.matmul.allow_tf32``, ``torch.backends.cudnn.allow_tf32`` and
+    ``torch.get_float32_matmul_precision()``. The expansion itself is written with elementwise float32
+    arithmetic (no einsum on float32), so this guards what later edits add; host-side flags only, no sync."""
+    saved = (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32, torch.get_float32_matmul_precision())
+    torch.backends.cuda.matmul.allow_tf32 = False
+    torch.backends.cudnn.allow_tf32 = False
+    torch.set_float32_matmul_precision("highest")
+    try:
+        yield
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved[:2]
+        torch.set_float32_matmul_precision(saved[2])
+
+
+def _to_device(t: torch.Tensor, dev: torch.device, non_blocking: bool) -> torch.Tensor:
+    """Every host-to-device copy of the expansion goes through here (one place to observe them in tests)."""
+    return t.to(dev, non_blocking=non_blocking)
+
+
+def _rays(K: torch.Tensor, H: int, W: int, Kinv: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """x and y (z = 1) of the rays through pixel centres, (B, V, H, W) float32, from K (B, V, 3, 3) float64
+    (``Kinv``: its inverse, given when computed on the host: ``linalg.inv`` on CUDA syncs to check for errors)."""
+    Kinv = torch.linalg.inv(K) if Kinv is None else _to_device(Kinv, K.device, True)
     u = torch.arange(W, device=K.device, dtype=torch.float64)
     v = torch.arange(H, device=K.device, dtype=torch.float64)
 
@@ -80,7 +108,7 @@ def resample_views(p: dict, dev: torch.device, crops: list | None = None, area: 
     for i in range(B * V):
         b, v = divmod(i, V)
         x0, y0, cw, ch = crops[b][v]
-        rgb = p["src_rgb"][i].to(dev, non_blocking=True)[y0:y0 + ch, x0:x0 + cw].permute(2, 0, 1)[None].to(f32)
+        rgb = _to_device(p["src_rgb"][i], dev, True)[y0:y0 + ch, x0:x0 + cw].permute(2, 0, 1)[None].to(f32)
         if (cw, ch) != (W, H):
             rgb = torch.nn.functional.interpolate(rgb, size=(H, W), mode="bilinear", align_corners=False,
                                                   antialias=bool(area[b][v]))
@@ -89,9 +117,9 @@ def resample_views(p: dict, dev: torch.device, crops: list | None = None, area: 
         for name, key in (("src_mask", "mask"), ("src_depth_z", "depth_z"), ("src_doppler_vr", "doppler_vr")):
             src = p[name][i]
             if src is not None:
-                out[key][b, v] = src.to(dev, non_blocking=True).index_select(0, rows).index_select(1, cols)
+                out[key][b, v] = _to_device(src, dev, True).index_select(0, rows).index_select(1, cols)
         if v == 0 and p["src_inst"][i] is not None:
-            ids = p["src_inst"][i].to(dev, non_blocking=True).index_select(0, rows).index_select(1, cols)
+            ids = _to_device(p["src_inst"][i], dev, True).index_select(0, rows).index_select(1, cols)
             out["ref_inst"][b] = ids.to(torch.int64) & 0xFFFF
     return out
 
@@ -101,13 +129,29 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     """The contract batch (``loaders.batch.DENSE_KEYS``, ``VIEW_KEYS``, ``SAMPLE_KEYS``,
     ``DERIVED_SAMPLE_KEYS``, ``dataset``, ``key``) from a packed batch (lists of source planes, or their arena), computed on ``device``
     (default: the CPU). Samples with simulated sensors get their cond_* inputs from ``loaders.sensors``;
-    ``exact_inputs`` also returns the exact inputs as ``exact_<cond key>`` (for inspection)."""
+    ``exact_inputs`` also returns the exact inputs as ``exact_<cond key>`` (for inspection).
+
+    Targets at full float32 whatever the TF32 settings (:func:`exact_float32`). No device value is read
+    back on the host: the decisions (crop boxes, sensor groups, the K check and inverse, sparse thinning)
+    come from the packed batch's host tables, and no shape depends on device data (tested with a tensor
+    that raises on host reads). The LiDAR simulator is the exception: one 3-number read for its beam count."""
+    with exact_float32():
+        return _expand_batch(packed, device, non_blocking, exact_inputs)
+
+
+def _expand_batch(packed: dict, device, non_blocking: bool, exact_inputs: bool) -> dict:
     dev = torch.device(device) if device is not None else torch.device("cpu")
     if "arena" in packed:  # one host-to-device copy for all the planes of the batch
-        packed = from_arena({**packed, "arena": packed["arena"].to(dev, non_blocking=non_blocking)})
+        packed = from_arena({**packed, "arena": _to_device(packed["arena"], dev, non_blocking)})
     crops, area = packed["crop"].tolist(), packed["rgb_area"].tolist()
     groups = sensor_groups(packed)  # from the host tables: no device sync
-    p = {k: v.to(dev, non_blocking=non_blocking) if torch.is_tensor(v) else v for k, v in packed.items()}
+    # checks and decisions on the host tables (the packed batch's tables are CPU tensors): no device sync
+    K_host = packed["K_pix"].to(torch.float64)
+    if not bool((K_host[..., 2, :] == K_host.new_tensor([0.0, 0.0, 1.0])).all()):
+        raise ValueError("K_pix must have last row 0 0 1")
+    Kinv = torch.linalg.inv(K_host) if K_host.device.type == "cpu" else None
+    thin = bool((packed["sparse_removal"] > 0).any())
+    p = {k: _to_device(v, dev, non_blocking) if torch.is_tensor(v) else v for k, v in packed.items()}
     B, V, H, W = p["shape"]
     f32 = torch.float32
     out: dict = {k: p[k] for k in PASSTHROUGH}
@@ -117,13 +161,19 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     r = resample_views(p, dev, crops, area)
 
     rgb = r["rgb"]
-    luma = torch.einsum("bvchw,c->bv", rgb.to(torch.float64), rgb.new_tensor(LUMA, dtype=torch.float64)) / (255.0 * H * W)
+    # mean luma: float32 row sums (<= W values), then float64 over the rows of the small (B, V, H) table (no
+    # full-resolution float64 copy); elementwise arithmetic throughout (no matmul: TF32 never applies)
+    lw = [float(c) for c in LUMA]
+    rows = (rgb[:, :, 0] * lw[0] + rgb[:, :, 1] * lw[1] + rgb[:, :, 2] * lw[2]).sum(dim=3)  # (B, V, H)
+    luma = rows.to(torch.float64).sum(dim=2) / (255.0 * H * W)
     J = jitter_matrices(p["jitter"].to(torch.float64), luma).to(f32)  # (B, V, 3, 4) on [0, 1] RGB
     J[..., :3] *= 1.0 / 255.0
     ident = torch.zeros((3, 4), dtype=f32, device=dev)
     ident[[0, 1, 2], [0, 1, 2]] = 1.0 / 255.0
     J = torch.where(p["jitter_on"][..., None, None], J, ident)
-    img = torch.einsum("bvck,bvkhw->bvchw", J[..., :3], rgb) + J[..., 3, None, None]
+    Jd = J[..., None, None]  # (B, V, 3, 4, 1, 1)
+    img = (Jd[:, :, :, 0] * rgb[:, :, 0:1] + Jd[:, :, :, 1] * rgb[:, :, 1:2] + Jd[:, :, :, 2] * rgb[:, :, 2:3]
+           + Jd[:, :, :, 3])
     out["images"] = img.clamp_(0.0, 1.0)
 
     mask = r["mask"]
@@ -132,9 +182,7 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     out["gt_dynamic"] = ((mask & MASK_DYNAMIC) != 0) & p["has_dynamic"][:, None, None, None]
     validf = valid.to(f32)
     dz = r["depth_z"] * validf
-    if not bool((p["K_pix"][..., 2, :] == p["K_pix"].new_tensor([0.0, 0.0, 1.0])).all()):
-        raise ValueError("K_pix must have last row 0 0 1")
-    x, y = _rays(p["K_pix"], H, W)
+    x, y = _rays(p["K_pix"], H, W, Kinv)
     unit, norm = unit_rays(x, y)
     out["gt_ray_dirs"] = unit
     depth_ray = dz * norm
@@ -144,15 +192,16 @@ def expand_batch(packed: dict, device: torch.device | str | None = None, non_blo
     out["ref_point_scale"] = (depth_ray[:, 0].sum(dim=(1, 2)) / (validf[:, 0].sum(dim=(1, 2)) + 1e-8)).clamp_min(1e-8)
     T = p["ref_from_view"].to(f32)
     R, t = T[..., :3, :3], T[..., :3, 3]
-    rays = torch.stack([x, y, torch.ones_like(x)], 2)
-    pts = torch.einsum("bvij,bvjhw->bvihw", R, rays) * dz[:, :, None] + t[..., None, None]
+    Rd = R[..., None, None]  # (B, V, 3, 3, 1, 1); elementwise R (x, y, 1): full float32 whatever the TF32 setting
+    pts = (Rd[:, :, :, 0] * x[:, :, None] + Rd[:, :, :, 1] * y[:, :, None] + Rd[:, :, :, 2]) * dz[:, :, None] \
+        + t[..., None, None]
     out["gt_pts3d"] = pts * validf[:, :, None] + 0.0  # + 0: no negative zeros
 
     zero = torch.zeros((), device=dev, dtype=f32)
     out["cond_ray_dirs"] = torch.where(bc(p["has_ray_dirs"])[:, :, None], unit, zero)
     keep = torch.ones((B, V, H, W), dtype=torch.bool, device=dev)
     removal = p["sparse_removal"]
-    if bool((removal > 0).any()):
+    if thin:
         u = uniform_hash(p["sparse_seed"], H * W).view(B, V, H, W)
         keep = (u >= removal[:, None, None, None]) | (removal[:, None, None, None] <= 0)
     out["cond_depth_along_ray"] = torch.where(bc(p["has_depth_along_ray"]) & keep, depth_ray, zero)[:, :, None]
@@ -200,19 +249,31 @@ def _flow(p: dict, valid: torch.Tensor, image_ok: torch.Tensor, inst: torch.Tens
     M = p["motion"]  # (B, V, S, 3, 4); rows 0 and 1 are zero: only instance pixels (row >= 2) move
     mv = p["motion_valid"].permute(0, 2, 1)  # (B, S, V)
     valid = mv[torch.arange(B, device=idx.device)[:, None], idx].permute(0, 2, 1).contiguous()  # (B, V, HW)
-    flow = torch.zeros((B, V, 3, HW), dtype=torch.float32, device=dz.device)
-    bi, pi = (idx >= 2).nonzero(as_tuple=True)
-    if bi.numel():
-        coef = M[bi, :, idx[bi, pi]]  # (N, V, 3, 4)
-        flow[bi, :, :, pi] = torch.einsum("nvij,nj->nvi", coef, X[bi, pi]) + 0.0  # + 0: no negative zeros
+    # every pixel through its own row's motion (rows 0 and 1 are zero), component by component: a gather of the
+    # (B, V, HW) coefficient per (i, j), elementwise products (full float32, no TF32), no data-dependent shapes
+    Mf = M.reshape(B, V, M.shape[2], 12)
+    moving = (idx >= 2)[:, None]  # (B, 1, HW)
+    gidx = idx[:, None].expand(B, V, HW)
+    comps = []
+    for i in range(3):
+        acc = torch.gather(Mf[..., 4 * i + 3], 2, gidx)
+        for j in range(3):
+            acc = acc + torch.gather(Mf[..., 4 * i + j], 2, gidx) * X[:, None, :, j]
+        comps.append(torch.where(moving, acc, 0.0) + 0.0)  # + 0: no negative zeros
+    flow = torch.stack(comps, 2)  # (B, V, 3, HW)
     pix = p["track_pix"].to(torch.int64)  # (B, V, T)
-    if pix.numel():
+    if pix.numel():  # splats without boolean indexing: dropped tracks write into a spare column HW
+        T = pix.shape[2]
         ok = pix >= 0
-        bv = torch.arange(B * V, device=pix.device).view(B, V, 1).expand_as(pix)[ok]
-        px = pix[ok]
+        px = pix.clamp_min(0).view(B * V, T)
+        bv = torch.arange(B * V, device=pix.device)[:, None].expand(B * V, T)
         flat_valid = valid.view(B * V, HW)
-        keep = ~flat_valid[bv, px] & image_ok.reshape(B, HW)[bv // V, px]
-        bv, px = bv[keep], px[keep]
-        flow.view(B * V, 3, HW)[bv, :, px] = p["track_flow"][ok][keep]
-        flat_valid[bv, px] = True
+        img_ok = image_ok.reshape(B, HW)[:, None].expand(B, V, HW).reshape(B * V, HW)
+        keep = ok.view(B * V, T) & ~torch.gather(flat_valid, 1, px) & torch.gather(img_ok, 1, px)
+        dest = torch.where(keep, px, HW)
+        flow_x = torch.cat([flow.view(B * V, 3, HW), flow.new_zeros((B * V, 3, 1))], 2)
+        flow_x[bv, :, dest] = p["track_flow"].view(B * V, T, 3).to(flow.dtype)
+        valid_x = torch.cat([flat_valid, flat_valid.new_zeros((B * V, 1))], 1)
+        valid_x[bv, dest] = True
+        flow, valid = flow_x[:, :, :HW].contiguous(), valid_x[:, :HW].contiguous()
     return flow.view(B, V, 3, H, W), valid.view(B, V, H, W)

@@ -86,13 +86,21 @@ def setup_distributed(device: str) -> DistContext:
             raise RuntimeError("device=cuda but no CUDA device is visible")
         torch.cuda.set_device(local)
         dev = torch.device("cuda", local)
-        torch.backends.cuda.matmul.allow_tf32 = True  # fp32 matmuls (the heads) in TF32, as the official code
-        torch.backends.cudnn.allow_tf32 = True
+        configure_precision(dev)
     else:
         dev = torch.device("cpu")
     if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if use_cuda else "gloo", device_id=dev if use_cuda else None)
     return DistContext(rank, world, local, dev)
+
+
+def configure_precision(device: torch.device) -> None:
+    """On CUDA: the model's float32 matmuls and convolutions (the heads) in TF32, as the official code. Process
+    wide; the loader's targets are computed with it locally off (``loaders.expand.exact_float32``)."""
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = True
+        torch.backends.cudnn.allow_tf32 = True
+        torch.set_float32_matmul_precision("high")
 
 
 def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:

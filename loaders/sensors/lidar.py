@@ -52,15 +52,18 @@ def simulate_lidar(cfg: LidarConfig, depth_z: torch.Tensor, valid: torch.Tensor,
     da = math.radians(cfg.azimuth_resolution_deg)
     n_turn = int(math.ceil(2.0 * math.pi / da - 1e-9))
     o = torch.tensor(cfg.offset_m, dtype=f64, device=dev)
-    has_offset = bool((o != 0).any())
-    # azimuth window: the image's horizontal extent (the azimuth of ray (x, y, 1) is atan(x)), widened by the
-    # parallax of the offset at the nearest valid depth
-    az_pix = torch.atan(x.to(f64))
-    zmin = float(depth_z[valid].min()) if bool(valid.any()) else 1.0
+    has_offset = any(c != 0 for c in cfg.offset_m)  # from the config: no device sync
+    # azimuth window: the image's horizontal extent (the azimuth of ray (x, y, 1) is atan(x), monotonic in x),
+    # widened by the parallax of the offset at the nearest valid depth; the three numbers it needs come to the
+    # host in one transfer (the window sets the beam count), and no full-resolution float64 plane is made
+    far = torch.full_like(depth_z, float("inf"))
+    lims = torch.stack([torch.where(valid, depth_z, far).amin().to(f64), x.amin().to(f64), x.amax().to(f64)])
+    zmin, x_lo, x_hi = lims.tolist()
+    zmin = zmin if math.isfinite(zmin) else 1.0
     margin = 2 + (int(math.ceil(math.atan(math.hypot(cfg.offset_m[0], cfg.offset_m[2]) / max(zmin, 1e-3)) / da))
                   if has_offset else 0)
-    j0 = int(math.floor(float(az_pix.min()) / da)) - margin
-    j1 = int(math.ceil(float(az_pix.max()) / da)) + margin
+    j0 = math.floor(math.atan(x_lo) / da) - margin
+    j1 = math.ceil(math.atan(x_hi) / da) + margin
     j1 = min(j1, j0 + n_turn - 1)
     j = torch.arange(j0, j1 + 1, device=dev, dtype=torch.int64)
     az = j.to(f64) * da
@@ -69,8 +72,8 @@ def simulate_lidar(cfg: LidarConfig, depth_z: torch.Tensor, valid: torch.Tensor,
     beam_id = (torch.arange(len(el), device=dev)[:, None] * n_turn + torch.remainder(j, n_turn)[None]).reshape(-1)
     Kd = K.to(f64)
 
-    z = depth_z.to(f64).reshape(N, HW)
-    xs, ys = x.to(f64).reshape(N, HW), y.to(f64).reshape(N, HW)
+    # float32 planes, gathered at the beams' pixels and only then widened to float64 (exact: the same values)
+    z, xs, ys = depth_z.reshape(N, HW), x.reshape(N, HW), y.reshape(N, HW)
     vflat = valid.reshape(N, HW)
     if has_offset:  # first guess: the view's median valid z (the parallax of a far guess is small: o / s)
         zv = torch.where(valid, depth_z, torch.full_like(depth_z, float("nan"))).reshape(N, HW)
@@ -81,8 +84,8 @@ def simulate_lidar(cfg: LidarConfig, depth_z: torch.Tensor, valid: torch.Tensor,
     pix, inb = nearest_pixel(Kd, X, H, W)
     iters = _ITERATIONS_WITH_OFFSET if has_offset else 1
     for it in range(iters):
-        zq = torch.gather(z, 1, pix)
-        Q = torch.stack([torch.gather(xs, 1, pix) * zq, torch.gather(ys, 1, pix) * zq, zq], -1)
+        zq = torch.gather(z, 1, pix).to(f64)
+        Q = torch.stack([torch.gather(xs, 1, pix).to(f64) * zq, torch.gather(ys, 1, pix).to(f64) * zq, zq], -1)
         s = torch.linalg.vector_norm(Q - o, dim=-1)
         if it + 1 < iters:
             # an invalid pixel keeps the current range; a pixel clamped to the border steers the beam back in
