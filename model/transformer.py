@@ -69,11 +69,18 @@ class MultiViewTransformer(nn.Module):
         each final-norm'ed, (B, V, dim, h, w)), scale token output (B, dim)."""
         b, v, _, h, w = features.shape
         n = h * w
-        tokens = self.proj_embed(features.flatten(3).transpose(2, 3))  # (B, V, N, dim)
-        ref_flag = torch.zeros(v, 1, 1, device=tokens.device, dtype=tokens.dtype)
+        # The residual stream is float32 whatever the autocast, as in the official transformer
+        # (castacks/UniCeption 802ebc1, uniception/models/info_sharing/alternating_attention_transformer.py,
+        # MultiViewAlternatingAttentionTransformerIFR.forward): under bf16 autocast ``proj_embed`` returns bf16
+        # (:745), the float32 ``view_pos_table`` buffer (:163-171, :200) added to the reference view's tokens
+        # promotes them to float32 (:779), and ``torch.cat`` with the other views' and the additional (scale)
+        # tokens promotes those too (:806); each block's ``x + ls(attn(norm1(x)))`` then stays float32
+        # (uniception/models/utils/transformer_blocks.py:512-513, no LayerScale). Outside autocast: no-ops.
+        tokens = self.proj_embed(features.flatten(3).transpose(2, 3)).float()  # (B, V, N, dim)
+        ref_flag = torch.zeros(v, 1, 1, device=tokens.device, dtype=torch.float32)
         ref_flag[0] = 1.0
-        tokens = tokens + ref_flag * self.ref_embedding().to(tokens.dtype)
-        scale = self.proj_embed(self.scale_token).expand(b, 1, -1)  # (B, 1, dim)
+        tokens = tokens + ref_flag * self.ref_embedding().float()
+        scale = self.proj_embed(self.scale_token).float().expand(b, 1, -1)  # (B, 1, dim)
 
         taken: list[torch.Tensor] = []
         dim = tokens.shape[-1]
