@@ -214,15 +214,16 @@ class ConditioningFusion(nn.Module):
         if ref_point_scale is not None:
             scale = ref_point_scale.float()
             bad = used & ~(torch.isfinite(scale) & (scale > 0))
-            if bad.any():
-                raise ValueError(f"ref_point_scale must be finite and > 0 where a sample has Doppler input, got {scale.tolist()}")
+            # checked on the device, no host sync: RuntimeError at once on the CPU; on CUDA a device-side
+            # assert that stops the process at the next synchronisation (loud, the message in the log)
+            torch._assert_async(~bad.any(), "ref_point_scale must be finite and > 0 where a sample has Doppler input")
         else:
             scale = torch.ones(b, device=has_doppler.device)
             have = torch.zeros(b, dtype=torch.bool, device=has_doppler.device)
             if ref_depth is not None:
                 scale = torch.where(ref_depth[1], ref_depth[0], scale)
                 have = ref_depth[1]
-            if (used & ~have).any():
+            if (used & ~have).any():  # a host read, only without ref_point_scale (the loader always sends it)
                 raise ValueError(
                     "the Doppler input is normalised by the reference view's point scale "
                     "(ConditioningConfig.doppler_scale='ref_points', as the official model): pass "

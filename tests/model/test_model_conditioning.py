@@ -90,7 +90,7 @@ def test_doppler_is_normalised_by_the_reference_point_scale(fusion):
     without["has_depth_along_ray"][:, 0] = False
     with pytest.raises(ValueError, match="ref_point_scale"):
         fuse(fusion, without)
-    with pytest.raises(ValueError, match="finite and > 0"):
+    with pytest.raises(RuntimeError, match="finite and > 0"):  # torch._assert_async: no host sync
         fuse(fusion, {**batch, "ref_point_scale": torch.tensor([1.0, float("nan")])})
 
 
