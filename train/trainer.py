@@ -23,6 +23,7 @@ uninterrupted run's bit for bit (tested on CPU with 2 gloo processes).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -153,14 +154,16 @@ class Trainer:
         self.cfg, self.ctx = cfg, ctx
         self.run_dir = Path(cfg.out)
         self.loss_cfg = LossConfig(**cfg.loss)
+        configure_determinism(cfg.deterministic, ctx.device)
         torch.manual_seed(cfg.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
         model_cfg = make_config(cfg.model, {**cfg.model_overrides, "gradient_checkpointing": cfg.gradient_checkpointing})
         self.model = Any4D(model_cfg)
         initialise(self.model, cfg, self.log)
         self.model.to(ctx.device).train()
-        self.optimizer = torch.optim.AdamW(param_groups(self.model, cfg), betas=tuple(cfg.optim.betas), eps=cfg.optim.eps)
-        self.net = (DistributedDataParallel(self.model, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None)
-                    if ctx.distributed else self.model)
+        # fused: the skip of a non-finite step happens on the device (``found_inf``), with no host sync
+        self.optimizer = torch.optim.AdamW(param_groups(self.model, cfg), betas=tuple(cfg.optim.betas), eps=cfg.optim.eps,
+                                           fused=True)
+        self.net = wrap_ddp(self.model, ctx)
         mixture = load_mixture(cfg.mixture, cfg.data, {"seed": cfg.seed, **cfg.mixture_overrides})
         self.loader = build_loader(mixture, ctx.rank, ctx.world_size, 0, device=ctx.device)
         self.steps_per_epoch = min(len(self.loader), cfg.steps_per_epoch or len(self.loader))
@@ -171,6 +174,7 @@ class Trainer:
         self.skipped_total = 0
         self.autocast = ctx.device.type == "cuda" and cfg.amp == "bf16"
         self._tb = None
+        self._pending: list[dict] = []  # steps run but not yet read back to the host (see settle)
 
     # -- logging ---------------------------------------------------------------------------------
     def log(self, msg: str) -> None:
@@ -272,8 +276,14 @@ class Trainer:
             dist.all_reduce(t, op=dist.ReduceOp.MAX)
         return t
 
-    def train_step(self, batch: dict) -> dict:
-        """One optimiser step (or a consistently skipped one) on ``batch``; the logged record."""
+    def train_step(self, batch: dict, sync: bool = True) -> dict | None:
+        """One optimiser step (or a consistently skipped one) on ``batch``.
+
+        Nothing here reads a device value on the host: the non-finite flags are all-reduced and handed to
+        the fused AdamW as ``found_inf`` (the update, the weight decay and the step count are skipped on the
+        device when any rank saw a non-finite term, total or gradient norm), and the step's logged values
+        stay on the device in ``self._pending``. ``sync=True`` (direct calls) settles at once and returns the
+        step's host record; the training loop passes False and settles every ``log_every`` steps."""
         lrs = self._set_lr()
         with torch.autocast(self.ctx.device.type, dtype=torch.bfloat16, enabled=self.autocast):
             pred = self.net(batch)
@@ -283,28 +293,65 @@ class Trainer:
         clip = self.cfg.optim.grad_clip if self.cfg.optim.grad_clip > 0 else float("inf")
         grad_norm = torch.nn.utils.clip_grad_norm_(params, clip)
         names = list(out.terms)
-        flags = torch.tensor([float(not torch.isfinite(out.terms[k].detach()).all()) for k in names]
-                             + [float(not torch.isfinite(out.total.detach())), float(not torch.isfinite(grad_norm))],
-                             device=self.ctx.device)
-        flags = self._all_max(flags)
-        skipped = bool(flags.any())
-        if skipped:
-            self.bad_in_a_row += 1
-            self.skipped_total += 1
-            bad_terms = [k for k, f in zip(names + ["total", "grad_norm"], flags.tolist()) if f]
-            self.log(f"step {self.step + 1}: non-finite {', '.join(bad_terms)} on some rank: step skipped on every rank "
-                     f"({self.bad_in_a_row} in a row, {self.skipped_total} in total)")
-            if self.bad_in_a_row >= self.cfg.max_bad_steps:
-                raise FloatingPointError(f"step {self.step + 1}: {self.bad_in_a_row} non-finite steps in a row "
-                                         f"(max_bad_steps); non-finite: {', '.join(bad_terms)}")
-        else:
+        checked = [out.terms[k].detach() for k in names] + [out.total.detach(), grad_norm.detach()]
+        flags = self._all_max(torch.stack([(~torch.isfinite(t)).any() for t in checked]).to(torch.float32))
+        self.optimizer.found_inf, self.optimizer.grad_scale = flags.amax(), None
+        try:
             self.optimizer.step()
-            self.bad_in_a_row = 0
+        finally:
+            del self.optimizer.found_inf, self.optimizer.grad_scale
         self.optimizer.zero_grad(set_to_none=True)
         self.step += 1
-        logged = {k: float(v) for k, v in out.logged.items()}
-        return {"step": self.step, "epoch": (self.step - 1) // self.steps_per_epoch, "total": logged.pop("total"),
-                "terms": logged, "lr": lrs, "grad_norm": float(grad_norm), "skipped": skipped}
+        logged = list(out.logged)
+        values = torch.stack([out.logged[k].detach().float() for k in logged] + [grad_norm.detach().float()])
+        self._pending.append({"step": self.step, "lr": lrs, "names": names, "logged": logged,
+                              "values": torch.cat([values, flags])})
+        return self.settle()[-1] if sync else None
+
+    def settle(self) -> list[dict]:
+        """Host records of the pending steps, in order, from one device-to-host copy (the only host sync of
+        the step path); counts the skipped steps, logs them, and raises FloatingPointError naming the step
+        and the terms once ``max_bad_steps`` are non-finite in a row."""
+        pending, self._pending = self._pending, []
+        if not pending:
+            return []
+        rows = torch.stack([p["values"] for p in pending]).cpu().tolist()
+        records = []
+        for p, row in zip(pending, rows):
+            n = len(p["logged"])
+            logged = dict(zip(p["logged"], row[:n]))
+            grad_norm, flags = row[n], row[n + 1:]
+            bad_terms = [k for k, f in zip(p["names"] + ["total", "grad_norm"], flags) if f]
+            skipped = bool(bad_terms)
+            if skipped:
+                self.bad_in_a_row += 1
+                self.skipped_total += 1
+                self.log(f"step {p['step']}: non-finite {', '.join(bad_terms)} on some rank: step skipped on every "
+                         f"rank ({self.bad_in_a_row} in a row, {self.skipped_total} in total)")
+                if self.bad_in_a_row >= self.cfg.max_bad_steps:
+                    raise FloatingPointError(f"step {p['step']}: {self.bad_in_a_row} non-finite steps in a row "
+                                             f"(max_bad_steps); non-finite: {', '.join(bad_terms)}")
+            else:
+                self.bad_in_a_row = 0
+            records.append({"step": p["step"], "epoch": (p["step"] - 1) // self.steps_per_epoch,
+                            "total": logged.pop("total"), "terms": logged, "lr": p["lr"], "grad_norm": grad_norm,
+                            "skipped": skipped})
+        return records
+
+    def _settle_due(self) -> bool:
+        """Whether a checkpoint or the testing exit follows this step (they read the skip counts)."""
+        return (self.step % self.cfg.checkpoint_every == 0 or self.step % self.steps_per_epoch == 0
+                or self.cfg.exit_after_step == self.step)
+
+    def _rates(self, window: "_Window") -> dict:
+        """views_per_s (all ranks) and data_wait (this rank) over the steps since the last logged one."""
+        dt = max(time.perf_counter() - window.start, 1e-9)
+        views = float(window.views)
+        if self.ctx.distributed:
+            t = torch.tensor([views], device=self.ctx.device)
+            dist.all_reduce(t)
+            views = float(t.item())
+        return {"views_per_s": views / dt, "data_wait": min(1.0, window.data / dt)}
 
     def train(self) -> dict:
         """Run to the last step; returns a summary."""
@@ -318,23 +365,24 @@ class Trainer:
             self.loader.set_epoch(epoch)
             done = self.step - epoch * self.steps_per_epoch
             it = iter(self.loader)
+            window = _Window()
             for _ in range(done, self.steps_per_epoch):
                 t0 = time.perf_counter()
                 batch = next(it)
-                t_data = time.perf_counter() - t0
+                window.data += time.perf_counter() - t0
                 b, v = batch["images"].shape[:2]
-                record = self.train_step(batch)
-                if self.ctx.device.type == "cuda":
-                    torch.cuda.synchronize(self.ctx.device)
-                dt = time.perf_counter() - t0
-                views = torch.tensor([float(b * v)], device=self.ctx.device)
-                if self.ctx.distributed:
-                    dist.all_reduce(views)
-                record.update(views_per_s=float(views) / dt, data_wait=t_data / dt, peak_mem_gib=_peak_mem_gib(self.ctx.device))
-                if self.step % self.cfg.log_every == 0 or self.step == self.total_steps:
-                    self._write_metrics(record)
+                window.views += b * v
+                self.train_step(batch, sync=False)
+                log_now = self.step % self.cfg.log_every == 0 or self.step == self.total_steps
+                if log_now or self._settle_due():
+                    records = self.settle()  # one host sync per log_every steps (and before a checkpoint)
+                    if log_now:
+                        record = records[-1]
+                        record.update(self._rates(window), peak_mem_gib=_peak_mem_gib(self.ctx.device))
+                        self._write_metrics(record)
+                        bar.set_postfix(loss=f"{record['total']:.4g}", wait=f"{record['data_wait']:.0%}")
+                        window = _Window()
                 bar.update(1)
-                bar.set_postfix(loss=f"{record['total']:.4g}", wait=f"{record['data_wait']:.0%}")
                 end_of_epoch = self.step % self.steps_per_epoch == 0
                 if self.step % self.cfg.checkpoint_every == 0 or end_of_epoch:
                     self.save()
@@ -345,6 +393,44 @@ class Trainer:
             del it
         bar.close()
         return {"steps": self.step, "skipped": self.skipped_total}
+
+
+@dataclass
+class _Window:
+    """Timing of the steps since the last metrics line."""
+
+    start: float = dataclasses.field(default_factory=time.perf_counter)
+    data: float = 0.0
+    views: int = 0
+
+
+def wrap_ddp(model: torch.nn.Module, ctx: DistContext) -> torch.nn.Module:
+    """DDP around ``model`` when distributed. ``gradient_as_bucket_view``: the gradients are views into
+    DDP's all-reduce buckets instead of separate copies (one gradient-sized fp32 buffer less, ~2.3 GB for
+    the paper model's trainable parameters)."""
+    if not ctx.distributed:
+        return model
+    return DistributedDataParallel(model, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None,
+                                   gradient_as_bucket_view=True)
+
+
+#: cuBLAS workspace setting that makes cuBLAS results reproducible (CUDA docs, "Results reproducibility").
+CUBLAS_DETERMINISTIC = ":4096:8"
+
+
+def configure_determinism(deterministic: bool, device: torch.device) -> None:
+    """``TrainConfig.deterministic`` (docs/training.md, "GPU precision and determinism"). Off: the default
+    (fastest) kernels, some of whose CUDA backward passes accumulate in a varying order. On:
+    ``torch.use_deterministic_algorithms(True, warn_only=True)`` (an op with no deterministic CUDA kernel
+    warns once instead of stopping the run), cuDNN deterministic without autotuning, and
+    ``CUBLAS_WORKSPACE_CONFIG`` set (unless given) before the first cuBLAS call. The process-wide flags are
+    set both ways, so the config decides whatever an earlier trainer in the process chose."""
+    if deterministic and device.type == "cuda":
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", CUBLAS_DETERMINISTIC)
+    torch.use_deterministic_algorithms(deterministic, warn_only=True)
+    torch.backends.cudnn.deterministic = deterministic
+    if deterministic:
+        torch.backends.cudnn.benchmark = False
 
 
 def _line_step(line: str) -> int:
