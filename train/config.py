@@ -146,6 +146,11 @@ class TrainConfig:
     exit_after_step: int | None = None
     """Testing aid: end the process abruptly (``os._exit``, like a kill) right after this step and its
     checkpoint, to exercise resumption."""
+    deterministic: bool = False
+    """Deterministic CUDA kernels (``torch.use_deterministic_algorithms``, cuDNN deterministic, no cuDNN
+    autotuning, ``CUBLAS_WORKSPACE_CONFIG``), so two runs of the same steps give the same weights on the same
+    GPU model and software, except for ops torch has no deterministic CUDA kernel for (it warns, naming
+    them). Costs speed (docs/training.md, "GPU precision and determinism"); no effect on CPU results."""
 
     def __post_init__(self):
         _check(self.model in MODEL_CONFIGS, "model", f"unknown model config {self.model!r}; known: {sorted(MODEL_CONFIGS)}")
@@ -165,6 +170,7 @@ class TrainConfig:
             _int(getattr(self, n), n, lo)
         if self.exit_after_step is not None:
             _int(self.exit_after_step, "exit_after_step", 1)
+        _check(isinstance(self.deterministic, bool), "deterministic", "must be a bool")
         from train.losses import LossConfig  # validate the loss settings now, not at the first step
 
         LossConfig(**self.loss)
@@ -184,7 +190,9 @@ RESUME_KEYS = ("model", "model_overrides", "mixture", "mixture_overrides", "data
 
 def _paper() -> dict:
     return {"model": "paper", "mixture": "paper", "epochs": 100, "amp": "bf16", "device": "cuda",
-            "optim": {"warmup_epochs": 10.0}, "log_every": 20, "checkpoint_every": 2000}
+            "optim": {"warmup_epochs": 10.0}, "log_every": 20, "checkpoint_every": 2000,
+            # 24 views of 518 x 518 keep >= 81 GiB of activations for backward without it (#25, docs/training.md)
+            "gradient_checkpointing": True}
 
 
 def _smoke() -> dict:
