@@ -274,12 +274,32 @@ class Loader:
         return MixtureDataset(self.cfg, self.rank, self.world_size, self.epoch, self.batches,
                               [w["failures"] for w in self.workers], self.urls, self.digests, self.known_digests)
 
-    def __iter__(self) -> Iterator[dict]:
+    def _on_cuda(self) -> bool:
+        return self.device is not None and torch.device(self.device).type == "cuda"
+
+    def dataloader(self) -> DataLoader:
+        """The epoch's DataLoader over :meth:`dataset`. ``pin_memory`` when the batches go to a CUDA device (the
+        ``non_blocking`` copies are then asynchronous; from pageable memory they are not). Workers are not
+        persistent: each epoch's dataset carries that epoch's state (epoch, resume offset, failures so far,
+        shard digests) into freshly started workers; the cost is one worker start-up per epoch (the spawn of
+        ``num_workers`` processes and their first batches, seconds against an epoch of thousands of steps).
+        ``prefetch_factor`` batches per worker are made ahead."""
         nw = self.cfg.num_workers
-        dl = DataLoader(self.dataset(), batch_size=None, num_workers=nw,
-                        prefetch_factor=self.cfg.prefetch_factor if nw > 0 else None,
-                        multiprocessing_context=self.cfg.worker_start_method if nw > 0 else None)
-        for batch in dl:
+        return DataLoader(self.dataset(), batch_size=None, num_workers=nw, pin_memory=self._on_cuda(),
+                          persistent_workers=False, prefetch_factor=self.cfg.prefetch_factor if nw > 0 else None,
+                          multiprocessing_context=self.cfg.worker_start_method if nw > 0 else None)
+
+    def __iter__(self) -> Iterator[dict]:
+        packed = self._packed_batches()
+        if self.packed:
+            return (from_arena(b) for b in packed)
+        if self._on_cuda():
+            return prefetch_expand(packed, torch.device(self.device))
+        return (expand_batch(b, self.device, non_blocking=True) for b in packed)
+
+    def _packed_batches(self) -> Iterator[dict]:
+        """The DataLoader's packed batches, each accounted for (progress, failures, digests) as it arrives."""
+        for batch in self.dataloader():
             p = batch.pop("_progress")
             w = self.workers[p["worker"]]
             if p["index"] != w["batches"]:
@@ -289,7 +309,7 @@ class Loader:
             self.known_digests.update(p.get("digests", {}))
             w.update(attempts=p["attempts"], skips=p["skips"], last=p["last"])
             self.batches += 1
-            yield from_arena(batch) if self.packed else expand_batch(batch, self.device, non_blocking=True)
+            yield batch
 
     def stats(self) -> dict:
         """Skip counts per logical worker (this epoch)."""
@@ -312,6 +332,28 @@ class Loader:
             if ws["batches"] != local_batches(state["batches"], w, self.num_workers):
                 raise ValueError(f"loader state: worker {w} progress {ws['batches']} inconsistent with {state['batches']} batches")
         self.epoch, self.batches, self.workers = state["epoch"], state["batches"], workers
+
+
+def prefetch_expand(packed: Iterator[dict], device: torch.device, streams=None) -> Iterator[dict]:
+    """Expanded batches of ``packed`` on CUDA ``device``, each copied and expanded on a side stream: the copy
+    and the expansion of batch k + 1 run while the step on batch k runs on the default stream (the step path
+    reads nothing back, so the host enqueues k + 1 before k finishes). Before a batch is handed over the
+    consumer's stream waits for the side stream (an event, no host sync), and its tensors are recorded on the
+    consumer's stream, so the caching allocator keeps their memory until the step that uses them is done.
+    ``streams``: (side stream, stream context factory, consumer stream, record(tensor, stream)), default
+    CUDA's; given in tests."""
+    if streams is None:
+        side = torch.cuda.Stream(device)
+        streams = (side, torch.cuda.stream, torch.cuda.current_stream(device), torch.Tensor.record_stream)
+    side, on, consumer, record = streams
+    for b in packed:
+        with on(side):
+            out = expand_batch(b, device, non_blocking=True)
+        consumer.wait_stream(side)
+        for v in out.values():
+            if torch.is_tensor(v):
+                record(v, consumer)
+        yield out
 
 
 def build_loader(cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0,
