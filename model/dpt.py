@@ -18,6 +18,49 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+
+def _interp_matrix(n_in: int, n_out: int, device, dtype) -> torch.Tensor:
+    """(n_out, n_in) weights of 1-D linear interpolation with aligned corners (output i samples input
+    i (n_in - 1) / (n_out - 1)), the rows of ``F.interpolate(..., mode="bilinear", align_corners=True)``."""
+    src = torch.arange(n_out, device=device, dtype=torch.float64) * ((n_in - 1) / max(n_out - 1, 1))
+    i0 = src.floor().clamp(max=n_in - 1)
+    frac = src - i0
+    i0 = i0.to(torch.int64)
+    i1 = (i0 + 1).clamp(max=n_in - 1)
+    A = torch.zeros((n_out, n_in), device=device, dtype=torch.float64)
+    rows = torch.arange(n_out, device=device)
+    A[rows, i0] += 1.0 - frac
+    A[rows, i1] += frac
+    return A.to(dtype)
+
+
+def resize_bilinear_matmul(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Bilinear resize with aligned corners of x (N, C, H, W) to ``size`` (H', W') as two matmuls with the
+    interpolation matrices: A_h x A_w^T, in float32 with TF32 and autocast off. The same map as
+    ``F.interpolate`` (to float32 rounding); its backward is matmuls too, deterministic on CUDA, where the
+    backward of ``upsample_bilinear2d`` accumulates with atomics in a varying order."""
+    (H, W), (Ho, Wo) = x.shape[-2:], size
+    saved = (torch.backends.cuda.matmul.allow_tf32, torch.get_float32_matmul_precision())
+    torch.backends.cuda.matmul.allow_tf32 = False
+    torch.set_float32_matmul_precision("highest")
+    try:
+        with torch.autocast(x.device.type, enabled=False):
+            Ah = _interp_matrix(H, Ho, x.device, torch.float32)
+            Aw = _interp_matrix(W, Wo, x.device, torch.float32)
+            y = Ah @ (x.float() @ Aw.T)
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = saved[0]
+        torch.set_float32_matmul_precision(saved[1])
+    return y.to(x.dtype)
+
+
+def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Bilinear resize with aligned corners (N, C, H, W) -> (N, C, *size): ``F.interpolate``, or on an
+    accelerator with deterministic algorithms on (``TrainConfig.deterministic``) :func:`resize_bilinear_matmul`."""
+    if x.device.type != "cpu" and torch.are_deterministic_algorithms_enabled():
+        return resize_bilinear_matmul(x, size)
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=True)
+
 from model.vit import maybe_checkpoint
 
 # exp is clamped so an untrained or diverging head gives large finite values, not inf.
@@ -63,7 +106,7 @@ class FusionBlock(nn.Module):
         if skip is not None:
             x = x + self.res_skip(skip)
         x = self.res_out(x)
-        x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=True)
+        x = upsample(x, (2 * x.shape[-2], 2 * x.shape[-1]))  # = scale_factor 2
         return self.out_conv(x)
 
 
@@ -119,7 +162,7 @@ class DPTHead(nn.Module):
         """feats: 4 maps (N, C_i, h, w) at the patch grid; out_hw (H, W) the image size."""
         ckpt = self.gradient_checkpointing and self.training
         x = maybe_checkpoint(self._features, *feats, enabled=ckpt)
-        x = F.interpolate(x, size=out_hw, mode="bilinear", align_corners=True)
+        x = upsample(x, tuple(out_hw))
         x = maybe_checkpoint(self.conv2, x, enabled=ckpt)
         groups = torch.split(x, self.output_channels, dim=1)
         return {name: act(g) for name, act, g in zip(self.output_names, self.activations, groups)}

@@ -30,3 +30,42 @@ def test_residual_stream_is_float32_under_bf16_autocast():
     for o, r in zip(outs, ref):
         err = (o - r).abs().max() / r.abs().max()
         assert 0 < err < 0.05, err
+
+
+def test_deterministic_bilinear_resize_equals_interpolate():
+    """The DPT's matmul form of the bilinear resize (used on accelerators when deterministic algorithms are on)
+    equals F.interpolate(align_corners=True), values and input gradients, up, down and to 1 pixel."""
+    import torch.nn.functional as F
+
+    from model.dpt import resize_bilinear_matmul
+
+    g = torch.Generator().manual_seed(0)
+    for (h, w), size in (((5, 7), (10, 14)), ((5, 7), (13, 11)), ((9, 4), (3, 5)), ((4, 4), (1, 6)), ((1, 3), (4, 6))):
+        x = torch.randn(2, 3, h, w, generator=g, requires_grad=True)
+        ref = F.interpolate(x, size=size, mode="bilinear", align_corners=True)
+        got = resize_bilinear_matmul(x, size)
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
+        gy = torch.randn(ref.shape, generator=g)
+        (g_ref,) = torch.autograd.grad(ref, x, gy)
+        (g_got,) = torch.autograd.grad(got, x, gy)
+        torch.testing.assert_close(g_got, g_ref, rtol=1e-5, atol=1e-5)
+
+
+def test_dpt_upsample_dispatch(monkeypatch):
+    """F.interpolate on the CPU whatever the switch; the matmul form on another device with deterministic
+    algorithms on (the meta device stands for CUDA: shapes only)."""
+    import model.dpt as dpt
+
+    calls = []
+    monkeypatch.setattr(dpt, "resize_bilinear_matmul", lambda x, size: calls.append(size) or x.new_zeros(2, 3, *size))
+    saved = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+    try:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        assert dpt.upsample(torch.zeros(2, 3, 4, 5), (8, 10)).shape == (2, 3, 8, 10) and calls == []
+        assert dpt.upsample(torch.zeros(2, 3, 4, 5, device="meta"), (8, 10)).shape == (2, 3, 8, 10)
+        assert calls == [(8, 10)]
+        torch.use_deterministic_algorithms(False)
+        dpt.upsample(torch.zeros(2, 3, 4, 5, device="meta"), (8, 10))
+        assert calls == [(8, 10)]
+    finally:
+        torch.use_deterministic_algorithms(saved[0], warn_only=saved[1])
