@@ -161,8 +161,8 @@ class Trainer:
         initialise(self.model, cfg, self.log)
         self.model.to(ctx.device).train()
         # fused: the skip of a non-finite step happens on the device (``found_inf``), with no host sync
-        self.optimizer = torch.optim.AdamW(param_groups(self.model, cfg), betas=tuple(cfg.optim.betas), eps=cfg.optim.eps,
-                                           fused=True)
+        self.optimizer = torch.optim.AdamW(param_groups(self.model, cfg), betas=tuple(cfg.optim.betas),
+                                           eps=cfg.optim.eps, fused=True)
         self.net = wrap_ddp(self.model, ctx)
         mixture = load_mixture(cfg.mixture, cfg.data, {"seed": cfg.seed, **cfg.mixture_overrides})
         self.loader = build_loader(mixture, ctx.rank, ctx.world_size, 0, device=ctx.device)

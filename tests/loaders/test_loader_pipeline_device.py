@@ -49,7 +49,7 @@ class _Log:
 
 
 def test_prefetch_expands_on_the_side_stream_and_hands_over_after_a_wait(data_root, monkeypatch):
-    import loaders.pipeline as pipeline
+    from loaders import pipeline
 
     log = _Log()
     side, consumer = log.stream("side"), log.stream("default")

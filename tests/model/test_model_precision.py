@@ -54,7 +54,7 @@ def test_deterministic_bilinear_resize_equals_interpolate():
 def test_dpt_upsample_dispatch(monkeypatch):
     """F.interpolate on the CPU whatever the switch; the matmul form on another device with deterministic
     algorithms on (the meta device stands for CUDA: shapes only)."""
-    import model.dpt as dpt
+    from model import dpt
 
     calls = []
     monkeypatch.setattr(dpt, "resize_bilinear_matmul", lambda x, size: calls.append(size) or x.new_zeros(2, 3, *size))
