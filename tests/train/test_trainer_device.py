@@ -116,3 +116,18 @@ def test_paper_preset_memory_settings():
     assert "gradient_as_bucket_view=True" in src
     model = torch.nn.Linear(2, 2)
     assert wrap_ddp(model, CPU) is model  # one process: no DDP
+
+
+def test_paper_preset_fits_80_gb_by_the_plan():
+    """model.plan's estimate of the paper preset's step at 24 views of 518 x 518 (2, 3 and 4 views per sample,
+    bf16, DDP's gradients in its buckets: gradient_as_bucket_view) fits 80 GB with 10 % headroom, and would not
+    without the preset's gradient checkpointing."""
+    from model.config import make_config
+    from model.plan import plan_step
+
+    tc = resolve_config("paper")
+    cfg = make_config(tc.model, {**tc.model_overrides, "gradient_checkpointing": tc.gradient_checkpointing})
+    budget = 80.0 * 0.9 * 2**30
+    for n in (2, 3, 4):
+        assert plan_step(cfg, 24, n, 518, 518, "bf16", None, False).peak_bytes <= budget, n
+        assert plan_step(cfg, 24, n, 518, 518, "bf16", False, False).peak_bytes > budget, n
