@@ -154,6 +154,11 @@ class TrainConfig:
     it), counts it in metrics.jsonl and the final report."""
     max_bad_shards: int = 10
     """With ``bad_data: skip``: the run stops once more distinct shards than this were skipped."""
+    deterministic: bool = False
+    """Deterministic CUDA kernels (``torch.use_deterministic_algorithms``, cuDNN deterministic, no cuDNN
+    autotuning, ``CUBLAS_WORKSPACE_CONFIG``), so two runs of the same steps give the same weights on the same
+    GPU model and software, except for ops torch has no deterministic CUDA kernel for (it warns, naming
+    them). Costs speed (docs/training.md, "GPU precision and determinism"); no effect on CPU results."""
 
     def __post_init__(self):
         _check(self.model in MODEL_CONFIGS, "model", f"unknown model config {self.model!r}; known: {sorted(MODEL_CONFIGS)}")
@@ -179,6 +184,7 @@ class TrainConfig:
         _check(self.bad_data in BAD_DATA_POLICIES, "bad_data",
                f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}")
         _int(self.max_bad_shards, "max_bad_shards", 0)
+        _check(isinstance(self.deterministic, bool), "deterministic", "must be a bool")
         from train.losses import LossConfig  # validate the loss settings now, not at the first step
 
         LossConfig(**self.loss)
@@ -198,7 +204,9 @@ RESUME_KEYS = ("model", "model_overrides", "mixture", "mixture_overrides", "data
 
 def _paper() -> dict:
     return {"model": "paper", "mixture": "paper", "epochs": 100, "amp": "bf16", "device": "cuda",
-            "optim": {"warmup_epochs": 10.0}, "log_every": 20, "checkpoint_every": 2000}
+            "optim": {"warmup_epochs": 10.0}, "log_every": 20, "checkpoint_every": 2000,
+            # 24 views of 518 x 518 keep >= 81 GiB of activations for backward without it (#25, docs/training.md)
+            "gradient_checkpointing": True}
 
 
 def _smoke() -> dict:

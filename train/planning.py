@@ -25,7 +25,8 @@ def summary_lines(
     mix = load_mixture(tc.mixture, tc.data, {"seed": tc.seed, **tc.mixture_overrides})
     v, sizes = mix.views, list(mix.resolution.table())
     amp = tc.amp if tc.device != "cpu" else "none"  # autocast runs on CUDA only (train.trainer)
-    plan = worst_case(cfg, sizes, v.min_views, v.max_views, v.max_views_per_gpu, amp, None, world_size > 1)
+    # no DDP bucket copy of the gradients: the trainer's DDP uses gradient_as_bucket_view (train.trainer.wrap_ddp)
+    plan = worst_case(cfg, sizes, v.min_views, v.max_views, v.max_views_per_gpu, amp, None, ddp_buckets=False)
     budget = gpu_gib * (1.0 - headroom)
     fits = plan.peak_bytes / 2**30 <= budget
     return [
