@@ -29,10 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "model"))
 
+from official_reference import aliases, official_layout  # noqa: E402
+
 from model.checkpoint import load_model, save_weights  # noqa: E402
 from model.config import make_config  # noqa: E402
 from model.official import load_official  # noqa: E402
-from official_reference import aliases, official_layout  # noqa: E402
 
 
 def peak_rss_gib() -> float:
@@ -55,7 +56,9 @@ def main() -> None:
     src = out / "any4d_paper_random.pth"
     t0 = time.perf_counter()
     torch.save({"model": state, "args": argparse.Namespace(model="any4d"), "epoch": 1}, src)
-    print(f"wrote {src.name}: {src.stat().st_size / 2**30:.2f} GiB, {len(state)} keys, in {time.perf_counter() - t0:.1f} s")
+    print(
+        f"wrote {src.name}: {src.stat().st_size / 2**30:.2f} GiB, {len(state)} keys, in {time.perf_counter() - t0:.1f} s"
+    )
     del state
 
     t0 = time.perf_counter()

@@ -46,8 +46,20 @@ def _convert(dataset: str, root: Path, out: Path, workers: int, extra: list[str]
     from datagen import convert
 
     t0 = time.perf_counter()
-    rc = convert.run(["--dataset", dataset, "--root", str(root), "--out", str(out), "--workers", str(workers),
-                      "--no-progress", *extra])
+    rc = convert.run(
+        [
+            "--dataset",
+            dataset,
+            "--root",
+            str(root),
+            "--out",
+            str(out),
+            "--workers",
+            str(workers),
+            "--no-progress",
+            *extra,
+        ]
+    )
     wall = time.perf_counter() - t0
     if rc != 0:
         raise SystemExit(f"conversion failed (see {out}/report.json)")
@@ -96,21 +108,35 @@ def main() -> None:
         conv = cls(root, cls.Options.from_dict({f: getattr(parsed, f) for f in cls.Options.__dataclass_fields__}))
         scene = conv.scenes()[0]
         prof = cProfile.Profile()
-        with SceneWriter(base / "prof", conv.name, conv.scene_name(scene), conv.fields(), conv.coverage(),
-                         extra_meta=conv.extra_meta()) as w:
+        with SceneWriter(
+            base / "prof",
+            conv.name,
+            conv.scene_name(scene),
+            conv.fields(),
+            conv.coverage(),
+            extra_meta=conv.extra_meta(),
+        ) as w:
             prof.enable()
             stats = conv.convert_scene(scene, w)
             prof.disable()
         rec = json.loads(next((base / "out1" / "scenes").glob("*.json")).read_text())
 
-        print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, python {platform.python_version()}")
-        print(f"fixture: {args.scenes} scenes x {args.frames} frames at {args.width}x{args.height} "
-              f"(rendered and written in {t_fix:.1f} s, not timed); converter options: defaults {' '.join(extra)}")
+        print(
+            f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs, python {platform.python_version()}"
+        )
+        print(
+            f"fixture: {args.scenes} scenes x {args.frames} frames at {args.width}x{args.height} "
+            f"(rendered and written in {t_fix:.1f} s, not timed); converter options: defaults {' '.join(extra)}"
+        )
         print(f"load average before timing: {load:.2f} (other processes on these CPUs slow every figure below)")
-        print(f"1 worker (1 CPU):   wall {wall1:6.2f} s = {n / wall1:6.1f} frames/s; inside scenes {n / in1:6.1f} frames/s per worker")
-        print(f"{args.workers} workers ({args.workers} CPUs): wall {walln:6.2f} s = {n / walln:6.1f} frames/s, speed-up x{wall1 / walln:.2f}; "
-              f"inside scenes {n / inn:6.1f} frames/s per worker (x{args.workers * in1 / inn:.2f} aggregate; the rest of the "
-              "wall time is process start-up and scheduling)")
+        print(
+            f"1 worker (1 CPU):   wall {wall1:6.2f} s = {n / wall1:6.1f} frames/s; inside scenes {n / in1:6.1f} frames/s per worker"
+        )
+        print(
+            f"{args.workers} workers ({args.workers} CPUs): wall {walln:6.2f} s = {n / walln:6.1f} frames/s, speed-up x{wall1 / walln:.2f}; "
+            f"inside scenes {n / inn:6.1f} frames/s per worker (x{args.workers * in1 / inn:.2f} aggregate; the rest of the "
+            "wall time is process start-up and scheduling)"
+        )
         print(f"output size {stats.get('size')}; bytes per frame by field: {rec['stats'].get('bytes_per_frame')}")
         print(f"\ncProfile of one scene ({stats.get('frames')} frames, in-process, 1 CPU), by internal time:")
         pstats.Stats(prof).sort_stats("tottime").print_stats(args.top)

@@ -40,8 +40,9 @@ def main() -> None:
     from datagen.format import SceneWriter, iter_clips
 
     conv_cls = get_converter("synthetic")
-    opts = conv_cls.Options(num_scenes=1, width=args.width, height=args.height, num_frames=args.frames,
-                            clip_length=args.frames, max_side=0)
+    opts = conv_cls.Options(
+        num_scenes=1, width=args.width, height=args.height, num_frames=args.frames, clip_length=args.frames, max_side=0
+    )
     conv = conv_cls(None, opts)
 
     # Capture the clip the converter builds (rendering + ground truth are not part of the timing).
@@ -62,8 +63,15 @@ def main() -> None:
         for r in range(args.repeats):
             out = Path(tmp) / f"r{r}"
             t0 = time.perf_counter()
-            with SceneWriter(out, "synthetic", "synth0000", conv.fields(), conv.coverage(), extra_meta=conv.extra_meta(),
-                             exr_compression=args.exr_compression) as w:
+            with SceneWriter(
+                out,
+                "synthetic",
+                "synth0000",
+                conv.fields(),
+                conv.coverage(),
+                extra_meta=conv.extra_meta(),
+                exr_compression=args.exr_compression,
+            ) as w:
                 for c in clips:
                     w.add_clip(c)
             write_s.append(time.perf_counter() - t0)
@@ -81,9 +89,13 @@ def main() -> None:
         shard_bytes = shard.stat().st_size
 
     print(f"machine: {platform.machine()} {platform.processor() or ''} python {platform.python_version()}, 1 core")
-    print(f"{n} frames at {args.width}x{args.height}, EXR {args.exr_compression} (scene generation {t_gen:.1f} s, not timed below)")
+    print(
+        f"{n} frames at {args.width}x{args.height}, EXR {args.exr_compression} (scene generation {t_gen:.1f} s, not timed below)"
+    )
     print(f"write: {n / min(write_s):7.1f} frames/s (best of {args.repeats}; median {n / np.median(write_s):.1f})")
-    print(f"read : {n / min(read_s):7.1f} frames/s decoding every field (best of {args.repeats}; median {n / np.median(read_s):.1f})")
+    print(
+        f"read : {n / min(read_s):7.1f} frames/s decoding every field (best of {args.repeats}; median {n / np.median(read_s):.1f})"
+    )
     print("bytes per frame by field:")
     for k in sorted(sizes):
         print(f"  {k:12s} {sizes[k] / n:10.0f}")

@@ -73,9 +73,30 @@ def synthetic_shards(work: Path, frames: int, exr_compression: str = "zip") -> N
     from datagen.convert import run
 
     if not (work / "data" / "synthetic" / "index.json").exists():
-        assert run(["--dataset", "synthetic", "--out", str(work / "data" / "synthetic"), "--num-scenes", "1",
-                    "--width", str(W), "--height", str(H), "--num-frames", str(frames), "--clip-length", "8",
-                    "--exr-compression", exr_compression, "--no-progress"]) == 0
+        assert (
+            run(
+                [
+                    "--dataset",
+                    "synthetic",
+                    "--out",
+                    str(work / "data" / "synthetic"),
+                    "--num-scenes",
+                    "1",
+                    "--width",
+                    str(W),
+                    "--height",
+                    str(H),
+                    "--num-frames",
+                    str(frames),
+                    "--clip-length",
+                    "8",
+                    "--exr-compression",
+                    exr_compression,
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
 
 
 def write_native(scene, root: Path, num_frames: int = 0, num_tracks: int = 0) -> None:
@@ -106,9 +127,15 @@ def write_native(scene, root: Path, num_frames: int = 0, num_tracks: int = 0) ->
 
     K = np.stack([geometry.opencv_to_raster_K(K) for K in scene.K_pix])
     E = np.stack([geometry.invert_rigid(T_) for T_ in scene.world_from_cam])
-    np.savez(root / "anno.npz", trajs_2d=pad(tr.uv + 0.5, 0), trajs_3d=pad(tr.xyz, 0), visibs=pad(tr.visible, 0),
-             valids=pad(tr.valid, 0), intrinsics=np.concatenate([K, np.repeat(K[-1:], T - T0, 0)]).astype(f16),
-             extrinsics=np.concatenate([E, np.repeat(E[-1:], T - T0, 0)]).astype(f16))
+    np.savez(
+        root / "anno.npz",
+        trajs_2d=pad(tr.uv + 0.5, 0),
+        trajs_3d=pad(tr.xyz, 0),
+        visibs=pad(tr.visible, 0),
+        valids=pad(tr.valid, 0),
+        intrinsics=np.concatenate([K, np.repeat(K[-1:], T - T0, 0)]).astype(f16),
+        extrinsics=np.concatenate([E, np.repeat(E[-1:], T - T0, 0)]).astype(f16),
+    )
 
 
 class NativeClip:
@@ -117,8 +144,9 @@ class NativeClip:
 
     from datagen.format import Coverage as _Cov
 
-    COVERAGE = _Cov.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                       scene_flow="sparse", tracks="sparse")
+    COVERAGE = _Cov.of(
+        metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense", scene_flow="sparse", tracks="sparse"
+    )
     KEYS = ("trajs_2d", "trajs_3d", "visibs", "valids", "intrinsics", "extrinsics")
 
     def __init__(self, root: Path, frames: list[int], keys: list[str]):
@@ -147,8 +175,17 @@ class NativeClip:
             K = geometry.raster_to_opencv_K(anno["intrinsics"][i].astype(np.float64))
             T = geometry.invert_rigid(anno["extrinsics"][i].astype(np.float64))
             T[:3, :3] = np.linalg.svd(T[:3, :3])[0] @ np.linalg.svd(T[:3, :3])[2]  # re-orthonormalise float16
-            self._meta[i] = {"K": K, "cam2world": T, "width": W, "height": H, "coverage": self.COVERAGE,
-                             "instance_poses": {}, "covisibility": None, "clip_kind": "video", "frame_index": self.src[i]}
+            self._meta[i] = {
+                "K": K,
+                "cam2world": T,
+                "width": W,
+                "height": H,
+                "coverage": self.COVERAGE,
+                "instance_poses": {},
+                "covisibility": None,
+                "clip_kind": "video",
+                "frame_index": self.src[i],
+            }
         return self._meta[i]
 
     def frame(self, i: int, fields) -> dict:
@@ -166,9 +203,12 @@ class NativeClip:
         if "tracks" in fields:
             anno = self.anno()
             uv = anno["trajs_2d"][i].astype(np.float32) - 0.5
-            out["tracks"] = {"uv": uv, "xyz": anno["trajs_3d"][i].astype(np.float32),
-                             "visible": (anno["visibs"][i] > 0.5) & np.isfinite(uv).all(-1),
-                             "valid": anno["valids"][i] > 0.5}
+            out["tracks"] = {
+                "uv": uv,
+                "xyz": anno["trajs_3d"][i].astype(np.float32),
+                "visible": (anno["visibs"][i] > 0.5) & np.isfinite(uv).all(-1),
+                "valid": anno["valids"][i] > 0.5,
+            }
         return out
 
 
@@ -199,8 +239,15 @@ def run_native(native: Path, keys: list, index: dict, cfg) -> tuple[float, list]
         buf = BatchBuffers(len(batch_keys), plan.num_views, plan.height, plan.width)
         for slot, ks in enumerate(batch_keys):
             clip = NativeClip(native, [index[k] for k in ks], ks)
-            fill_sample(buf, slot, ViewTuple(clip, list(range(len(ks))), 0, 0), _NoCache(clip), cfg.datasets[0], cfg,
-                        (cfg.seed, 0, 0, 0, g, slot, 0))
+            fill_sample(
+                buf,
+                slot,
+                ViewTuple(clip, list(range(len(ks))), 0, 0),
+                _NoCache(clip),
+                cfg.datasets[0],
+                cfg,
+                (cfg.seed, 0, 0, 0, g, slot, 0),
+            )
         batch = buf.to_torch()
         total += time.process_time() - t0
         h = hashlib.sha256()
@@ -244,8 +291,9 @@ def worker_cpu(work: Path, over: dict, batches: int) -> float:
     def run(n: int) -> tuple[float, int]:
         c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         views = 0
-        for batch in build_loader(load_mixture("synthetic", work / "data", {**over, "num_workers": 1, "batches_per_epoch": n}),
-                                  packed=True):
+        for batch in build_loader(
+            load_mixture("synthetic", work / "data", {**over, "num_workers": 1, "batches_per_epoch": n}), packed=True
+        ):
             views += batch["shape"][0] * batch["shape"][1]
         c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         return (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime), views
@@ -265,7 +313,9 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--native-tracks", type=int, default=20000, help="tracks of the realistic anno.npz")
     p.add_argument("--work", type=Path, default=None, help="keep fixtures here (default: a temporary folder)")
     p.add_argument("--expand-device", default="cpu", help="where to time the expansion (cpu, cuda, cuda:1, ...)")
-    p.add_argument("--worker", action="store_true", help="also measure the CPU time per view inside one DataLoader worker")
+    p.add_argument(
+        "--worker", action="store_true", help="also measure the CPU time per view inside one DataLoader worker"
+    )
     p.add_argument("--exr-compression", default="zip", choices=["zip", "zstd"], help="EXR compression of the shards")
     return p.parse_args()
 
@@ -288,17 +338,27 @@ def prepare_fixtures(args: argparse.Namespace, work: Path) -> dict[str, Path]:
     for name, root in natives.items():
         with np.load(root / "anno.npz") as z:
             shapes = {k: z[k].shape for k in ("trajs_2d", "intrinsics")}
-        print(f"native {name}: anno.npz {(root / 'anno.npz').stat().st_size / 1e6:.1f} MB, trajs_2d {shapes['trajs_2d']}")
+        print(
+            f"native {name}: anno.npz {(root / 'anno.npz').stat().st_size / 1e6:.1f} MB, trajs_2d {shapes['trajs_2d']}"
+        )
     return natives
 
 
 def loader_overrides(args: argparse.Namespace) -> dict:
     """Mixture overrides of the measured loader: W x H, every modality given, no worker processes."""
-    all_on = {"any_probability": 1.0, "view_dropout": 0.0, "sparse_depth_probability": 0.0,
-              **{f"keep_{m}": 1.0 for m in ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")}}
-    return {"batches_per_epoch": args.batches, "num_workers": 0, "resolution": {"sizes": [[W, H]]},
-            "views": {"min_views": args.views, "max_views": args.views, "max_views_per_gpu": 8},
-            "conditioning": all_on}
+    all_on = {
+        "any_probability": 1.0,
+        "view_dropout": 0.0,
+        "sparse_depth_probability": 0.0,
+        **{f"keep_{m}": 1.0 for m in ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")},
+    }
+    return {
+        "batches_per_epoch": args.batches,
+        "num_workers": 0,
+        "resolution": {"sizes": [[W, H]]},
+        "views": {"min_views": args.views, "max_views": args.views, "max_views_per_gpu": 8},
+        "conditioning": all_on,
+    }
 
 
 def verified_runner(cfg_verify):
@@ -361,19 +421,30 @@ def measure_run(rep: int, cfg, verified_run, natives: dict, index: dict, expand_
         clip.frame(i, fields)
     t_decode = time.process_time() - t0
     t_expand = time_expand(kept, expand_device)
-    r = {"a": t_loader, "a_wall": w_loader, "b": t_decode, "e": t_expand, "av": r_verify[0], "h": r_verify[1],
-         "hbytes": r_verify[2]}
+    r = {
+        "a": t_loader,
+        "a_wall": w_loader,
+        "b": t_decode,
+        "e": t_expand,
+        "av": r_verify[0],
+        "h": r_verify[1],
+        "hbytes": r_verify[2],
+    }
     outs = {}
     for name, root in natives.items():
         r[name], outs[name] = run_native(root, keys, index, cfg)
     if "real" in outs:  # padding is never sampled: identical batches
         assert outs["small"] == outs["real"], "the two baselines made different batches"
     ms = lambda t: 1e3 * t / views  # noqa: E731
-    line = (f"run {rep}: (a) {views / t_loader:6.1f} views/s {ms(t_loader):6.2f} ms/view (wall {ms(w_loader):6.2f}) | "
-            f"(b) {ms(t_decode):5.2f} ms/view, a/b {t_loader / t_decode:4.2f}x | (c small) {ms(r['small']):6.2f} ms/view, "
-            f"a vs c {r['small'] / t_loader:4.2f}x")
-    line += (f" | verified {views / r['av']:6.1f} views/s, hashing {1e3 * r['h']:5.2f} ms of {r['hbytes'] / 2**20:.1f} MiB"
-             f" = {100 * r['h'] / r['av']:4.2f} % of its CPU, on-off {100 * (r['av'] - t_loader) / t_loader:+5.1f} %")
+    line = (
+        f"run {rep}: (a) {views / t_loader:6.1f} views/s {ms(t_loader):6.2f} ms/view (wall {ms(w_loader):6.2f}) | "
+        f"(b) {ms(t_decode):5.2f} ms/view, a/b {t_loader / t_decode:4.2f}x | (c small) {ms(r['small']):6.2f} ms/view, "
+        f"a vs c {r['small'] / t_loader:4.2f}x"
+    )
+    line += (
+        f" | verified {views / r['av']:6.1f} views/s, hashing {1e3 * r['h']:5.2f} ms of {r['hbytes'] / 2**20:.1f} MiB"
+        f" = {100 * r['h'] / r['av']:4.2f} % of its CPU, on-off {100 * (r['av'] - t_loader) / t_loader:+5.1f} %"
+    )
     line += f" | expand ({expand_device}) {1e3 * t_expand:5.2f} ms/view"
     if "real" in r:
         line += f" | (c real) {ms(r['real']):6.2f} ms/view, a vs c {r['real'] / t_loader:4.2f}x"
@@ -381,33 +452,52 @@ def measure_run(rep: int, cfg, verified_run, natives: dict, index: dict, expand_
     return r, views, calls
 
 
-def print_summary(args: argparse.Namespace, rows: list[dict], views: int, calls: list, natives: dict, n_frames: int) -> None:
+def print_summary(
+    args: argparse.Namespace, rows: list[dict], views: int, calls: list, natives: dict, n_frames: int
+) -> None:
     """Median and range over the runs of every figure, with the issues' targets."""
+
     def rng(f):
         v = sorted(f(r) for r in rows)
         return f"{np.median(v):.2f} (range {v[0]:.2f}-{v[-1]:.2f})" if len(v) > 1 else f"{v[0]:.2f}"
 
-    print(f"\nmachine: {platform.processor() or platform.machine()}, pinned to 1 core, CPU time of this process; {views} views "
-          f"at {W}x{H}, {args.views} views/sample, all modalities given; {len(calls)} frame decodes; {len(rows)} runs")
-    print(f"(a) full loader            : {rng(lambda r: views / r['a'])} views/s ({rng(lambda r: 1e3 * r['a'] / views)} ms/view)"
-          f"   target >= 100 views/s")
-    print(f"(b) decode, same fields    : {rng(lambda r: views / r['b'])} views/s ({rng(lambda r: 1e3 * r['b'] / views)} ms/view)"
-          f"   loader/decode {rng(lambda r: r['a'] / r['b'])}x   target <= 1.3x")
-    print(f"    verify (sha256)        : hashing {rng(lambda r: 1e3 * r['h'])} ms per run "
-          f"({rows[0]['hbytes'] / 2**20:.1f} MiB, {rng(lambda r: r['hbytes'] / 2**20 / r['h'])} MiB/s) = "
-          f"{rng(lambda r: 100 * r['h'] / r['av'])} % of the verified loader's CPU   target <= 5 %; "
-          f"loader CPU on vs off {rng(lambda r: 100 * (r['av'] - r['a']) / r['a'])} %")
-    print(f"                             per frame: hashing {rng(lambda r: 1e3 * r['h'] / n_frames)} ms vs the loader's "
-          f"{rng(lambda r: 1e3 * r['a'] / views)} ms per view: {rng(lambda r: 100 * r['h'] / n_frames / (r['a'] / views))} % "
-          f"if every frame is used once per hash")
-    where = "this CPU (1 thread, CPU time)" if args.expand_device == "cpu" else f"{args.expand_device} (wall, synchronised)"
-    print(f"    expansion to the contract: {rng(lambda r: 1e3 * r['e'])} ms/view on {where}; in training it runs "
-          f"on the GPU (loaders.expand), not in the workers")
+    print(
+        f"\nmachine: {platform.processor() or platform.machine()}, pinned to 1 core, CPU time of this process; {views} views "
+        f"at {W}x{H}, {args.views} views/sample, all modalities given; {len(calls)} frame decodes; {len(rows)} runs"
+    )
+    print(
+        f"(a) full loader            : {rng(lambda r: views / r['a'])} views/s ({rng(lambda r: 1e3 * r['a'] / views)} ms/view)"
+        f"   target >= 100 views/s"
+    )
+    print(
+        f"(b) decode, same fields    : {rng(lambda r: views / r['b'])} views/s ({rng(lambda r: 1e3 * r['b'] / views)} ms/view)"
+        f"   loader/decode {rng(lambda r: r['a'] / r['b'])}x   target <= 1.3x"
+    )
+    print(
+        f"    verify (sha256)        : hashing {rng(lambda r: 1e3 * r['h'])} ms per run "
+        f"({rows[0]['hbytes'] / 2**20:.1f} MiB, {rng(lambda r: r['hbytes'] / 2**20 / r['h'])} MiB/s) = "
+        f"{rng(lambda r: 100 * r['h'] / r['av'])} % of the verified loader's CPU   target <= 5 %; "
+        f"loader CPU on vs off {rng(lambda r: 100 * (r['av'] - r['a']) / r['a'])} %"
+    )
+    print(
+        f"                             per frame: hashing {rng(lambda r: 1e3 * r['h'] / n_frames)} ms vs the loader's "
+        f"{rng(lambda r: 1e3 * r['a'] / views)} ms per view: {rng(lambda r: 100 * r['h'] / n_frames / (r['a'] / views))} % "
+        f"if every frame is used once per hash"
+    )
+    where = (
+        "this CPU (1 thread, CPU time)" if args.expand_device == "cpu" else f"{args.expand_device} (wall, synchronised)"
+    )
+    print(
+        f"    expansion to the contract: {rng(lambda r: 1e3 * r['e'])} ms/view on {where}; in training it runs "
+        f"on the GPU (loaders.expand), not in the workers"
+    )
     for name in natives:
         label = "small anno" if name == "small" else f"anno {args.native_frames} fr x {args.native_tracks} tr"
-        print(f"(c) native, {label:15s}: {rng(lambda r: views / r[name])} views/s "
-              f"({rng(lambda r: 1e3 * r[name] / views)} ms/view)"
-              f"   loader/baseline {rng(lambda r: r[name] / r['a'])}x   target >= 3x")
+        print(
+            f"(c) native, {label:15s}: {rng(lambda r: views / r[name])} views/s "
+            f"({rng(lambda r: 1e3 * r[name] / views)} ms/view)"
+            f"   loader/baseline {rng(lambda r: r[name] / r['a'])}x   target >= 3x"
+        )
 
 
 def main() -> None:
@@ -425,16 +515,22 @@ def main() -> None:
     cfg_verify = load_mixture("synthetic", work / "data", {**over, "streams": {"verify": "sha256"}})
     list(build_loader(load_mixture("synthetic", work / "data", {**over, "batches_per_epoch": 1})))  # warm-up
     verified_run = verified_runner(cfg_verify)
-    index = {c.keys[k]: c.meta(k)["frame_index"] for u in sorted((work / "data" / "synthetic" / "shards").glob("*.tar"))
-             for c in iter_clips(u) for k in range(len(c))}
+    index = {
+        c.keys[k]: c.meta(k)["frame_index"]
+        for u in sorted((work / "data" / "synthetic" / "shards").glob("*.tar"))
+        for c in iter_clips(u)
+        for k in range(len(c))
+    }
     rows = []
     for rep in range(args.repeat):
         r, views, calls = measure_run(rep, cfg, verified_run, natives, index, args.expand_device)
         rows.append(r)
     print_summary(args, rows, views, calls, natives, len(index))
     if args.worker:
-        print(f"(w) in a DataLoader worker : {worker_cpu(work, over, args.batches):.2f} ms/view of the worker's CPU time "
-              f"(packed batch plus its copy into the shared-memory arena; spawn start-up subtracted)")
+        print(
+            f"(w) in a DataLoader worker : {worker_cpu(work, over, args.batches):.2f} ms/view of the worker's CPU time "
+            f"(packed batch plus its copy into the shared-memory arena; spawn start-up subtracted)"
+        )
     if tmp:
         tmp.cleanup()
 

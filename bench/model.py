@@ -37,14 +37,16 @@ def synthetic_batch(num_views: int, height: int, width: int, device: torch.devic
         return batch
     rays = torch.randn(b, v, 3, h, w, device=device)
     quats = torch.randn(b, v, 4, device=device)
-    batch.update({
-        "cond_ray_dirs": rays / rays.norm(dim=2, keepdim=True),
-        "cond_depth_along_ray": 0.5 + 5 * torch.rand(b, v, 1, h, w, device=device),
-        "cond_cam_quats": quats / quats.norm(dim=-1, keepdim=True),
-        "cond_cam_trans": torch.randn(b, v, 3, device=device),
-        "cond_doppler": torch.randn(b, v, 3, h, w, device=device),
-        "is_metric": torch.ones(b, dtype=torch.bool, device=device),
-    })
+    batch.update(
+        {
+            "cond_ray_dirs": rays / rays.norm(dim=2, keepdim=True),
+            "cond_depth_along_ray": 0.5 + 5 * torch.rand(b, v, 1, h, w, device=device),
+            "cond_cam_quats": quats / quats.norm(dim=-1, keepdim=True),
+            "cond_cam_trans": torch.randn(b, v, 3, device=device),
+            "cond_doppler": torch.randn(b, v, 3, h, w, device=device),
+            "is_metric": torch.ones(b, dtype=torch.bool, device=device),
+        }
+    )
     batch.update({f"has_{name}": torch.ones(b, v, dtype=torch.bool, device=device) for name in MODALITIES})
     return batch
 
@@ -128,14 +130,18 @@ def main() -> None:
 
     seconds = bench_inference(model, args, device)
     w, h = args.infer_size
-    print(f"inference: {args.frames} frames at {w}x{h}: {seconds:.3f} s (best of {args.repeats}; paper: 0.50 s on H100)")
+    print(
+        f"inference: {args.frames} frames at {w}x{h}: {seconds:.3f} s (best of {args.repeats}; paper: 0.50 s on H100)"
+    )
 
     w, h = args.train_size
     try:
         gib = bench_train_memory(model, args, device)
     except torch.OutOfMemoryError:
-        print(f"training step: {args.train_views} views at {w}x{h}, grad ckpt {args.grad_ckpt}: out of memory"
-              + ("" if args.grad_ckpt else " (try --grad-ckpt)"))
+        print(
+            f"training step: {args.train_views} views at {w}x{h}, grad ckpt {args.grad_ckpt}: out of memory"
+            + ("" if args.grad_ckpt else " (try --grad-ckpt)")
+        )
         return
     what = "peak allocated" if device.type == "cuda" else "process peak RSS"
     print(f"training step: {args.train_views} views at {w}x{h}, grad ckpt {args.grad_ckpt}: {what} {gib:.2f} GiB")

@@ -27,16 +27,16 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import platform  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-
-import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from loader import H, W, pin_one_core, synthetic_shards, time_expand  # noqa: E402  (bench/loader.py: the same fixture and timer)
+
 BLOCKS = ("intrinsics", "lidar", "depth_camera", "pose", "radar")
 
 
@@ -61,11 +61,20 @@ def main() -> None:
     tmp = tempfile.TemporaryDirectory() if args.work is None else None
     work = Path(tmp.name) if tmp else args.work
     synthetic_shards(work, args.frames)
-    all_on = {"any_probability": 1.0, "view_dropout": 0.0, "sparse_depth_probability": 0.0,
-              **{f"keep_{m}": 1.0 for m in ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")}}
-    over = {"batches_per_epoch": args.batches, "num_workers": 0, "resolution": {"sizes": [[W, H]]},
-            "views": {"min_views": args.views, "max_views": args.views, "max_views_per_gpu": 8},
-            "conditioning": all_on, "streams": {"verify": "none"}}
+    all_on = {
+        "any_probability": 1.0,
+        "view_dropout": 0.0,
+        "sparse_depth_probability": 0.0,
+        **{f"keep_{m}": 1.0 for m in ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")},
+    }
+    over = {
+        "batches_per_epoch": args.batches,
+        "num_workers": 0,
+        "resolution": {"sizes": [[W, H]]},
+        "views": {"min_views": args.views, "max_views": args.views, "max_views_per_gpu": 8},
+        "conditioning": all_on,
+        "streams": {"verify": "none"},
+    }
     base = load_mixture("synthetic", work / "data", over)
     suite = SUITES[args.suite]
     configs = {"exact": None, "all": suite}
@@ -79,7 +88,7 @@ def main() -> None:
     rows = []
     for rep in range(args.repeat):
         r = {}
-        for name in (("exact", "all") if rep % 2 == 0 else ("all", "exact")):
+        for name in ("exact", "all") if rep % 2 == 0 else ("all", "exact"):
             t0 = time.process_time()
             packed = list(build_loader(_with(base, configs[name]), packed=True))
             views = sum(b["shape"][0] * b["shape"][1] for b in packed)
@@ -89,19 +98,29 @@ def main() -> None:
             kept = list(build_loader(_with(base, configs[name]), packed=True))[:4]
             r[f"e_{name}"] = time_expand(kept, args.expand_device)
         rows.append(r)
-        print(f"run {rep}: worker exact {1e3 * r['w_exact']:.2f} / with sensors {1e3 * r['w_all']:.2f} ms/view | expand "
-              + ", ".join(f"{n} {1e3 * r[f'e_{n}']:.2f}" for n in configs) + " ms/view", flush=True)
+        print(
+            f"run {rep}: worker exact {1e3 * r['w_exact']:.2f} / with sensors {1e3 * r['w_all']:.2f} ms/view | expand "
+            + ", ".join(f"{n} {1e3 * r[f'e_{n}']:.2f}" for n in configs)
+            + " ms/view",
+            flush=True,
+        )
 
     def stat(f):
         v = sorted(f(r) for r in rows)
         return f"{np.median(v):.2f} (range {v[0]:.2f}-{v[-1]:.2f})" if len(v) > 1 else f"{v[0]:.2f}"
 
-    where = "this CPU (1 thread, CPU time)" if args.expand_device == "cpu" else f"{args.expand_device} (wall, synchronised)"
-    print(f"\nmachine: {platform.processor() or platform.machine()}, pinned to 1 core; {W}x{H}, {args.views} views/sample, "
-          f"every modality given; suite {args.suite!r}; {len(rows)} runs")
+    where = (
+        "this CPU (1 thread, CPU time)" if args.expand_device == "cpu" else f"{args.expand_device} (wall, synchronised)"
+    )
+    print(
+        f"\nmachine: {platform.processor() or platform.machine()}, pinned to 1 core; {W}x{H}, {args.views} views/sample, "
+        f"every modality given; suite {args.suite!r}; {len(rows)} runs"
+    )
     print(f"(w) worker, exact inputs    : {stat(lambda r: 1e3 * r['w_exact'])} ms/view")
-    print(f"(w) worker, sensors on      : {stat(lambda r: 1e3 * r['w_all'])} ms/view, "
-          f"{stat(lambda r: 100 * (r['w_all'] - r['w_exact']) / r['w_exact'])} % vs exact   target within 5 %")
+    print(
+        f"(w) worker, sensors on      : {stat(lambda r: 1e3 * r['w_all'])} ms/view, "
+        f"{stat(lambda r: 100 * (r['w_all'] - r['w_exact']) / r['w_exact'])} % vs exact   target within 5 %"
+    )
     for n in configs:
         extra = "" if n == "exact" else f", +{stat(lambda r: 1e3 * (r[f'e_{n}'] - r['e_exact']))} ms/view vs exact"
         print(f"(e) expansion, {n:13s}: {stat(lambda r: 1e3 * r[f'e_{n}'])} ms/view on {where}{extra}")

@@ -36,6 +36,7 @@ from train.trainer import param_groups  # noqa: E402
 
 def synthetic_batch(b: int, v: int, h: int, w: int, device: torch.device) -> dict:
     """Every key of the batch contract the model and the losses read, random but well formed."""
+
     def unit(*shape, dim):
         x = torch.randn(*shape, device=device)
         return x / x.norm(dim=dim, keepdim=True)
@@ -44,16 +45,28 @@ def synthetic_batch(b: int, v: int, h: int, w: int, device: torch.device) -> dic
     depth = 0.5 + 5 * torch.rand(b, v, 1, h, w, device=device)
     batch = {
         "images": torch.rand(b, v, 3, h, w, device=device),
-        "cond_ray_dirs": rays, "cond_depth_along_ray": depth, "cond_cam_quats": quats,
-        "cond_cam_trans": torch.randn(b, v, 3, device=device), "cond_doppler": torch.randn(b, v, 3, h, w, device=device),
-        "gt_ray_dirs": rays, "gt_depth_along_ray": depth, "gt_pts3d": rays * depth, "gt_cam_quats": quats,
-        "gt_cam_trans": torch.randn(b, v, 3, device=device), "gt_scene_flow": 0.1 * torch.randn(b, v, 3, h, w, device=device),
+        "cond_ray_dirs": rays,
+        "cond_depth_along_ray": depth,
+        "cond_cam_quats": quats,
+        "cond_cam_trans": torch.randn(b, v, 3, device=device),
+        "cond_doppler": torch.randn(b, v, 3, h, w, device=device),
+        "gt_ray_dirs": rays,
+        "gt_depth_along_ray": depth,
+        "gt_pts3d": rays * depth,
+        "gt_cam_quats": quats,
+        "gt_cam_trans": torch.randn(b, v, 3, device=device),
+        "gt_scene_flow": 0.1 * torch.randn(b, v, 3, h, w, device=device),
         "gt_valid": torch.ones(b, v, h, w, dtype=torch.bool, device=device),
         "gt_flow_valid": torch.ones(b, v, h, w, dtype=torch.bool, device=device),
         "ref_point_scale": depth[:, 0].mean(dim=(1, 2, 3)),
     }
     batch.update({f"has_{m}": torch.ones(b, v, dtype=torch.bool, device=device) for m in MODALITIES})
-    batch.update({k: torch.ones(b, dtype=torch.bool, device=device) for k in ("is_metric", "sup_depth", "sup_rays", "sup_pose", "sup_scene_flow")})
+    batch.update(
+        {
+            k: torch.ones(b, dtype=torch.bool, device=device)
+            for k in ("is_metric", "sup_depth", "sup_rays", "sup_pose", "sup_scene_flow")
+        }
+    )
     return batch
 
 
@@ -88,8 +101,15 @@ def main() -> None:
     if args.data:
         from loaders import build_loader, load_mixture
 
-        mixture = load_mixture("synthetic", args.data, {"batches_per_epoch": 10_000, "resolution": {"sizes": [[w, h]]},
-                                                        "views": {"min_views": v, "max_views": v, "max_views_per_gpu": args.views}})
+        mixture = load_mixture(
+            "synthetic",
+            args.data,
+            {
+                "batches_per_epoch": 10_000,
+                "resolution": {"sizes": [[w, h]]},
+                "views": {"min_views": v, "max_views": v, "max_views_per_gpu": args.views},
+            },
+        )
         batches = iter(build_loader(mixture, device=device))
         next_batch = lambda: next(batches)  # noqa: E731
     else:
@@ -120,10 +140,16 @@ def main() -> None:
                 times.append(time.perf_counter() - t0)
                 waits.append(t1 - t0)
     except torch.OutOfMemoryError:
-        print(f"{args.config}: out of memory at {args.views} views of {w}x{h}" + ("" if args.grad_ckpt else " (try --grad-ckpt)"))
+        print(
+            f"{args.config}: out of memory at {args.views} views of {w}x{h}"
+            + ("" if args.grad_ckpt else " (try --grad-ckpt)")
+        )
         return
-    peak = (torch.cuda.max_memory_allocated(device) if device.type == "cuda" else
-            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2**30
+    peak = (
+        torch.cuda.max_memory_allocated(device)
+        if device.type == "cuda"
+        else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    ) / 2**30
     from torch.utils.flop_counter import FlopCounterMode
 
     counter = FlopCounterMode(display=False)
@@ -133,11 +159,15 @@ def main() -> None:
     t = statistics.median(times)
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     bsz = batch["images"].shape[:2]
-    print(f"device: {name}; config {args.config}; {bsz[0]} x {bsz[1]} views at {w}x{h}; bf16 {use_bf16}; "
-          f"grad ckpt {args.grad_ckpt}; {'loader' if args.data else 'synthetic resident batch'}")
-    print(f"step: {t * 1e3:.1f} ms (median of {len(times)}), {bsz[0] * bsz[1] / t:.1f} views/s; data wait "
-          f"{sum(waits) / sum(times):.1%}; peak memory {peak:.2f} GiB "
-          f"({'allocated' if device.type == 'cuda' else 'process RSS'}); {flops / 1e12:.2f} TFLOP per step")
+    print(
+        f"device: {name}; config {args.config}; {bsz[0]} x {bsz[1]} views at {w}x{h}; bf16 {use_bf16}; "
+        f"grad ckpt {args.grad_ckpt}; {'loader' if args.data else 'synthetic resident batch'}"
+    )
+    print(
+        f"step: {t * 1e3:.1f} ms (median of {len(times)}), {bsz[0] * bsz[1] / t:.1f} views/s; data wait "
+        f"{sum(waits) / sum(times):.1%}; peak memory {peak:.2f} GiB "
+        f"({'allocated' if device.type == 'cuda' else 'process RSS'}); {flops / 1e12:.2f} TFLOP per step"
+    )
     if device.type == "cuda":
         print(f"MFU: {flops / t / (args.peak_tflops * 1e12):.1%} of {args.peak_tflops:.0f} TFLOP/s")
 

@@ -34,8 +34,9 @@ def stable_seed(*parts) -> int:
     return int.from_bytes(h[:8], "little") >> 1
 
 
-def select_tracks(xyz: np.ndarray, visible: np.ndarray, valid: np.ndarray, cap: int | None, seed: int,
-                  moving_fraction: float = 0.5) -> np.ndarray:
+def select_tracks(
+    xyz: np.ndarray, visible: np.ndarray, valid: np.ndarray, cap: int | None, seed: int, moving_fraction: float = 0.5
+) -> np.ndarray:
     """Choose which tracks a clip stores.
 
     xyz (L, N, 3), visible / valid (L, N) over the clip's frames. Candidates are tracks visible in at least
@@ -63,7 +64,9 @@ def select_tracks(xyz: np.ndarray, visible: np.ndarray, valid: np.ndarray, cap: 
     return np.sort(cand[np.concatenate([moving, others]).astype(np.int64)])
 
 
-def clip_tracks(xyz: np.ndarray, uv: np.ndarray, visible: np.ndarray, valid: np.ndarray, rows: np.ndarray) -> list[Tracks]:
+def clip_tracks(
+    xyz: np.ndarray, uv: np.ndarray, visible: np.ndarray, valid: np.ndarray, rows: np.ndarray
+) -> list[Tracks]:
     """Per-frame :class:`Tracks` of a clip for the chosen rows: xyz (L, N, 3), uv (L, N, 2), visible/valid
     (L, N), cast to the format's float32/bool. ``visible`` is forced to imply ``valid``; xyz of invalid
     rows is written as 0 (the format promises finite xyz only where valid, uv only where visible)."""

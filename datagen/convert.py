@@ -58,7 +58,9 @@ def build_parser(dataset: str | None = None) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m datagen.convert", description=__doc__.split("\n\n")[0])
     p.add_argument("--dataset", required=True, choices=sorted(REGISTRY))
     p.add_argument("--root", type=Path, default=None, help="native dataset root (not needed for 'synthetic')")
-    p.add_argument("--out", type=Path, required=True, help="output folder of this dataset (shards/, index.json, report.json)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="output folder of this dataset (shards/, index.json, report.json)"
+    )
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one scene each)")
     p.add_argument("--part", type=parse_part, default=(0, 1), help="convert only scenes i, i+n, i+2n, ... (0 <= i < n)")
     p.add_argument("--resume", action="store_true", help="skip scenes already completed in --out")
@@ -96,27 +98,47 @@ def _convert_one(scene: str) -> dict:
         for stale in (out / "shards").glob(f"{conv.name}-{name}-*.tar*"):
             if own.fullmatch(stale.name):  # not scene "a-b"'s shards when redoing scene "a"
                 stale.unlink()
-        with SceneWriter(out, conv.name, name, conv.fields(), conv.coverage(), _ARGS["max_shard_bytes"], conv.extra_meta(),
-                         exr_compression=conv.options.exr_compression) as w:
+        with SceneWriter(
+            out,
+            conv.name,
+            name,
+            conv.fields(),
+            conv.coverage(),
+            _ARGS["max_shard_bytes"],
+            conv.extra_meta(),
+            exr_compression=conv.options.exr_compression,
+        ) as w:
             stats = conv.convert_scene(scene, w)
         stats = stats or {}
         frames = sum(s.frames for s in w.shards)
         empty_ok = conv.empty_scene_reason(stats) if frames == 0 else None
         if frames == 0 and empty_ok is None:  # nothing written and nothing said why: not a success
             n = source_frame_count(stats)
-            rec.update(status="failed", exc_type="EmptyScene", file=None, stats=stats,
-                       error=f"the conversion yielded 0 frames from {'an unreported number of' if n is None else n} source "
-                             f"frames (see the scene's stats in scenes/{name}.json)")
+            rec.update(
+                status="failed",
+                exc_type="EmptyScene",
+                file=None,
+                stats=stats,
+                error=f"the conversion yielded 0 frames from {'an unreported number of' if n is None else n} source "
+                f"frames (see the scene's stats in scenes/{name}.json)",
+            )
         else:
-            rec.update(status="done", shards=[s.to_json() for s in w.shards], stats=stats, bytes_per_frame=w.bytes_per_frame())
+            rec.update(
+                status="done", shards=[s.to_json() for s in w.shards], stats=stats, bytes_per_frame=w.bytes_per_frame()
+            )
             if empty_ok is not None:
                 rec["empty_reason"] = empty_ok
     except ConversionError as e:
         rec.update(status="failed", error=e.reason, file=e.path, exc_type=type(e).__name__)
     except Exception as e:  # isolate the scene, keep the traceback for the report
         tb = traceback.extract_tb(e.__traceback__)
-        rec.update(status="failed", error=f"{type(e).__name__}: {e}", file=getattr(e, "filename", None),
-                   exc_type=type(e).__name__, where=f"{tb[-1].filename}:{tb[-1].lineno}" if tb else None)
+        rec.update(
+            status="failed",
+            error=f"{type(e).__name__}: {e}",
+            file=getattr(e, "filename", None),
+            exc_type=type(e).__name__,
+            where=f"{tb[-1].filename}:{tb[-1].lineno}" if tb else None,
+        )
     rec["seconds"] = round(time.perf_counter() - t0, 3)
     write_json_atomic(scene_record_path(out, name), rec)
     return rec
@@ -155,8 +177,10 @@ def run(argv: list[str] | None = None) -> int:
         except (OSError, ValueError, AttributeError):
             version = None
         if version != FORMAT_VERSION:
-            parser.error(f"{out} holds shards of format version {version!r}; this converter writes version "
-                         f"{FORMAT_VERSION}: convert into a new --out (a dataset is one format version)")
+            parser.error(
+                f"{out} holds shards of format version {version!r}; this converter writes version "
+                f"{FORMAT_VERSION}: convert into a new --out (a dataset is one format version)"
+            )
     done = {r["scene"] for r in load_scene_records(out) if r.get("status") == "done" and _shards_intact(out, r)}
     todo = [s for s in scenes if not (args.resume and s in done)]
     skipped = [s for s in scenes if s not in todo]
@@ -171,7 +195,9 @@ def run(argv: list[str] | None = None) -> int:
             bar.update()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(args.workers, initializer=_init_worker, initargs=(cls, args.root, options, out, max_bytes)) as pool:
+        with ctx.Pool(
+            args.workers, initializer=_init_worker, initargs=(cls, args.root, options, out, max_bytes)
+        ) as pool:
             for rec in pool.imap_unordered(_convert_one, todo):
                 records.append(rec)
                 bar.update()
@@ -181,13 +207,25 @@ def run(argv: list[str] | None = None) -> int:
     failed = [r for r in records if r["status"] == "failed"]
     converted = [r for r in records if r["status"] == "done"]
     report = {
-        "dataset": args.dataset, "root": None if args.root is None else str(args.root), "part": f"{i}/{n}",
-        "options": dataclasses.asdict(options), "seconds": round(elapsed, 3),
-        "converted": [{"scene": r["scene"], "shards": len(r["shards"]), "frames": sum(s["frames"] for s in r["shards"]),
-                       "seconds": r["seconds"], **({"empty_reason": r["empty_reason"]} if "empty_reason" in r else {})}
-                      for r in converted],
+        "dataset": args.dataset,
+        "root": None if args.root is None else str(args.root),
+        "part": f"{i}/{n}",
+        "options": dataclasses.asdict(options),
+        "seconds": round(elapsed, 3),
+        "converted": [
+            {
+                "scene": r["scene"],
+                "shards": len(r["shards"]),
+                "frames": sum(s["frames"] for s in r["shards"]),
+                "seconds": r["seconds"],
+                **({"empty_reason": r["empty_reason"]} if "empty_reason" in r else {}),
+            }
+            for r in converted
+        ],
         "skipped": [{"scene": s, "reason": "already complete (--resume)"} for s in skipped],
-        "failed": [{"scene": r["scene"], "error": r["error"], "file": r.get("file"), "where": r.get("where")} for r in failed],
+        "failed": [
+            {"scene": r["scene"], "error": r["error"], "file": r.get("file"), "where": r.get("where")} for r in failed
+        ],
     }
     write_json_atomic(out / ("report.json" if n == 1 else f"report-part{i}of{n}.json"), report)
     index = build_index(out, args.dataset, options.split or None, list(conv.fields()), conv.coverage().to_json())

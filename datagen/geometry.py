@@ -295,9 +295,15 @@ def quat_to_rotmat(q: np.ndarray, order: str = "xyzw") -> np.ndarray:
     x, y, z, w = np.moveaxis(q / n, -1, 0)
     R = np.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
         ],
         axis=-1,
     )
@@ -377,7 +383,9 @@ def unproject_depth_z(depth_z: np.ndarray, K_pix: np.ndarray, world_from_cam: np
     return X if world_from_cam is None else transform_points(world_from_cam, X)
 
 
-def unproject_depth_ray(depth_ray: np.ndarray, K_pix: np.ndarray, world_from_cam: np.ndarray | None = None) -> np.ndarray:
+def unproject_depth_ray(
+    depth_ray: np.ndarray, K_pix: np.ndarray, world_from_cam: np.ndarray | None = None
+) -> np.ndarray:
     """Points (H, W, 3) from distance along the ray (H, W); frames as in :func:`unproject_depth_z`."""
     depth_ray = np.asarray(depth_ray, dtype=np.float64)
     H, W = depth_ray.shape
@@ -414,7 +422,9 @@ def project(points_cam: np.ndarray, K_pix: np.ndarray) -> tuple[np.ndarray, np.n
     return uv, z
 
 
-def nearest_pixels(uv: np.ndarray, z: np.ndarray | None, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def nearest_pixels(
+    uv: np.ndarray, z: np.ndarray | None, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nearest pixel of each projected point: uv (N, 2) pixels (OpenCV centres), z (N,) planar depth or
     None (no depth test), in an image of ``height`` x ``width``.
 
@@ -432,8 +442,9 @@ def nearest_pixels(uv: np.ndarray, z: np.ndarray | None, height: int, width: int
     return ok, np.where(ok, row, -1.0).astype(np.int64), np.where(ok, col, -1.0).astype(np.int64)
 
 
-def reproject(points_world: np.ndarray, K_pix: np.ndarray, world_from_cam: np.ndarray, height: int,
-              width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def reproject(
+    points_world: np.ndarray, K_pix: np.ndarray, world_from_cam: np.ndarray, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """World points (N, 3) into a camera (K_pix, world_from_cam) of a ``height`` x ``width`` image: moved
     into the camera, projected (:func:`project`) and given their nearest pixel (:func:`nearest_pixels`).
     Returns (ok (N,) bool, row (N,) int64, col (N,) int64, z (N,) float64 planar depth in the camera)."""
@@ -612,8 +623,9 @@ def covisibility_score(
     return covisible_fraction(Xw, depth_b, K_b, world_from_cam_b, rel_tol)
 
 
-def covisibility_points(depth_a: np.ndarray, K_a: np.ndarray, world_from_cam_a: np.ndarray,
-                        static_a: np.ndarray | None = None) -> np.ndarray:
+def covisibility_points(
+    depth_a: np.ndarray, K_a: np.ndarray, world_from_cam_a: np.ndarray, static_a: np.ndarray | None = None
+) -> np.ndarray:
     """World points (N, 3) float64 of the valid pixels of frame a (depth > 0, and ``static_a`` where
     given), row-major: the points :func:`covisibility_score` reprojects."""
     depth_a = np.asarray(depth_a, dtype=np.float64)
@@ -625,8 +637,9 @@ def covisibility_points(depth_a: np.ndarray, K_a: np.ndarray, world_from_cam_a: 
     return unproject_depth_z(depth_a, K_a, world_from_cam_a)[valid]
 
 
-def covisible_fraction(points_world: np.ndarray, depth_b: np.ndarray, K_b: np.ndarray, world_from_cam_b: np.ndarray,
-                       rel_tol: float = 0.02) -> float:
+def covisible_fraction(
+    points_world: np.ndarray, depth_b: np.ndarray, K_b: np.ndarray, world_from_cam_b: np.ndarray, rel_tol: float = 0.02
+) -> float:
     """Fraction of the world points (N, 3) covisible in frame b (0 when N = 0): reprojected
     (:func:`reproject`), a point counts when it lands inside b, in front of the camera, on a valid depth
     d > 0 at its nearest pixel, and |z - d| <= rel_tol d. :func:`covisibility_score` of frame a is this
@@ -672,8 +685,9 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     return R
 
 
-def world_from_rounded_cam_from_world(cam_from_world: np.ndarray, rot_tol: float, row_tol: float = 1e-6,
-                                      name: str = "cam_from_world") -> np.ndarray:
+def world_from_rounded_cam_from_world(
+    cam_from_world: np.ndarray, rot_tol: float, row_tol: float = 1e-6, name: str = "cam_from_world"
+) -> np.ndarray:
     """Camera-to-world (..., 4, 4) of world-to-camera matrices (..., 4, 4) stored rounded (float16, printed
     digits): each must be finite with last row (0, 0, 0, 1) within ``row_tol`` and a rotation block within
     ``rot_tol`` of orthonormal (max |R R^T - I|) with det > 0; the block is snapped to
@@ -724,8 +738,10 @@ def fit_rigid_transform(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, n
     if P.ndim != 2 or P.shape[1] != 3 or P.shape != Q.shape:
         raise ValueError(f"fit_rigid_transform: expected two (N, 3) arrays, got {P.shape} and {Q.shape}")
     if len(P) < 3 or not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
-        raise ValueError(f"fit_rigid_transform: need >= 3 finite points, got {len(P)} (finite: "
-                         f"{bool(np.all(np.isfinite(P)) and np.all(np.isfinite(Q)))})")
+        raise ValueError(
+            f"fit_rigid_transform: need >= 3 finite points, got {len(P)} (finite: "
+            f"{bool(np.all(np.isfinite(P)) and np.all(np.isfinite(Q)))})"
+        )
     cp, cq = P.mean(axis=0), Q.mean(axis=0)
     A, B = P - cp, Q - cq
     sv = np.linalg.svd(A, compute_uv=False)

@@ -29,8 +29,18 @@ from .format.spec import REQUIRED_FIELDS, RGB_FIELDS
 from .format.writer import sha256_file
 
 REQUIRED_META = {
-    "format_version": int, "dataset": str, "scene": str, "clip": int, "frame_in_clip": int, "clip_length": int,
-    "clip_kind": str, "frame_index": int, "width": int, "height": int, "fields": list, "source_files": list,
+    "format_version": int,
+    "dataset": str,
+    "scene": str,
+    "clip": int,
+    "frame_in_clip": int,
+    "clip_length": int,
+    "clip_kind": str,
+    "frame_index": int,
+    "width": int,
+    "height": int,
+    "fields": list,
+    "source_files": list,
 }
 
 
@@ -56,8 +66,10 @@ def _check_meta(where: str, m: dict, index: dict, rep: ValidationReport) -> None
         if k not in m or not isinstance(m[k], typ):
             rep.error(f"{where}: frame.json: field {k!r} missing or not {typ.__name__}")
     if m.get("format_version") != index["format_version"]:
-        rep.error(f"{where}: frame.json format_version {m.get('format_version')!r} differs from index.json's "
-                  f"{index['format_version']!r} (a dataset is written in one version: reconvert it whole)")
+        rep.error(
+            f"{where}: frame.json format_version {m.get('format_version')!r} differs from index.json's "
+            f"{index['format_version']!r} (a dataset is written in one version: reconvert it whole)"
+        )
     if sorted(m.get("fields", [])) != sorted(index["fields"]):
         rep.error(f"{where}: frame.json fields {m.get('fields')} differ from index.json {index['fields']}")
     if m["coverage"].to_json() != index["coverage"]:
@@ -66,9 +78,16 @@ def _check_meta(where: str, m: dict, index: dict, rep: ValidationReport) -> None
 
 #: Where each :class:`FrameSample` field is stored in a shard sample (``rgb``: the dataset's rgb member).
 _STORED_AS = {
-    "K_pix": "frame.json K", "world_from_cam": "frame.json cam2world", "timestamp": "frame.json timestamp",
-    "instance_poses": "frame.json instance_poses", "covisibility": "frame.json covisibility",
-    "depth_z": "depth.exr", "mask": "mask.png", "inst": "inst.png", "tracks": "tracks.npz", "doppler": "doppler.exr",
+    "K_pix": "frame.json K",
+    "world_from_cam": "frame.json cam2world",
+    "timestamp": "frame.json timestamp",
+    "instance_poses": "frame.json instance_poses",
+    "covisibility": "frame.json covisibility",
+    "depth_z": "depth.exr",
+    "mask": "mask.png",
+    "inst": "inst.png",
+    "tracks": "tracks.npz",
+    "doppler": "doppler.exr",
 }
 
 
@@ -76,10 +95,20 @@ def _as_sample(d: dict) -> FrameSample:
     """A decoded frame (``Clip.frame``) as the :class:`FrameSample` it was written from."""
     m = d["meta"]
     return FrameSample(
-        rgb=d["rgb"], K_pix=m["K"], world_from_cam=m["cam2world"], frame_index=m.get("frame_index"),
-        timestamp=m.get("timestamp"), depth_z=d.get("depth"), mask=d["mask"], inst=d.get("inst"),
-        instance_poses=m.get("instance_poses") or {}, tracks=Tracks(**d["tracks"]) if "tracks" in d else None,
-        doppler=d.get("doppler"), covisibility=m.get("covisibility"), source_files=m.get("source_files", []))
+        rgb=d["rgb"],
+        K_pix=m["K"],
+        world_from_cam=m["cam2world"],
+        frame_index=m.get("frame_index"),
+        timestamp=m.get("timestamp"),
+        depth_z=d.get("depth"),
+        mask=d["mask"],
+        inst=d.get("inst"),
+        instance_poses=m.get("instance_poses") or {},
+        tracks=Tracks(**d["tracks"]) if "tracks" in d else None,
+        doppler=d.get("doppler"),
+        covisibility=m.get("covisibility"),
+        source_files=m.get("source_files", []),
+    )
 
 
 def reprojection_check(a: dict, b: dict, rel_tol: float) -> dict:
@@ -113,8 +142,13 @@ def reprojection_check(a: dict, b: dict, rel_tol: float) -> dict:
     violating = int(np.sum(z[bvalid] < (1 - rel_tol) * dmin[row[bvalid], col[bvalid]]))
     agree = bvalid & (np.abs(np.nan_to_num(rel, nan=np.inf)) <= 5 * rel_tol)
     med = float(np.median(np.abs(rel[agree]))) if agree.any() else float("nan")
-    return {"points": n, "landed": landed, "violation_fraction": violating / landed, "agree_fraction": int(agree.sum()) / landed,
-            "median_rel_error": med}
+    return {
+        "points": n,
+        "landed": landed,
+        "violation_fraction": violating / landed,
+        "agree_fraction": int(agree.sum()) / landed,
+        "median_rel_error": med,
+    }
 
 
 def _neighbourhood_min(depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -125,8 +159,13 @@ def _neighbourhood_min(depth: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return cv2.erode(d, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
 
 
-def validate_dataset(root: str | Path, rel_tol: float = 0.02, max_violation: float = 0.05, max_clips: int | None = None,
-                     pairs_per_clip: int = 3) -> ValidationReport:
+def validate_dataset(
+    root: str | Path,
+    rel_tol: float = 0.02,
+    max_violation: float = 0.05,
+    max_clips: int | None = None,
+    pairs_per_clip: int = 3,
+) -> ValidationReport:
     root = Path(root)
     rep = ValidationReport()
     try:
@@ -167,8 +206,10 @@ def _validate_clip(clip, index, rep: ValidationReport, rel_tol, max_violation, p
         return
     rgb = [f for f in RGB_FIELDS if f in members]
     if len(rgb) != 1 or any(f not in members for f in REQUIRED_FIELDS):
-        rep.error(f"{clip.shard}: {clip.keys[0]}: fields {sorted(members)} must hold {', '.join(REQUIRED_FIELDS)} and "
-                  f"exactly one of {', '.join(RGB_FIELDS)}")
+        rep.error(
+            f"{clip.shard}: {clip.keys[0]}: fields {sorted(members)} must hold {', '.join(REQUIRED_FIELDS)} and "
+            f"exactly one of {', '.join(RGB_FIELDS)}"
+        )
         return
     names = [f for f in FIELD_MEMBERS if clip.has(f)]
     stored_as = dict(_STORED_AS, rgb=rgb[0])
@@ -191,7 +232,9 @@ def _validate_clip(clip, index, rep: ValidationReport, rel_tol, max_violation, p
         sample = ClipSample(clip.clip_id, [_as_sample(d) for d in decoded], kind=decoded[0]["meta"].get("clip_kind"))
         for i, fieldname, msg in sample.problems():
             where = f"{clip.shard}: {clip.keys[0 if i is None else i]}"
-            rep.error(f"{where}: {msg}" if fieldname is None else f"{where}: {stored_as.get(fieldname, fieldname)}: {msg}")
+            rep.error(
+                f"{where}: {msg}" if fieldname is None else f"{where}: {stored_as.get(fieldname, fieldname)}: {msg}"
+            )
     if broken or not clip.has("depth") or len(clip) < 2 or pairs_per_clip <= 0:
         return
     L = len(clip)
@@ -203,8 +246,10 @@ def _validate_clip(clip, index, rep: ValidationReport, rel_tol, max_violation, p
         r.update(clip=clip.keys[0], src=i, tgt=j)
         rep.reprojection.append(r)
         if r.get("landed", 0) >= 50 and r["violation_fraction"] > max_violation:
-            rep.error(f"{clip.shard}: {clip.keys[i]} -> frame {j}: {100 * r['violation_fraction']:.1f}% of static pixels land in "
-                      f"front of the surface seen there (tolerance {rel_tol:.0%}); poses, K or depth are inconsistent")
+            rep.error(
+                f"{clip.shard}: {clip.keys[i]} -> frame {j}: {100 * r['violation_fraction']:.1f}% of static pixels land in "
+                f"front of the surface seen there (tolerance {rel_tol:.0%}); poses, K or depth are inconsistent"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,18 +260,32 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-clips", type=int, default=None, help="decode and check at most this many clips")
     p.add_argument("--pairs-per-clip", type=int, default=3)
     args = p.parse_args(argv)
-    if not args.rel_tol > 0 or not 0 <= args.max_violation <= 1 or args.pairs_per_clip < 0 or (
-            args.max_clips is not None and args.max_clips < 1):
+    if (
+        not args.rel_tol > 0
+        or not 0 <= args.max_violation <= 1
+        or args.pairs_per_clip < 0
+        or (args.max_clips is not None and args.max_clips < 1)
+    ):
         p.error("--rel-tol must be > 0, --max-violation in [0, 1], --pairs-per-clip >= 0, --max-clips >= 1")
     if not args.dir.is_dir():  # bad input, not a failed validation: one line, status 2
         p.exit(2, f"{p.prog}: error: {args.dir}: no such directory\n")
     if not (args.dir / "index.json").is_file():
         p.exit(2, f"{p.prog}: error: {args.dir}: no index.json (is this a converted dataset folder?)\n")
     rep = validate_dataset(args.dir, args.rel_tol, args.max_violation, args.max_clips, args.pairs_per_clip)
-    meds = [r["median_rel_error"] for r in rep.reprojection if r.get("median_rel_error") == r.get("median_rel_error") and "median_rel_error" in r]
+    meds = [
+        r["median_rel_error"]
+        for r in rep.reprojection
+        if r.get("median_rel_error") == r.get("median_rel_error") and "median_rel_error" in r
+    ]
     viol = [r["violation_fraction"] for r in rep.reprojection if "violation_fraction" in r]
-    print(f"{args.dir}: {rep.shards} shards, {rep.clips} clips, {rep.frames} frames; {rep.pairs_checked} frame pairs reprojected"
-          + (f" (median rel. depth error {np.median(meds):.2e}, worst violation {max(viol):.2%})" if meds and viol else ""))
+    print(
+        f"{args.dir}: {rep.shards} shards, {rep.clips} clips, {rep.frames} frames; {rep.pairs_checked} frame pairs reprojected"
+        + (
+            f" (median rel. depth error {np.median(meds):.2e}, worst violation {max(viol):.2%})"
+            if meds and viol
+            else ""
+        )
+    )
     for e in rep.errors[:50]:
         print(f"ERROR {e}")
     if len(rep.errors) > 50:

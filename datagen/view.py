@@ -45,8 +45,13 @@ from .inspect.colors import id_color
 
 PROG = "python -m datagen.view"
 #: The ``mask`` segmentation classes: (id, label, RGB).
-MASK_CLASSES = ((0, "no geometry", (0, 0, 0)), (1, "valid static", (60, 170, 60)), (2, "valid dynamic", (235, 60, 40)),
-                (3, "sky / far", (90, 160, 235)), (4, "image invalid", (210, 0, 210)))
+MASK_CLASSES = (
+    (0, "no geometry", (0, 0, 0)),
+    (1, "valid static", (60, 170, 60)),
+    (2, "valid dynamic", (235, 60, 40)),
+    (3, "sky / far", (90, 160, 235)),
+    (4, "image invalid", (210, 0, 210)),
+)
 
 
 def import_rerun():
@@ -80,18 +85,24 @@ def log_camera(rec, path: str, rgb: np.ndarray, K_pix: np.ndarray, world_from_ca
     rr = import_rerun()
     rec.log(path, rr.Transform3D(translation=world_from_cam[:3, 3], mat3x3=world_from_cam[:3, :3]))
     H, W = rgb.shape[:2]
-    rec.log(f"{path}/image", rr.Pinhole(image_from_camera=K_pix, width=W, height=H, camera_xyz=rr.ViewCoordinates.RDF,
-                                        image_plane_distance=0.3))
+    rec.log(
+        f"{path}/image",
+        rr.Pinhole(
+            image_from_camera=K_pix, width=W, height=H, camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=0.3
+        ),
+    )
     rec.log(f"{path}/image", rr.Image(rgb))
 
 
-def log_clip(rec, clip: Clip, max_points: int = 50_000, max_arrows: int = 2_000, trail: int = 8,
-             seed: int = 0) -> dict:
+def log_clip(rec, clip: Clip, max_points: int = 50_000, max_arrows: int = 2_000, trail: int = 8, seed: int = 0) -> dict:
     """Log ``clip`` into the recording stream ``rec`` (module doc); returns counts of what was logged."""
     rr = import_rerun()
     rec.log("world", rr.ViewCoordinates.RDF, static=True)
-    rec.log("world/camera/image/mask", rr.AnnotationContext([(i, name, color) for i, name, color in MASK_CLASSES]),
-            static=True)
+    rec.log(
+        "world/camera/image/mask",
+        rr.AnnotationContext([(i, name, color) for i, name, color in MASK_CLASSES]),
+        static=True,
+    )
     n = len(clip)
     has_depth, has_tracks = clip.has("depth"), clip.has("tracks")
     fields = ["rgb", "mask"] + ["depth"] * has_depth + ["tracks"] * has_tracks
@@ -121,15 +132,19 @@ def log_clip(rec, clip: Clip, max_points: int = 50_000, max_arrows: int = 2_000,
             rec.log("world/scene_flow", rr.Clear(recursive=False))
         if has_tracks:
             t = d["tracks"]
-            history = (history + [t])[-max(1, trail):]
+            history = (history + [t])[-max(1, trail) :]
             rows = np.flatnonzero(t["visible"] & t["valid"])
-            rec.log("world/tracks", rr.Points3D(t["xyz"][rows], colors=id_color(rows), class_ids=rows,
-                                                radii=rr.Radius.ui_points(5.0)))
+            rec.log(
+                "world/tracks",
+                rr.Points3D(t["xyz"][rows], colors=id_color(rows), class_ids=rows, radii=rr.Radius.ui_points(5.0)),
+            )
             strips = []
             for r in rows:
                 pts = [h["xyz"][r] for h in history if h["valid"][r]]
                 strips.append(np.asarray(pts, np.float32).reshape(-1, 3))
-            rec.log("world/tracks/trails", rr.LineStrips3D(strips, colors=id_color(rows), radii=rr.Radius.ui_points(1.5)))
+            rec.log(
+                "world/tracks/trails", rr.LineStrips3D(strips, colors=id_color(rows), radii=rr.Radius.ui_points(1.5))
+            )
             counts["tracks"] = max(counts["tracks"], int(rows.size))
     return counts
 
@@ -180,9 +195,11 @@ def main(argv: list[str] | None = None) -> int:
     except FormatError as e:
         p.exit(2, f"{p.prog}: error: format error: {e}\n")
     where = "the spawned viewer" if args.spawn else str(out)
-    print(f"wrote {where}: {clip.dataset}/{clip.scene} clip {clip.clip_id} (#{args.clip} of {count} in {shard.name}): "
-          f"{counts['frames']} frames, {counts['points']} points, {counts['arrows']} scene-flow arrows, "
-          f"up to {counts['tracks']} tracks per frame")
+    print(
+        f"wrote {where}: {clip.dataset}/{clip.scene} clip {clip.clip_id} (#{args.clip} of {count} in {shard.name}): "
+        f"{counts['frames']} frames, {counts['points']} points, {counts['arrows']} scene-flow arrows, "
+        f"up to {counts['tracks']} tracks per frame"
+    )
     return 0
 
 

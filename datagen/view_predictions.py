@@ -38,9 +38,13 @@ def _np(x) -> np.ndarray:
 def quat_xyzw_to_rotmat(q: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (x, y, z, w) -> (3, 3) rotation."""
     x, y, z, w = np.asarray(q, np.float64) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def K_from_rays(ray_dirs: np.ndarray) -> np.ndarray:
@@ -60,8 +64,9 @@ def _pose(quat_xyzw: np.ndarray, trans: np.ndarray) -> np.ndarray:
     return T
 
 
-def log_window(rec, prefix: str, batch: dict, out: dict | None, gt_after: np.ndarray, pred_after: np.ndarray,
-               mask: np.ndarray) -> int:
+def log_window(
+    rec, prefix: str, batch: dict, out: dict | None, gt_after: np.ndarray, pred_after: np.ndarray, mask: np.ndarray
+) -> int:
     """Log sample 0 of ``batch`` (the batch contract) and the model output ``out`` (None: an oracle run, the
     prediction is the ground truth) under ``prefix`` (module doc). ``gt_after`` / ``pred_after`` (V, H, W, 3)
     and ``mask`` (V, H, W) are the evaluator's after-motion points. Returns the number of views logged."""
@@ -82,8 +87,10 @@ def log_window(rec, prefix: str, batch: dict, out: dict | None, gt_after: np.nda
         rec.set_time("view", sequence=v)
         sel = valid[v]
         rec.log(f"{prefix}/gt/points", rr.Points3D(gt_pts[v][sel], colors=GT_COLOR, radii=rr.Radius.ui_points(2.0)))
-        rec.log(f"{prefix}/pred/points", rr.Points3D(pred_pts[v][sel], colors=images[v][sel],
-                                                     radii=rr.Radius.ui_points(2.0)))
+        rec.log(
+            f"{prefix}/pred/points",
+            rr.Points3D(pred_pts[v][sel], colors=images[v][sel], radii=rr.Radius.ui_points(2.0)),
+        )
         m = mask[v]
         rec.log(f"{prefix}/gt/after_motion", rr.Points3D(gt_after[v][m], colors=GT_COLOR))
         rec.log(f"{prefix}/pred/after_motion", rr.Points3D(pred_after[v][m], colors=images[0][m]))
@@ -107,7 +114,14 @@ class PredictionRecorder:
     def log(self, benchmark: str, batch: dict, out: dict | None, gt_after, pred_after, mask) -> None:
         if self.windows >= self.max_windows:
             return
-        log_window(self.rec, f"eval/{benchmark}/w{self.windows}", batch, out, np.asarray(gt_after),
-                   np.asarray(pred_after), np.asarray(mask, bool))
+        log_window(
+            self.rec,
+            f"eval/{benchmark}/w{self.windows}",
+            batch,
+            out,
+            np.asarray(gt_after),
+            np.asarray(pred_after),
+            np.asarray(mask, bool),
+        )
         self.windows += 1
         self.rec.flush()

@@ -25,8 +25,12 @@ def draw_jitter(cfg: AugmentConfig, rng: np.random.Generator) -> tuple[float, fl
     u = rng.random(5)
     if u[0] >= cfg.probability:
         return None
-    return (1.0 + cfg.brightness * (2 * u[1] - 1), 1.0 + cfg.contrast * (2 * u[2] - 1),
-            1.0 + cfg.saturation * (2 * u[3] - 1), cfg.hue * (2 * u[4] - 1))
+    return (
+        1.0 + cfg.brightness * (2 * u[1] - 1),
+        1.0 + cfg.contrast * (2 * u[2] - 1),
+        1.0 + cfg.saturation * (2 * u[3] - 1),
+        cfg.hue * (2 * u[4] - 1),
+    )
 
 
 def jitter_matrices(params: torch.Tensor, mean_luma: torch.Tensor) -> torch.Tensor:

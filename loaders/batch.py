@@ -16,14 +16,26 @@ DENSE_KEYS: dict[str, tuple[int | None, type, str]] = {
     "images": (3, np.float32, "RGB in [0, 1], colour-jittered (the model normalises)"),
     "cond_ray_dirs": (3, np.float32, "unit ray directions, own camera frame; 0 where has_ray_dirs is False"),
     "cond_depth_along_ray": (1, np.float32, "distance along the ray, 0 = missing (dropped, sparsified or invalid)"),
-    "cond_doppler": (3, np.float32, "v_r * unit ray, own camera frame (units of the dataset's doppler_units); 0 where unknown or dropped"),
+    "cond_doppler": (
+        3,
+        np.float32,
+        "v_r * unit ray, own camera frame (units of the dataset's doppler_units); 0 where unknown or dropped",
+    ),
     "gt_pts3d": (3, np.float32, "points in the ref camera frame; 0 where gt_valid is False"),
     "gt_ray_dirs": (3, np.float32, "unit ray directions through pixel centres, own camera frame"),
     "gt_depth_along_ray": (1, np.float32, "distance along the ray, own camera; 0 where gt_valid is False"),
-    "gt_scene_flow": (3, np.float32, "allocentric flow of the REF view's pixels from the ref time to view v's time, ref camera frame; 0 where gt_flow_valid is False"),
+    "gt_scene_flow": (
+        3,
+        np.float32,
+        "allocentric flow of the REF view's pixels from the ref time to view v's time, ref camera frame; 0 where gt_flow_valid is False",
+    ),
     "gt_valid": (None, np.bool_, "valid geometry (mask bit 1) and valid image (not bit 8), own grid"),
     "gt_flow_valid": (None, np.bool_, "gt_scene_flow known, on the REF grid"),
-    "gt_dynamic": (None, np.bool_, "moving in the world (mask bit 2), own grid; all False without dynamic_mask coverage"),
+    "gt_dynamic": (
+        None,
+        np.bool_,
+        "moving in the world (mask bit 2), own grid; all False without dynamic_mask coverage",
+    ),
 }
 VIEW_KEYS: dict[str, tuple[int | None, type, str]] = {
     "cond_cam_quats": (4, np.float32, "ref_from_view rotation, x y z w, w >= 0; 0 where has_cam_quats is False"),
@@ -47,9 +59,12 @@ SAMPLE_KEYS: dict[str, tuple[type, str]] = {
 }
 #: Per-sample values computed with the planes in ``loaders.expand`` (not by the worker).
 DERIVED_SAMPLE_KEYS: dict[str, tuple[type, str]] = {
-    "ref_point_scale": (np.float32, "mean distance of the reference view's valid points from its camera (mean "
-                                    "gt_depth_along_ray of view 0 where gt_valid; 1e-8 when none): the official Any4D "
-                                    "model divides the Doppler input by it"),
+    "ref_point_scale": (
+        np.float32,
+        "mean distance of the reference view's valid points from its camera (mean "
+        "gt_depth_along_ray of view 0 where gt_valid; 1e-8 when none): the official Any4D "
+        "model divides the Doppler input by it",
+    ),
 }
 #: Coverage kinds -> the codes of ``scene_flow_coverage``.
 COVERAGE_CODES = {"absent": 0, "sparse": 1, "dense": 2, "static_zero": 3}
@@ -72,8 +87,11 @@ SOURCE_PLANES: dict[str, tuple[type, str]] = {
     "src_mask": (np.uint8, "(H0, W0) mask.png bits"),
     "src_depth_z": (np.float32, "(H0, W0) z depth, 0 = unknown; None without a depth field"),
     "src_doppler_vr": (np.float32, "(H0, W0) radial velocity (NaN = unknown); only views that keep Doppler"),
-    "src_inst": (np.int16, "(H0, W0) instance ids (inst.png's uint16 stored bit for bit); the reference view only, "
-                           "and only when rigid flow needs them"),
+    "src_inst": (
+        np.int16,
+        "(H0, W0) instance ids (inst.png's uint16 stored bit for bit); the reference view only, "
+        "and only when rigid flow needs them",
+    ),
 }
 #: Per-view tables, (B, V, ...).
 PACKED_VIEW: dict[str, tuple[tuple[int, ...], type, str]] = {
@@ -97,14 +115,26 @@ PACKED_SAMPLE: dict[str, tuple[type, str]] = {
 #: mixture entry's simulated sensors, applied by expand_batch where ``sensor_on``).
 #: Ragged tables padded to the batch's largest: (B, S - 2) ids, (B, V, S, ...) motion rows, (B, V, T, ...) splats.
 PACKED_RAGGED: dict[str, tuple[tuple[int, ...], type, str]] = {
-    "inst_ids": ((), np.int32, "(B, S - 2) ids with a pose at the reference time, ascending, padded with int32 max; "
-                               "the motion row of id inst_ids[s] is 2 + s"),
-    "motion": ((3, 4), np.float32, "per motion row (B, V, S, 3, 4): M - I (M = ref_from_object(view t) "
-                                   "ref_from_object(ref t)^-1, ref frame); flow = (M - I) X for reference camera "
-                                   "points X; row 0 (no rigid flow known) and row 1 (static world) zero"),
+    "inst_ids": (
+        (),
+        np.int32,
+        "(B, S - 2) ids with a pose at the reference time, ascending, padded with int32 max; "
+        "the motion row of id inst_ids[s] is 2 + s",
+    ),
+    "motion": (
+        (3, 4),
+        np.float32,
+        "per motion row (B, V, S, 3, 4): M - I (M = ref_from_object(view t) "
+        "ref_from_object(ref t)^-1, ref frame); flow = (M - I) X for reference camera "
+        "points X; row 0 (no rigid flow known) and row 1 (static world) zero",
+    ),
     "motion_valid": ((), np.bool_, "flow known for the row (row 0 False, row 1 True, instances: pose at both times)"),
-    "track_pix": ((), np.int32, "flat reference-grid pixel of a winning track (-1: padding); splatted where no "
-                                "known rigid row covers it and the image is valid"),
+    "track_pix": (
+        (),
+        np.int32,
+        "flat reference-grid pixel of a winning track (-1: padding); splatted where no "
+        "known rigid row covers it and the image is valid",
+    ),
     "track_flow": ((3,), np.float32, "flow of that pixel, ref frame (view 0: 0)"),
 }
 #: The contract's per-view and per-sample keys are computed on the CPU and pass through unchanged.
@@ -152,7 +182,7 @@ class BatchBuffers:
             a[b] = 0
         V = self.shape[1]
         for lst in self.planes.values():
-            lst[b * V:(b + 1) * V] = [None] * V
+            lst[b * V : (b + 1) * V] = [None] * V
         self.ragged[b] = None
         self.sensors[b] = None
 
@@ -161,20 +191,26 @@ class BatchBuffers:
         rows = [r for r in self.ragged if r is not None]
         S = max([r["motion"].shape[1] for r in rows], default=2)
         T = max([r["track_pix"].shape[1] for r in rows], default=0)
-        out = {"inst_ids": np.full((B, S - 2), np.iinfo(np.int32).max, np.int32),
-               "motion": np.zeros((B, V, S, 3, 4), np.float32), "motion_valid": np.zeros((B, V, S), np.bool_),
-               "track_pix": np.full((B, V, T), -1, np.int32), "track_flow": np.zeros((B, V, T, 3), np.float32)}
+        out = {
+            "inst_ids": np.full((B, S - 2), np.iinfo(np.int32).max, np.int32),
+            "motion": np.zeros((B, V, S, 3, 4), np.float32),
+            "motion_valid": np.zeros((B, V, S), np.bool_),
+            "track_pix": np.full((B, V, T), -1, np.int32),
+            "track_flow": np.zeros((B, V, T, 3), np.float32),
+        }
         out["motion_valid"][:, :, 1] = True
         for b, r in enumerate(self.ragged):
             if r is None:
                 continue
             for k, (tail, dt, _) in PACKED_RAGGED.items():  # the table's declared dtype and trailing shape
                 a = r[k]
-                if a.dtype != dt or a.shape[a.ndim - len(tail):] != tail:
-                    raise TypeError(f"ragged {k} of sample {b}: {a.dtype} {a.shape}, expected {np.dtype(dt)} (..., "
-                                    f"{', '.join(map(str, tail))})")
+                if a.dtype != dt or a.shape[a.ndim - len(tail) :] != tail:
+                    raise TypeError(
+                        f"ragged {k} of sample {b}: {a.dtype} {a.shape}, expected {np.dtype(dt)} (..., "
+                        f"{', '.join(map(str, tail))})"
+                    )
             s, t = r["motion"].shape[1], r["track_pix"].shape[1]
-            out["inst_ids"][b, :s - 2] = r["inst_ids"]
+            out["inst_ids"][b, : s - 2] = r["inst_ids"]
             out["motion"][b, :, :s] = r["motion"]
             out["motion_valid"][b, :, :s] = r["motion_valid"]
             out["track_pix"][b, :, :t] = r["track_pix"]
@@ -217,7 +253,7 @@ def to_arena(packed: dict) -> dict:
     for k, i, o, shape, _ in entries:
         t = packed[k][i]
         n = t.numel() * t.element_size()
-        arena[o:o + n].view(t.dtype).view(shape).copy_(t)
+        arena[o : o + n].view(t.dtype).view(shape).copy_(t)
     out = {k: v for k, v in packed.items() if k not in SOURCE_PLANES}
     out["arena"], out["arena_index"] = arena, entries
     return out
@@ -235,5 +271,5 @@ def from_arena(packed: dict) -> dict:
     for k, i, o, shape, dt in packed["arena_index"]:
         dtype = getattr(torch, dt)
         n = int(np.prod(shape)) * torch.empty(0, dtype=dtype).element_size()
-        out[k][i] = arena[o:o + n].view(dtype).view(shape)
+        out[k][i] = arena[o : o + n].view(dtype).view(shape)
     return out

@@ -21,13 +21,15 @@ from .config import MODALITIES, ConditioningConfig
 def available_modalities(coverage: Coverage, members: set[str]) -> np.ndarray:
     """(5,) bool in MODALITIES order: what the dataset can give as conditioning."""
     known = lambda q: coverage.get(q).kind != "absent"  # noqa: E731
-    return np.array([
-        known("intrinsics"),
-        known("depth") and "depth.exr" in members,
-        known("pose"),
-        known("pose"),
-        known("doppler") and "doppler.exr" in members,
-    ])
+    return np.array(
+        [
+            known("intrinsics"),
+            known("depth") and "depth.exr" in members,
+            known("pose"),
+            known("pose"),
+            known("doppler") and "doppler.exr" in members,
+        ]
+    )
 
 
 @dataclass(frozen=True)
@@ -42,7 +44,9 @@ class DropoutDraw:
         return self.has[:, MODALITIES.index(name)]
 
 
-def draw_dropout(cfg: ConditioningConfig, available: np.ndarray, num_views: int, rng: np.random.Generator) -> DropoutDraw:
+def draw_dropout(
+    cfg: ConditioningConfig, available: np.ndarray, num_views: int, rng: np.random.Generator
+) -> DropoutDraw:
     """One sample's conditioning flags."""
     u_any = rng.random()
     u_keep = rng.random(len(MODALITIES))
@@ -50,7 +54,12 @@ def draw_dropout(cfg: ConditioningConfig, available: np.ndarray, num_views: int,
     u_sparse = rng.random()
     lo, hi = cfg.sparse_depth_removal
     removal = float(lo + (hi - lo) * rng.random())
-    has = (u_any < cfg.any_probability) & (u_keep < np.array(cfg.keep_probabilities()))[None] \
-        & (u_view >= cfg.view_dropout) & np.asarray(available, bool)[None]
-    return DropoutDraw(has=has, sparse_depth=bool(u_sparse < cfg.sparse_depth_probability) and bool(has[:, 1].any()),
-                       removal=removal)
+    has = (
+        (u_any < cfg.any_probability)
+        & (u_keep < np.array(cfg.keep_probabilities()))[None]
+        & (u_view >= cfg.view_dropout)
+        & np.asarray(available, bool)[None]
+    )
+    return DropoutDraw(
+        has=has, sparse_depth=bool(u_sparse < cfg.sparse_depth_probability) and bool(has[:, 1].any()), removal=removal
+    )

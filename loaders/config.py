@@ -34,8 +34,18 @@ SUPERVISION = ("depth", "rays", "pose", "scene_flow", "dynamic")
 #: Conditioning modalities, in the order of the ``has_*`` flags.
 MODALITIES = ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "doppler")
 #: The model's aspect table at 518 px, as (W, H).
-ASPECTS_518 = ((518, 518), (518, 392), (518, 336), (518, 294), (518, 252), (518, 168),
-               (392, 518), (336, 518), (294, 518), (252, 518))
+ASPECTS_518 = (
+    (518, 518),
+    (518, 392),
+    (518, 336),
+    (518, 294),
+    (518, 252),
+    (518, 168),
+    (392, 518),
+    (336, 518),
+    (294, 518),
+    (252, 518),
+)
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -64,11 +74,17 @@ class DatasetConfig:
         w = f"dataset {self.name!r}"
         _check(isinstance(self.name, str) and bool(_NAME_OK.match(self.name)), w, "name must match [A-Za-z0-9_-]+")
         _check((self.path is None) != (len(self.shards) == 0), w, "give exactly one of 'path' and 'shards'")
-        _check((self.weight is None) != (self.samples_per_epoch is None), w,
-               "give exactly one of 'weight' and 'samples_per_epoch'")
+        _check(
+            (self.weight is None) != (self.samples_per_epoch is None),
+            w,
+            "give exactly one of 'weight' and 'samples_per_epoch'",
+        )
         if self.weight is not None:
-            _check(isinstance(self.weight, (int, float)) and math.isfinite(self.weight) and self.weight > 0, w,
-                   f"weight must be > 0, got {self.weight!r}")
+            _check(
+                isinstance(self.weight, (int, float)) and math.isfinite(self.weight) and self.weight > 0,
+                w,
+                f"weight must be > 0, got {self.weight!r}",
+            )
         if self.samples_per_epoch is not None:
             _int(self.samples_per_epoch, f"{w}.samples_per_epoch", 1)
         bad = set(self.drop_supervision) - set(SUPERVISION)
@@ -142,11 +158,17 @@ class ResolutionConfig:
         _int(self.base_size, "resolution.base_size", 1)
         _int(self.patch_size, "resolution.patch_size", 1)
         for s in self.sizes:
-            _check(len(s) == 2 and all(isinstance(x, int) and x > 0 and x % self.patch_size == 0 for x in s),
-                   "resolution.sizes", f"(W, H) must be positive multiples of {self.patch_size}, got {s!r}")
+            _check(
+                len(s) == 2 and all(isinstance(x, int) and x > 0 and x % self.patch_size == 0 for x in s),
+                "resolution.sizes",
+                f"(W, H) must be positive multiples of {self.patch_size}, got {s!r}",
+            )
         _range(self.crop_scale, "resolution.crop_scale", 1e-3, 1.0)
-        _check(self.rgb_interpolation in RGB_INTERPOLATIONS, "resolution.rgb_interpolation",
-               f"{self.rgb_interpolation!r} not in {RGB_INTERPOLATIONS}")
+        _check(
+            self.rgb_interpolation in RGB_INTERPOLATIONS,
+            "resolution.rgb_interpolation",
+            f"{self.rgb_interpolation!r} not in {RGB_INTERPOLATIONS}",
+        )
         _check(len(self.table()) > 0, "resolution", "empty resolution table")
 
     def table(self) -> tuple[tuple[int, int], ...]:
@@ -270,8 +292,11 @@ class LoaderConfig:
         _int(self.seed, "seed", 0)
         _int(self.num_workers, "num_workers", 0)
         _int(self.prefetch_factor, "prefetch_factor", 1)
-        _check(self.worker_start_method in ("spawn", "forkserver"), "worker_start_method",
-               f"must be 'spawn' or 'forkserver', got {self.worker_start_method!r}")
+        _check(
+            self.worker_start_method in ("spawn", "forkserver"),
+            "worker_start_method",
+            f"must be 'spawn' or 'forkserver', got {self.worker_start_method!r}",
+        )
         if self.batches_per_epoch is not None:
             _int(self.batches_per_epoch, "batches_per_epoch", 1)
         else:

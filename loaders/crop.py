@@ -25,7 +25,6 @@ from datagen import geometry
 from .config import ResolutionConfig
 
 
-
 @dataclass(frozen=True)
 class CropBox:
     """Integer crop (x0, y0, cw, ch) of a source image and the output size (W, H)."""
@@ -52,10 +51,14 @@ class CropBox:
     def map_uv(self, uv: np.ndarray) -> np.ndarray:
         """Source pixel coordinates (..., 2) -> output pixel coordinates."""
         uv = np.asarray(uv, dtype=np.float64)
-        return np.stack([(uv[..., 0] - self.x0 + 0.5) * self.sx - 0.5, (uv[..., 1] - self.y0 + 0.5) * self.sy - 0.5], -1)
+        return np.stack(
+            [(uv[..., 0] - self.x0 + 0.5) * self.sx - 0.5, (uv[..., 1] - self.y0 + 0.5) * self.sy - 0.5], -1
+        )
 
 
-def crop_box(src_w: int, src_h: int, width: int, height: int, cfg: ResolutionConfig, rng: np.random.Generator) -> CropBox:
+def crop_box(
+    src_w: int, src_h: int, width: int, height: int, cfg: ResolutionConfig, rng: np.random.Generator
+) -> CropBox:
     """Random aspect-matching crop of a src_w x src_h image for a width x height output."""
     aspect = width / height
     if src_w / src_h > aspect:

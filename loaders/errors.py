@@ -84,7 +84,8 @@ class SkipCounter:
         if self.attempts >= c.min_attempts and self.skips > c.max_skip_rate * self.attempts:
             raise SkipRateExceeded(
                 f"{self.where}: {self.skips} skips in {self.attempts} sample attempts exceed the configured "
-                f"rate {c.max_skip_rate} (last: {self.last})")
+                f"rate {c.max_skip_rate} (last: {self.last})"
+            )
 
     def stats(self) -> dict:
         return {"attempts": self.attempts, "skips": self.skips, "last": self.last, "bad_shards": list(self.bad_shards)}

@@ -80,20 +80,23 @@ def resample_views(p: dict, dev: torch.device, crops: list | None = None, area: 
     ref_inst (B, H, W) int64 ids of the reference view (0 where absent)."""
     B, V, H, W = p["shape"]
     f32 = torch.float32
-    out = {"rgb": torch.empty((B, V, 3, H, W), dtype=f32, device=dev),
-           "mask": torch.zeros((B, V, H, W), dtype=torch.uint8, device=dev),
-           "depth_z": torch.zeros((B, V, H, W), dtype=f32, device=dev),
-           "doppler_vr": torch.zeros((B, V, H, W), dtype=f32, device=dev),
-           "ref_inst": torch.zeros((B, H, W), dtype=torch.int64, device=dev)}
+    out = {
+        "rgb": torch.empty((B, V, 3, H, W), dtype=f32, device=dev),
+        "mask": torch.zeros((B, V, H, W), dtype=torch.uint8, device=dev),
+        "depth_z": torch.zeros((B, V, H, W), dtype=f32, device=dev),
+        "doppler_vr": torch.zeros((B, V, H, W), dtype=f32, device=dev),
+        "ref_inst": torch.zeros((B, H, W), dtype=torch.int64, device=dev),
+    }
     crops = p["crop"].tolist() if crops is None else crops  # host lists: no device sync per view
     area = p["rgb_area"].tolist() if area is None else area
     for i in range(B * V):
         b, v = divmod(i, V)
         x0, y0, cw, ch = crops[b][v]
-        rgb = _to_device(p["src_rgb"][i], dev, True)[y0:y0 + ch, x0:x0 + cw].permute(2, 0, 1)[None].to(f32)
+        rgb = _to_device(p["src_rgb"][i], dev, True)[y0 : y0 + ch, x0 : x0 + cw].permute(2, 0, 1)[None].to(f32)
         if (cw, ch) != (W, H):
-            rgb = torch.nn.functional.interpolate(rgb, size=(H, W), mode="bilinear", align_corners=False,
-                                                  antialias=bool(area[b][v]))
+            rgb = torch.nn.functional.interpolate(
+                rgb, size=(H, W), mode="bilinear", align_corners=False, antialias=bool(area[b][v])
+            )
         out["rgb"][b, v] = rgb[0]
         rows, cols = _nearest_picks(crops[b][v], H, W, dev)
         for name, key in (("src_mask", "mask"), ("src_depth_z", "depth_z"), ("src_doppler_vr", "doppler_vr")):
@@ -106,8 +109,9 @@ def resample_views(p: dict, dev: torch.device, crops: list | None = None, area: 
     return out
 
 
-def expand_batch(packed: dict, device: torch.device | str | None = None, non_blocking: bool = False,
-                 exact_inputs: bool = False) -> dict:
+def expand_batch(
+    packed: dict, device: torch.device | str | None = None, non_blocking: bool = False, exact_inputs: bool = False
+) -> dict:
     """The contract batch (``loaders.batch.DENSE_KEYS``, ``VIEW_KEYS``, ``SAMPLE_KEYS``,
     ``DERIVED_SAMPLE_KEYS``, ``dataset``, ``key``) from a packed batch (lists of source planes, or their arena), computed on ``device``
     (default: the CPU). Samples with simulated sensors get their cond_* inputs from ``loaders.sensors``;
@@ -154,8 +158,12 @@ def _expand_batch(packed: dict, device, non_blocking: bool, exact_inputs: bool) 
     ident[[0, 1, 2], [0, 1, 2]] = 1.0 / 255.0
     J = torch.where(p["jitter_on"][..., None, None], J, ident)
     Jd = J[..., None, None]  # (B, V, 3, 4, 1, 1)
-    img = (Jd[:, :, :, 0] * rgb[:, :, 0:1] + Jd[:, :, :, 1] * rgb[:, :, 1:2] + Jd[:, :, :, 2] * rgb[:, :, 2:3]
-           + Jd[:, :, :, 3])
+    img = (
+        Jd[:, :, :, 0] * rgb[:, :, 0:1]
+        + Jd[:, :, :, 1] * rgb[:, :, 1:2]
+        + Jd[:, :, :, 2] * rgb[:, :, 2:3]
+        + Jd[:, :, :, 3]
+    )
     out["images"] = img.clamp_(0.0, 1.0)
 
     mask = r["mask"]
@@ -175,8 +183,9 @@ def _expand_batch(packed: dict, device, non_blocking: bool, exact_inputs: bool) 
     T = p["ref_from_view"].to(f32)
     R, t = T[..., :3, :3], T[..., :3, 3]
     Rd = R[..., None, None]  # (B, V, 3, 3, 1, 1); elementwise R (x, y, 1): full float32 whatever the TF32 setting
-    pts = (Rd[:, :, :, 0] * x[:, :, None] + Rd[:, :, :, 1] * y[:, :, None] + Rd[:, :, :, 2]) * dz[:, :, None] \
-        + t[..., None, None]
+    pts = (Rd[:, :, :, 0] * x[:, :, None] + Rd[:, :, :, 1] * y[:, :, None] + Rd[:, :, :, 2]) * dz[:, :, None] + t[
+        ..., None, None
+    ]
     out["gt_pts3d"] = pts * validf[:, :, None] + 0.0  # + 0: no negative zeros
 
     zero = torch.zeros((), device=dev, dtype=f32)
@@ -214,14 +223,25 @@ def motion_rows(p: dict, valid: torch.Tensor, inst: torch.Tensor) -> torch.Tenso
     else:
         rows = (inst == 0).to(torch.int64)
     moving = (code == COVERAGE_CODES["dense"]) | (code == COVERAGE_CODES["sparse"])
-    has_inst = torch.tensor([t is not None for t in p["src_inst"][::p["shape"][1]]], device=inst.device)
+    has_inst = torch.tensor([t is not None for t in p["src_inst"][:: p["shape"][1]]], device=inst.device)
     rows = torch.where(moving & has_inst[:, None], rows, 0)
     rows = torch.where(code == COVERAGE_CODES["static_zero"], 1, rows)
     return rows * valid
 
 
-def _flow(p: dict, valid: torch.Tensor, image_ok: torch.Tensor, inst: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
-          dz: torch.Tensor, B: int, V: int, H: int, W: int):
+def _flow(
+    p: dict,
+    valid: torch.Tensor,
+    image_ok: torch.Tensor,
+    inst: torch.Tensor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    dz: torch.Tensor,
+    B: int,
+    V: int,
+    H: int,
+    W: int,
+):
     """gt_scene_flow (B, V, 3, H, W) and gt_flow_valid (B, V, H, W) from the motion rows and track splats;
     valid, image_ok, inst, x, y, dz (B, H, W) are the reference view's geometry and image validity, ids,
     rays and masked z depth. A track splats where no known rigid row covers its pixel and the image is valid."""

@@ -49,20 +49,28 @@ class RefFlow:
     ref_from_world: np.ndarray
 
 
-def pack_reference(kind: str, box, has_inst: bool, instance_poses: dict, ref_from_world: np.ndarray,
-                   tracks: dict | None) -> RefFlow:
+def pack_reference(
+    kind: str, box, has_inst: bool, instance_poses: dict, ref_from_world: np.ndarray, tracks: dict | None
+) -> RefFlow:
     """The per-sample part of the flow: ``box`` the reference's crop (``loaders.crop.CropBox``), ``has_inst``
     whether its instance ids go to the device, ``instance_poses`` world_from_object at the reference time,
     ``tracks`` its decoded track slice (or None)."""
     moving = kind in MOVING_KINDS
-    ids = np.array(sorted(k for k in instance_poses if k != 0), np.int64) if moving and has_inst else np.zeros(0, np.int64)
+    ids = (
+        np.array(sorted(k for k in instance_poses if k != 0), np.int64)
+        if moving and has_inst
+        else np.zeros(0, np.int64)
+    )
     if len(ids) and (ids.max() > np.iinfo(np.uint16).max or ids.min() < 0):
         raise ValueError(f"instance ids {ids.tolist()} outside inst.png's uint16 range")
     poses = {int(k): ref_from_world @ instance_poses[k] for k in ids}
     tr = None
     if moving and tracks is not None:
-        tr = {"uv": box.map_uv(tracks["uv"]), "xyz": geometry.transform_points(ref_from_world, tracks["xyz"]),
-              "usable": tracks["visible"] & tracks["valid"]}
+        tr = {
+            "uv": box.map_uv(tracks["uv"]),
+            "xyz": geometry.transform_points(ref_from_world, tracks["xyz"]),
+            "usable": tracks["visible"] & tracks["valid"],
+        }
     return RefFlow(kind, (box.width, box.height), ids, poses, tr, ref_from_world)
 
 
@@ -97,14 +105,21 @@ def pack_views(ref: RefFlow, view_poses: list[dict], view_tracks: list[dict | No
             if v == 0:
                 f = np.zeros((len(pix), 3), np.float32)
             else:
-                f = (geometry.transform_points(ref.ref_from_world, tgt["xyz"][winners]) - t["xyz"][winners]).astype(np.float32)
+                f = (geometry.transform_points(ref.ref_from_world, tgt["xyz"][winners]) - t["xyz"][winners]).astype(
+                    np.float32
+                )
             pix_list.append(pix.astype(np.int32))
             flow_list.append(f)
     T = max((len(p) for p in pix_list), default=0)
     track_pix = np.full((V, T), -1, np.int32)
     track_flow = np.zeros((V, T, 3), np.float32)
     for v, (p, f) in enumerate(zip(pix_list, flow_list)):
-        track_pix[v, :len(p)] = p
-        track_flow[v, :len(p)] = f
-    return {"inst_ids": ref.inst_ids.astype(np.int32), "motion": motion, "motion_valid": motion_valid,
-            "track_pix": track_pix, "track_flow": track_flow}
+        track_pix[v, : len(p)] = p
+        track_flow[v, : len(p)] = f
+    return {
+        "inst_ids": ref.inst_ids.astype(np.int32),
+        "motion": motion,
+        "motion_valid": motion_valid,
+        "track_pix": track_pix,
+        "track_flow": track_flow,
+    }

@@ -34,7 +34,9 @@ def preset_dict(preset: str | Path) -> dict:
     return load_preset(preset, PRESETS, "mixture preset")
 
 
-def load_mixture(preset: str | Path, data_root: str | Path = "", overrides: Mapping[str, Any] | None = None) -> LoaderConfig:
+def load_mixture(
+    preset: str | Path, data_root: str | Path = "", overrides: Mapping[str, Any] | None = None
+) -> LoaderConfig:
     """LoaderConfig of a preset with dataset paths under ``data_root`` and nested ``overrides``."""
     d = merge_nested(preset_dict(preset), overrides or {})
     d["data_root"] = str(data_root)

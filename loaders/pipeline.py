@@ -35,13 +35,12 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from datagen.format import FormatError
 
-from . import seeding
+from . import seeding, streams
 from .batch import BatchBuffers, from_arena, to_arena
 from .config import LoaderConfig
-from .expand import expand_batch
 from .errors import CORRUPT_MEMBER_ERRORS, LoaderError, SkipCounter
+from .expand import expand_batch
 from .sample import fill_sample
-from . import streams
 from .streams import ClipStream, resolve_dataset
 from .views import TupleSource
 
@@ -79,8 +78,18 @@ def local_batches(num_batches: int, worker: int, num_workers: int) -> int:
 class WorkerLoop:
     """Makes the batches of one logical worker of one rank in one epoch."""
 
-    def __init__(self, cfg: LoaderConfig, urls: list[list[str]], epoch: int, rank: int, world_size: int, worker: int,
-                 num_workers: int, failures: list[list[int]], digests: list[dict[str, str]] | None = None):
+    def __init__(
+        self,
+        cfg: LoaderConfig,
+        urls: list[list[str]],
+        epoch: int,
+        rank: int,
+        world_size: int,
+        worker: int,
+        num_workers: int,
+        failures: list[list[int]],
+        digests: list[dict[str, str]] | None = None,
+    ):
         self.cfg, self.epoch, self.rank, self.worker, self.nw = cfg, epoch, rank, worker, num_workers
         self.counter = SkipCounter(cfg.errors, f"rank {rank} worker {worker} epoch {epoch}")
         self.failures = {tuple(f) for f in failures}
@@ -88,9 +97,25 @@ class WorkerLoop:
         self.new_failures: list[list[int]] = []
         self.reported: dict = streams.local_digests()  # digest-cache entries the Loader already has
         self.sources = [
-            TupleSource(ClipStream(d.name, urls[k], k, cfg.seed, epoch, rank, worker, num_workers, world_size,
-                                   cfg.streams.shuffle_buffer, self.counter, digests[k] if digests else None), cfg.views)
-            for k, d in enumerate(cfg.datasets)]
+            TupleSource(
+                ClipStream(
+                    d.name,
+                    urls[k],
+                    k,
+                    cfg.seed,
+                    epoch,
+                    rank,
+                    worker,
+                    num_workers,
+                    world_size,
+                    cfg.streams.shuffle_buffer,
+                    self.counter,
+                    digests[k] if digests else None,
+                ),
+                cfg.views,
+            )
+            for k, d in enumerate(cfg.datasets)
+        ]
 
     def _sample(self, plan: BatchPlan, slot: int, buf: BatchBuffers | None) -> None:
         d = plan.datasets[slot]
@@ -146,9 +171,13 @@ class WorkerLoop:
             if self.in_worker:  # one shared-memory segment per batch instead of one per plane
                 out = to_arena(out)
             known = streams.local_digests()  # shards this worker hashed: carried to later epochs' workers
-            out["_progress"] = {"worker": self.worker, "index": j, "failures": self.new_failures,
-                                "digests": {k: v for k, v in known.items() if k not in self.reported},
-                                **self.counter.stats()}
+            out["_progress"] = {
+                "worker": self.worker,
+                "index": j,
+                "failures": self.new_failures,
+                "digests": {k: v for k, v in known.items() if k not in self.reported},
+                **self.counter.stats(),
+            }
             self.reported.update(known)
             self.new_failures = []
             yield out
@@ -197,9 +226,18 @@ class MixtureDataset(IterableDataset):
     num_workers=config.num_workers)``. Each batch carries ``_progress`` (logical worker, local index,
     skip counts) for :class:`Loader`'s state; pop it if you iterate this dataset yourself."""
 
-    def __init__(self, cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0, start: int = 0,
-                 failures: list[list[list[int]]] | None = None, urls: list[list[str]] | None = None,
-                 digests: list[dict[str, str]] | None = None, known_digests: dict | None = None):
+    def __init__(
+        self,
+        cfg: LoaderConfig,
+        rank: int = 0,
+        world_size: int = 1,
+        epoch: int = 0,
+        start: int = 0,
+        failures: list[list[list[int]]] | None = None,
+        urls: list[list[str]] | None = None,
+        digests: list[dict[str, str]] | None = None,
+        known_digests: dict | None = None,
+    ):
         if not 0 <= rank < world_size:
             raise ValueError(f"rank {rank} outside [0, {world_size})")
         self.cfg, self.rank, self.world_size, self.epoch, self.start = cfg, rank, world_size, epoch, start
@@ -221,16 +259,19 @@ class MixtureDataset(IterableDataset):
         info = get_worker_info()
         physical, nw = (info.id, info.num_workers) if info is not None else (0, 1)
         if nw != self.num_workers:
-            raise ValueError(f"this dataset was built for {self.num_workers} worker(s) (config.num_workers = "
-                             f"{self.cfg.num_workers}) but runs in {nw}: batches depend on the worker count")
+            raise ValueError(
+                f"this dataset was built for {self.num_workers} worker(s) (config.num_workers = "
+                f"{self.cfg.num_workers}) but runs in {nw}: batches depend on the worker count"
+            )
         if info is not None:
             cv2.setNumThreads(1)
             torch.set_num_threads(1)
             _guard_worker_exit()  # no SIGABRT at a spawned worker's exit (see _join_queue_feeders)
         worker = (physical + self.start) % nw
         streams.remember_local_digests(self.known_digests)
-        loop = WorkerLoop(self.cfg, self.urls, self.epoch, self.rank, self.world_size, worker, nw, self.failures[worker],
-                          self.digests)
+        loop = WorkerLoop(
+            self.cfg, self.urls, self.epoch, self.rank, self.world_size, worker, nw, self.failures[worker], self.digests
+        )
         yield from loop.batches(self.num_batches, self.worker_start(worker))
 
 
@@ -243,8 +284,15 @@ class Loader:
     little and never cross the host) unless ``packed`` is True, which yields the packed batches as made
     (pin and move them yourself, then call ``expand_batch``)."""
 
-    def __init__(self, cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0,
-                 device: torch.device | str | None = None, packed: bool = False):
+    def __init__(
+        self,
+        cfg: LoaderConfig,
+        rank: int = 0,
+        world_size: int = 1,
+        epoch: int = 0,
+        device: torch.device | str | None = None,
+        packed: bool = False,
+    ):
         self.cfg, self.rank, self.world_size = cfg, rank, world_size
         self.device, self.packed = device, packed
         self.num_workers = max(1, cfg.num_workers)
@@ -259,8 +307,9 @@ class Loader:
     def _start_epoch(self, epoch: int) -> None:
         self.epoch = epoch
         self.batches = 0
-        self.workers = [{"batches": 0, "failures": [], "attempts": 0, "skips": 0, "last": None}
-                        for _ in range(self.num_workers)]
+        self.workers = [
+            {"batches": 0, "failures": [], "attempts": 0, "skips": 0, "last": None} for _ in range(self.num_workers)
+        ]
 
     def set_epoch(self, epoch: int) -> None:
         """Start epoch ``epoch`` from its beginning (no-op if already in it, e.g. after load_state_dict)."""
@@ -271,8 +320,17 @@ class Loader:
         return self.cfg.epoch_batches(self.world_size)
 
     def dataset(self) -> MixtureDataset:
-        return MixtureDataset(self.cfg, self.rank, self.world_size, self.epoch, self.batches,
-                              [w["failures"] for w in self.workers], self.urls, self.digests, self.known_digests)
+        return MixtureDataset(
+            self.cfg,
+            self.rank,
+            self.world_size,
+            self.epoch,
+            self.batches,
+            [w["failures"] for w in self.workers],
+            self.urls,
+            self.digests,
+            self.known_digests,
+        )
 
     def _on_cuda(self) -> bool:
         return self.device is not None and torch.device(self.device).type == "cuda"
@@ -285,9 +343,15 @@ class Loader:
         ``num_workers`` processes and their first batches, seconds against an epoch of thousands of steps).
         ``prefetch_factor`` batches per worker are made ahead."""
         nw = self.cfg.num_workers
-        return DataLoader(self.dataset(), batch_size=None, num_workers=nw, pin_memory=self._on_cuda(),
-                          persistent_workers=False, prefetch_factor=self.cfg.prefetch_factor if nw > 0 else None,
-                          multiprocessing_context=self.cfg.worker_start_method if nw > 0 else None)
+        return DataLoader(
+            self.dataset(),
+            batch_size=None,
+            num_workers=nw,
+            pin_memory=self._on_cuda(),
+            persistent_workers=False,
+            prefetch_factor=self.cfg.prefetch_factor if nw > 0 else None,
+            multiprocessing_context=self.cfg.worker_start_method if nw > 0 else None,
+        )
 
     def __iter__(self) -> Iterator[dict]:
         packed = self._packed_batches()
@@ -313,25 +377,42 @@ class Loader:
 
     def stats(self) -> dict:
         """Skip counts per logical worker (this epoch) and the shards skipped whole (corrupt or unreadable)."""
-        return {"skips": sum(w["skips"] for w in self.workers), "attempts": sum(w["attempts"] for w in self.workers),
-                "bad_shards": sorted({u for w in self.workers for u in w.get("bad_shards", [])}),
-                "workers": copy.deepcopy(self.workers)}
+        return {
+            "skips": sum(w["skips"] for w in self.workers),
+            "attempts": sum(w["attempts"] for w in self.workers),
+            "bad_shards": sorted({u for w in self.workers for u in w.get("bad_shards", [])}),
+            "workers": copy.deepcopy(self.workers),
+        }
 
     def state_dict(self) -> dict:
-        return {"version": STATE_VERSION, "seed": self.cfg.seed, "epoch": self.epoch, "rank": self.rank,
-                "world_size": self.world_size, "num_workers": self.num_workers, "batches": self.batches,
-                "workers": copy.deepcopy(self.workers)}
+        return {
+            "version": STATE_VERSION,
+            "seed": self.cfg.seed,
+            "epoch": self.epoch,
+            "rank": self.rank,
+            "world_size": self.world_size,
+            "num_workers": self.num_workers,
+            "batches": self.batches,
+            "workers": copy.deepcopy(self.workers),
+        }
 
     def load_state_dict(self, state: dict) -> None:
-        want = {"version": STATE_VERSION, "seed": self.cfg.seed, "rank": self.rank, "world_size": self.world_size,
-                "num_workers": self.num_workers}
+        want = {
+            "version": STATE_VERSION,
+            "seed": self.cfg.seed,
+            "rank": self.rank,
+            "world_size": self.world_size,
+            "num_workers": self.num_workers,
+        }
         bad = {k: (state.get(k), v) for k, v in want.items() if state.get(k) != v}
         if bad:
             raise ValueError(f"loader state does not fit this loader (state, loader): {bad}")
         workers = copy.deepcopy(state["workers"])
         for w, ws in enumerate(workers):
             if ws["batches"] != local_batches(state["batches"], w, self.num_workers):
-                raise ValueError(f"loader state: worker {w} progress {ws['batches']} inconsistent with {state['batches']} batches")
+                raise ValueError(
+                    f"loader state: worker {w} progress {ws['batches']} inconsistent with {state['batches']} batches"
+                )
         self.epoch, self.batches, self.workers = state["epoch"], state["batches"], workers
 
 
@@ -357,8 +438,14 @@ def prefetch_expand(packed: Iterator[dict], device: torch.device, streams=None) 
         yield out
 
 
-def build_loader(cfg: LoaderConfig, rank: int = 0, world_size: int = 1, epoch: int = 0,
-                 device: torch.device | str | None = None, packed: bool = False) -> Loader:
+def build_loader(
+    cfg: LoaderConfig,
+    rank: int = 0,
+    world_size: int = 1,
+    epoch: int = 0,
+    device: torch.device | str | None = None,
+    packed: bool = False,
+) -> Loader:
     """The loader of ``rank`` among ``world_size`` ranks, at the start of ``epoch``; batches expanded on
     ``device`` (default CPU), or packed (see :class:`Loader`)."""
     return Loader(cfg, rank, world_size, epoch, device, packed)

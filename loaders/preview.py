@@ -116,7 +116,7 @@ class Page:
 
     def tile(self, row: int, col: int) -> np.ndarray:
         y, x = self.tile_origin(row, col)
-        return self.image[y:y + self.tile_h, x:x + self.tile_w]
+        return self.image[y : y + self.tile_h, x : x + self.tile_w]
 
 
 def _radial(doppler: np.ndarray, rays: np.ndarray) -> np.ndarray:
@@ -172,16 +172,20 @@ def _view_tiles(a: dict[str, np.ndarray], b: int, v: int, th: int, tw: int, sens
     turbo, viridis = cmap_lut(cv2.COLORMAP_TURBO), cmap_lut(cv2.COLORMAP_VIRIDIS)
     dlo, dhi = _range(depth[valid])
     fhi = _range(np.zeros(1), flow[fv])[1]
-    tiles = [_dense(img, th, tw, smooth=True),
-             _dense(IC.depth_colors(np.where(valid, depth, 0), dlo, dhi), th, tw),
-             _dense(IC.flow_magnitude_colors(flow, fv, fhi), th, tw),
-             _dense(np.stack([valid, fv, a["gt_dynamic"][b, v]], -1).astype(np.uint8) * 255, th, tw)]
+    tiles = [
+        _dense(img, th, tw, smooth=True),
+        _dense(IC.depth_colors(np.where(valid, depth, 0), dlo, dhi), th, tw),
+        _dense(IC.flow_magnitude_colors(flow, fv, fhi), th, tw),
+        _dense(np.stack([valid, fv, a["gt_dynamic"][b, v]], -1).astype(np.uint8) * 255, th, tw),
+    ]
     bars = [(1, 1, turbo, dlo, dhi, "depth", unit), (2, 1, viridis, 0.0, fhi, "|flow|", unit)]
     if sensors:
         ex, sim = a["exact_cond_depth_along_ray"][b, v, 0], a["cond_depth_along_ray"][b, v, 0]
         lo, hi = _range(ex[ex > 0], sim[sim > 0])  # one scale for exact and sensor
-        tiles += [_dense(IC.depth_colors(ex, lo, hi), th, tw),
-                  _dots(IC.depth_colors(sim, lo, hi), sim > 0, th, tw, LIDAR_DOT)]
+        tiles += [
+            _dense(IC.depth_colors(ex, lo, hi), th, tw),
+            _dots(IC.depth_colors(sim, lo, hi), sim > 0, th, tw, LIDAR_DOT),
+        ]
         bars.append((4, 2, turbo, lo, hi, "depth input, exact | sensor", unit))
         rays = a["gt_ray_dirs"][b, v]
         # exact: every valid pixel of a view given Doppler (its v_r may be exactly 0: a static scene point)
@@ -192,8 +196,17 @@ def _view_tiles(a: dict[str, np.ndarray], b: int, v: int, th: int, tw: int, sens
         dense_ex = IC.doppler_colors(vr_ex, vmax)
         dense_ex[~g_ex] = 0
         tiles += [_dense(dense_ex, th, tw), _dots(IC.doppler_colors(vr_sim, vmax), g_sim, th, tw, RADAR_DOT)]
-        bars.append((6, 2, IC.doppler_colors(np.linspace(-vmax, vmax, 256), vmax), -vmax, vmax,
-                     "radial velocity v_r, exact | sensor", f"{unit}/s"))
+        bars.append(
+            (
+                6,
+                2,
+                IC.doppler_colors(np.linspace(-vmax, vmax, 256), vmax),
+                -vmax,
+                vmax,
+                "radial velocity v_r, exact | sensor",
+                f"{unit}/s",
+            )
+        )
     return tiles, bars
 
 
@@ -235,8 +248,13 @@ def _row_label(a: dict[str, np.ndarray], b: int, v: int, sensors: bool) -> list[
     return lines
 
 
-def contact_sheets(a: dict[str, np.ndarray], notes: tuple[str, ...] = (), scale: int = 2,
-                   max_width: int = MAX_WIDTH, max_height: int = MAX_HEIGHT) -> list[Page]:
+def contact_sheets(
+    a: dict[str, np.ndarray],
+    notes: tuple[str, ...] = (),
+    scale: int = 2,
+    max_width: int = MAX_WIDTH,
+    max_height: int = MAX_HEIGHT,
+) -> list[Page]:
     """The sheet of one batch as pages no wider than ``max_width`` and, unless one row is taller, no higher
     than ``max_height``: a header band (``notes``, one line each, then the column headers, the mask legend
     and the colour notes), then one row per sample x view: its label, the tiles at ``scale`` x the batch
@@ -265,10 +283,13 @@ def contact_sheets(a: dict[str, np.ndarray], notes: tuple[str, ...] = (), scale:
     per_page = -(-len(order) // n_pages)  # balanced: 8 rows on two pages are 4 + 4, not 7 + 1
     pages = []
     for p0 in range(0, len(order), per_page):
-        rows = tuple(order[p0:p0 + per_page])
+        rows = tuple(order[p0 : p0 + per_page])
         texts: list[TextBox] = []
-        page_head = head + ([f"page {len(pages) + 1} of {n_pages}: rows {p0 + 1}-{p0 + len(rows)} of {len(order)}"]
-                            if n_pages > 1 else [])
+        page_head = head + (
+            [f"page {len(pages) + 1} of {n_pages}: rows {p0 + 1}-{p0 + len(rows)} of {len(order)}"]
+            if n_pages > 1
+            else []
+        )
         img = np.full((header_h + len(rows) * (row_h + GAP), width, 3), BG, np.uint8)
         page = Page(img, rows, (), header_h, th, tw, row_h, headers)
         y = 0
@@ -291,11 +312,12 @@ def contact_sheets(a: dict[str, np.ndarray], notes: tuple[str, ...] = (), scale:
             y0, _ = page.tile_origin(r, 0)
             for c, t in enumerate(tiles):
                 yy, xx = page.tile_origin(r, c)
-                img[yy:yy + th, xx:xx + tw] = t
+                img[yy : yy + th, xx : xx + tw] = t
             for c, span, lut, lo, hi, name, unit in bars:
                 yy, xx = page.tile_origin(r, c)
-                draw_colorbar(img, xx + 2, yy + th + GAP, span * tw + (span - 1) * GAP - 4, lut, lo, hi, name, unit,
-                              texts)
+                draw_colorbar(
+                    img, xx + 2, yy + th + GAP, span * tw + (span - 1) * GAP - 4, lut, lo, hi, name, unit, texts
+                )
             for k, (line, colour) in enumerate(labels[(b, v)]):
                 put_text(img, line, 4, y0 + 11 + k * ROW_LINE_H, colour, LABEL_W - 8, texts)
         pages.append(dataclasses.replace(page, texts=tuple(texts)))
@@ -313,8 +335,10 @@ def dropout_note(cfg, off: bool) -> str:
         return "modality dropout: OFF (--dropout off: every modality given to every view)"
     c = cfg.conditioning
     keep = ", ".join(f"{m} {p:g}" for m, p in zip(MODALITIES, c.keep_probabilities()))
-    return (f"modality dropout: as configured (any conditioning p={c.any_probability:g}; keep {keep}; "
-            f"per view {c.view_dropout:g})")
+    return (
+        f"modality dropout: as configured (any conditioning p={c.any_probability:g}; keep {keep}; "
+        f"per view {c.view_dropout:g})"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -329,10 +353,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batches", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--sensors", choices=sorted(SUITES), default=None,
-                   help="simulate this sensor suite (loaders.sensors.SUITES) for every dataset")
-    p.add_argument("--dropout", choices=("config", "off"), default="config",
-                   help="modality dropout as the mixture configures it, or off (every modality given to every view)")
+    p.add_argument(
+        "--sensors",
+        choices=sorted(SUITES),
+        default=None,
+        help="simulate this sensor suite (loaders.sensors.SUITES) for every dataset",
+    )
+    p.add_argument(
+        "--dropout",
+        choices=("config", "off"),
+        default="config",
+        help="modality dropout as the mixture configures it, or off (every modality given to every view)",
+    )
     args = p.parse_args(argv)
     if args.batches < 1:
         p.error("--batches must be >= 1")
@@ -347,12 +379,17 @@ def main(argv: list[str] | None = None) -> int:
         else:
             cfg = load_mixture(args.mixture, args.data, over)
         if args.sensors is not None:
-            cfg = dataclasses.replace(cfg, datasets=tuple(dataclasses.replace(d, sensors=SUITES[args.sensors])
-                                                          for d in cfg.datasets))
+            cfg = dataclasses.replace(
+                cfg, datasets=tuple(dataclasses.replace(d, sensors=SUITES[args.sensors]) for d in cfg.datasets)
+            )
         if args.dropout == "off":
             keep = {f"keep_{m}": 1.0 for m in MODALITIES}
-            cfg = dataclasses.replace(cfg, conditioning=ConditioningConfig(
-                any_probability=1.0, view_dropout=0.0, sparse_depth_probability=0.0, **keep))
+            cfg = dataclasses.replace(
+                cfg,
+                conditioning=ConditioningConfig(
+                    any_probability=1.0, view_dropout=0.0, sparse_depth_probability=0.0, **keep
+                ),
+            )
         loader = build_loader(cfg, packed=True)  # opens every dataset's index: a missing one fails here
     except (OSError, ValueError, KeyError, TypeError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
@@ -368,14 +405,20 @@ def main(argv: list[str] | None = None) -> int:
         title = f"batch {i}: {B} samples x {V} views at {a['images'].shape[-1]}x{a['images'].shape[-2]}, datasets {datasets}"
         notes = (title, dropout_note(cfg, args.dropout == "off"))
         if simulated:
-            notes += ((f"simulated sensors: {args.sensors or 'per dataset'}; exact input | sensor input side by "
-                       "side, one colour scale per pair"),)
+            notes += (
+                (
+                    f"simulated sensors: {args.sensors or 'per dataset'}; exact input | sensor input side by "
+                    "side, one colour scale per pair"
+                ),
+            )
         pages = contact_sheets(a, notes)
         for page, name in zip(pages, page_names(i, len(pages))):
             _ok, png = cv2.imencode(".png", cv2.cvtColor(page.image, cv2.COLOR_RGB2BGR))
             (args.out / name).write_bytes(png.tobytes())
-        print(f"batch {i}: {B} x {V} views at {a['images'].shape[-1]}x{a['images'].shape[-2]}, datasets {datasets}; "
-              f"sheet {', '.join(page_names(i, len(pages)))}")
+        print(
+            f"batch {i}: {B} x {V} views at {a['images'].shape[-1]}x{a['images'].shape[-2]}, datasets {datasets}; "
+            f"sheet {', '.join(page_names(i, len(pages)))}"
+        )
     return 0
 
 

@@ -50,15 +50,27 @@ def fields_needed(members: set[str], flow_kind: str, is_ref: bool, want_doppler:
 def supervision(coverage, members: set[str], ds: DatasetConfig) -> dict[str, bool]:
     """Per-sample supervision flags from coverage (minus the dataset entry's drop_supervision)."""
     known = lambda q: coverage.get(q).kind != "absent"  # noqa: E731
-    sup = {"depth": known("depth") and "depth.exr" in members, "rays": known("intrinsics"), "pose": known("pose"),
-           "scene_flow": known("scene_flow"), "dynamic": known("dynamic_mask")}
+    sup = {
+        "depth": known("depth") and "depth.exr" in members,
+        "rays": known("intrinsics"),
+        "pose": known("pose"),
+        "scene_flow": known("scene_flow"),
+        "dynamic": known("dynamic_mask"),
+    }
     for q in ds.drop_supervision:
         sup[q] = False
     return sup
 
 
-def fill_sample(buf: BatchBuffers, b: int, tup: ViewTuple, source: TupleSource, ds: DatasetConfig,
-                cfg: LoaderConfig, seeds: tuple[int, ...]) -> list[tuple[CropBox, np.ndarray]]:
+def fill_sample(
+    buf: BatchBuffers,
+    b: int,
+    tup: ViewTuple,
+    source: TupleSource,
+    ds: DatasetConfig,
+    cfg: LoaderConfig,
+    seeds: tuple[int, ...],
+) -> list[tuple[CropBox, np.ndarray]]:
     """Write sample b of the packed batch. ``seeds`` = (seed, epoch, rank, worker, batch, slot, attempt).
     Returns each view's crop box and adjusted K (for tests and inspection)."""
     clip = tup.clip
@@ -67,7 +79,9 @@ def fill_sample(buf: BatchBuffers, b: int, tup: ViewTuple, source: TupleSource, 
     cov = metas[0]["coverage"]
     members = clip.fields()
     flow_kind = cov.get("scene_flow").kind
-    drop = draw_dropout(cfg.conditioning, available_modalities(cov, members), V, seeding.rng(*seeds[:4], seeding.DROPOUT, *seeds[4:]))
+    drop = draw_dropout(
+        cfg.conditioning, available_modalities(cov, members), V, seeding.rng(*seeds[:4], seeding.DROPOUT, *seeds[4:])
+    )
     crop_rng = seeding.rng(*seeds[:4], seeding.CROP, *seeds[4:])
     aug_rng = seeding.rng(*seeds[:4], seeding.AUGMENT, *seeds[4:])
     sparse_rng = seeding.rng(*seeds[:4], seeding.DROPOUT, *seeds[4:], 1)
@@ -85,7 +99,9 @@ def fill_sample(buf: BatchBuffers, b: int, tup: ViewTuple, source: TupleSource, 
         box = crop_box(m["width"], m["height"], W, H, cfg.resolution, crop_rng)
         K = box.K(m["K"])
         if not np.array_equal(K[2], [0.0, 0.0, 1.0]):
-            raise FormatError(f"{clip.shard}: {clip.keys[i]}: field 'frame.json': K's last row {m['K'][2].tolist()} is not 0 0 1")
+            raise FormatError(
+                f"{clip.shard}: {clip.keys[i]}: field 'frame.json': K's last row {m['K'][2].tolist()} is not 0 0 1"
+            )
         jitter = draw_jitter(cfg.augment, aug_rng) if cfg.augment.per_view else sample_jitter
         if jitter is not None:
             a["jitter"][b, v] = jitter
@@ -145,13 +161,16 @@ def view_times(metas: list[dict], fallback_fps: float | None, where: str) -> np.
     if all(isinstance(d, (int, float)) and d > 0 for d in dts):
         return np.array([(f - fi[0]) * float(dts[0]) for f in fi])
     if fallback_fps is None:
-        raise SensorInputError(f"{where}: frames without a timestamp or a declared frame interval; the pose-drift "
-                               "simulation needs one (or set sensors.pose.fallback_fps)")
+        raise SensorInputError(
+            f"{where}: frames without a timestamp or a declared frame interval; the pose-drift "
+            "simulation needs one (or set sensors.pose.fallback_fps)"
+        )
     return np.array([(f - fi[0]) / fallback_fps for f in fi])
 
 
-def draw_sensors(buf: BatchBuffers, b: int, ds: DatasetConfig, metas: list[dict], has: np.ndarray, clip, tup,
-                 seeds: tuple[int, ...]) -> None:
+def draw_sensors(
+    buf: BatchBuffers, b: int, ds: DatasetConfig, metas: list[dict], has: np.ndarray, clip, tup, seeds: tuple[int, ...]
+) -> None:
     """The sample's simulated-sensor draws (``loaders.sensors``): whether they apply, a seed per view and
     the views' times; the simulation itself runs in ``loaders.expand``."""
     sens = ds.sensors
@@ -161,15 +180,26 @@ def draw_sensors(buf: BatchBuffers, b: int, ds: DatasetConfig, metas: list[dict]
     a["sensor_seed"][b] = r.integers(0, 1 << 32, len(metas))
     where = f"{clip.shard}: {tup.keys}"
     metric = bool(metas[0]["coverage"].get("depth").metric)
-    in_metres = [n for n, on in (("lidar", sens.lidar is not None), ("depth_camera", sens.depth_camera is not None),
-                                 ("pose.translation_walk_m", sens.pose is not None and sens.pose.translation_walk_m > 0),
-                                 ("radar", sens.radar is not None)) if on]
+    in_metres = [
+        n
+        for n, on in (
+            ("lidar", sens.lidar is not None),
+            ("depth_camera", sens.depth_camera is not None),
+            ("pose.translation_walk_m", sens.pose is not None and sens.pose.translation_walk_m > 0),
+            ("radar", sens.radar is not None),
+        )
+        if on
+    ]
     if in_metres and not metric:
-        raise SensorInputError(f"{where}: dataset {ds.name!r} is not metric (coverage depth.metric false), but its "
-                               f"simulated sensors {in_metres} have noise in metres; drop them from its 'sensors'")
+        raise SensorInputError(
+            f"{where}: dataset {ds.name!r} is not metric (coverage depth.metric false), but its "
+            f"simulated sensors {in_metres} have noise in metres; drop them from its 'sensors'"
+        )
     if sens.pose is not None:
         a["view_time"][b] = view_times(metas, sens.pose.fallback_fps, where)
     if sens.radar is not None and bool(has[:, 4].any()) and metas[0].get("doppler_units") != "m/s":
-        raise SensorInputError(f"{where}: the radar simulation needs Doppler in m/s (its velocity noise is in m/s); "
-                         f"dataset {ds.name!r} declares doppler_units {metas[0].get('doppler_units')!r}")
+        raise SensorInputError(
+            f"{where}: the radar simulation needs Doppler in m/s (its velocity noise is in m/s); "
+            f"dataset {ds.name!r} declares doppler_units {metas[0].get('doppler_units')!r}"
+        )
     buf.sensors[b] = sens

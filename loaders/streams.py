@@ -50,6 +50,7 @@ def _is_url(s: str) -> bool:
 
 def _index_shards(ds: DatasetConfig, data_root: str | Path) -> list[tuple[str, str | None]]:
     """(URL, sha256 recorded in index.json or None) of each shard of a dataset."""
+
     def resolve(p: str) -> str:
         return p if _is_url(p) or Path(p).is_absolute() else str(Path(data_root) / p)
 
@@ -78,7 +79,9 @@ def resolve_shards(ds: DatasetConfig, data_root: str | Path = "") -> list[str]:
 _UNVERIFIED_WARNED: set[str] = set()
 
 
-def resolve_dataset(ds: DatasetConfig, data_root: str | Path = "", verify: str = "sha256") -> tuple[list[str], dict[str, str]]:
+def resolve_dataset(
+    ds: DatasetConfig, data_root: str | Path = "", verify: str = "sha256"
+) -> tuple[list[str], dict[str, str]]:
     """The shard URLs of a dataset and, with ``verify`` "sha256", the digests to check them against (URL ->
     sha256 hex from index.json; ``{}`` with "none"). Shards without a recorded digest (an explicit ``shards``
     list) cannot be verified: they are read unchecked, and a warning says so once per dataset and process."""
@@ -90,9 +93,13 @@ def resolve_dataset(ds: DatasetConfig, data_root: str | Path = "", verify: str =
     missing = len(urls) - len(digests)
     if missing and ds.name not in _UNVERIFIED_WARNED:
         _UNVERIFIED_WARNED.add(ds.name)
-        log.warning("dataset %r: %d of %d shard(s) have no sha256 in an index.json (an explicit shards list, or an "
-                    "index without digests): streams.verify cannot check them, they are read unchecked",
-                    ds.name, missing, len(urls))
+        log.warning(
+            "dataset %r: %d of %d shard(s) have no sha256 in an index.json (an explicit shards list, or an "
+            "index without digests): streams.verify cannot check them, they are read unchecked",
+            ds.name,
+            missing,
+            len(urls),
+        )
     return urls, digests
 
 
@@ -124,9 +131,11 @@ def sha256_mapped(path: str | Path) -> str:
 
 
 def _mismatch(url: str, expected: str, actual: str, nbytes: int) -> ShardDigestError:
-    return ShardDigestError(f"{url}: sha256 mismatch: index.json records {expected}, the shard's {nbytes} bytes hash "
-                            f"to {actual} (corrupt, or changed after conversion; python -m datagen.validate checks a "
-                            f"dataset)")
+    return ShardDigestError(
+        f"{url}: sha256 mismatch: index.json records {expected}, the shard's {nbytes} bytes hash "
+        f"to {actual} (corrupt, or changed after conversion; python -m datagen.validate checks a "
+        f"dataset)"
+    )
 
 
 def check_local_shard(path: str, expected: str) -> None:
@@ -205,7 +214,9 @@ class ShardSlice:
     clip_rem: int = 0
 
 
-def assign_shards(urls: list[str], seed: int, epoch: int, dataset_index: int, slot: int, num_slots: int) -> list[ShardSlice]:
+def assign_shards(
+    urls: list[str], seed: int, epoch: int, dataset_index: int, slot: int, num_slots: int
+) -> list[ShardSlice]:
     """The shard slices of ``slot`` (0 <= slot < num_slots) this epoch; slots get disjoint clips."""
     if not 0 <= slot < num_slots:
         raise ValueError(f"slot {slot} outside [0, {num_slots})")
@@ -226,8 +237,11 @@ def iter_slice(sl: ShardSlice, counter: SkipCounter, sha256: str | None = None) 
             if pos % sl.clip_mod == sl.clip_rem:
                 yield clip
     except CORRUPT_SHARD_ERRORS as e:
-        err = e if isinstance(e, (FormatError, LoaderError)) else \
-            LoaderError(f"{sl.url}: unreadable shard: {type(e).__name__}: {e}")
+        err = (
+            e
+            if isinstance(e, (FormatError, LoaderError))
+            else LoaderError(f"{sl.url}: unreadable shard: {type(e).__name__}: {e}")
+        )
         counter.skip_shard(sl.url, err)
 
 
@@ -235,12 +249,26 @@ class ClipStream:
     """Endless, deterministic clips of one dataset for one (rank, logical worker); shards with an entry in
     ``digests`` (URL -> sha256) are verified."""
 
-    def __init__(self, name: str, urls: list[str], dataset_index: int, seed: int, epoch: int, rank: int,
-                 worker: int, num_workers: int, world_size: int, buffer_size: int, counter: SkipCounter,
-                 digests: Mapping[str, str] | None = None):
+    def __init__(
+        self,
+        name: str,
+        urls: list[str],
+        dataset_index: int,
+        seed: int,
+        epoch: int,
+        rank: int,
+        worker: int,
+        num_workers: int,
+        world_size: int,
+        buffer_size: int,
+        counter: SkipCounter,
+        digests: Mapping[str, str] | None = None,
+    ):
         self.name = name
         self.digests = dict(digests or {})
-        self.slices = assign_shards(urls, seed, epoch, dataset_index, rank * num_workers + worker, world_size * num_workers)
+        self.slices = assign_shards(
+            urls, seed, epoch, dataset_index, rank * num_workers + worker, world_size * num_workers
+        )
         self._key = (seed, epoch, rank, worker)
         self._d = dataset_index
         self.buffer_size = buffer_size
@@ -250,8 +278,11 @@ class ClipStream:
     def _passes(self) -> Iterator[Clip]:
         p = 0
         while True:
-            order = range(len(self.slices)) if p == 0 else \
-                seeding.rng(*self._key, seeding.PASS_ORDER, self._d, p).permutation(len(self.slices))
+            order = (
+                range(len(self.slices))
+                if p == 0
+                else seeding.rng(*self._key, seeding.PASS_ORDER, self._d, p).permutation(len(self.slices))
+            )
             got = 0
             for i in order:
                 sl = self.slices[i]
@@ -259,8 +290,10 @@ class ClipStream:
                     got += 1
                     yield clip
             if got == 0:
-                raise LoaderError(f"dataset {self.name!r}: no readable clip in its {len(self.slices)} shard(s) for "
-                                  f"rank/worker {self._key[2]}/{self._key[3]}: {[s.url for s in self.slices]}")
+                raise LoaderError(
+                    f"dataset {self.name!r}: no readable clip in its {len(self.slices)} shard(s) for "
+                    f"rank/worker {self._key[2]}/{self._key[3]}: {[s.url for s in self.slices]}"
+                )
             p += 1
 
     def _shuffled(self) -> Iterator[Clip]:

@@ -116,8 +116,10 @@ class TupleSource:
         declared = self.clip.meta(0).get("clip_length", len(self.clip))
         if declared != len(self.clip):  # a tar cut at a member boundary reads as a shorter clip
             self.left = 0
-            raise FormatError(f"{self.clip.shard}: {self.clip.keys[0]}: clip has {len(self.clip)} frames but frame.json "
-                              f"declares clip_length {declared} (truncated shard?)")
+            raise FormatError(
+                f"{self.clip.shard}: {self.clip.keys[0]}: clip has {len(self.clip)} frames but frame.json "
+                f"declares clip_length {declared} (truncated shard?)"
+            )
 
     def next(self, num_views: int, rng: np.random.Generator) -> ViewTuple:
         for _ in range(MAX_UNUSABLE_CLIPS):
@@ -131,8 +133,10 @@ class TupleSource:
             self.index += 1
             self.left -= 1
             return t
-        raise ValueError(f"dataset {self.stream.name!r}: {MAX_UNUSABLE_CLIPS} clips in a row have fewer than "
-                         f"{num_views} frames; lower views.max_views or convert with longer clips")
+        raise ValueError(
+            f"dataset {self.stream.name!r}: {MAX_UNUSABLE_CLIPS} clips in a row have fewer than "
+            f"{num_views} frames; lower views.max_views or convert with longer clips"
+        )
 
     def decode(self, i: int, fields: tuple[str, ...]) -> dict:
         """Decoded ``fields`` of frame i of the current clip (cached for the visit)."""

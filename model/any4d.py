@@ -101,8 +101,12 @@ class Any4D(nn.Module):
             out["cam_trans"], out["cam_quats"] = cam_trans.view(b, v, 3), cam_quats.view(b, v, 4)
             out["metric_scale"] = self.scale_head(scale_token.float())
             out["pts3d"], out["pts3d_after_motion"] = compose_points(
-                out["ray_dirs"], out["depth_along_ray"], out["cam_quats"], out["cam_trans"],
-                out["metric_scale"], out["scene_flow"],
+                out["ray_dirs"],
+                out["depth_along_ray"],
+                out["cam_quats"],
+                out["cam_trans"],
+                out["metric_scale"],
+                out["scene_flow"],
             )
         return out
 

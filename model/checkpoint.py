@@ -27,8 +27,16 @@ from model.config import Any4DConfig, config_from_dict
 from model.load_report import LoadReport
 from model.official import load_official as _load_official
 
-__all__ = ["LoadReport", "load_state_dict_checked", "load_dinov2_weights", "save_weights", "load_weights",
-           "load_model", "load_official", "read_saved_config"]
+__all__ = [
+    "LoadReport",
+    "load_state_dict_checked",
+    "load_dinov2_weights",
+    "save_weights",
+    "load_weights",
+    "load_model",
+    "load_official",
+    "read_saved_config",
+]
 
 logger = logging.getLogger(__name__)
 

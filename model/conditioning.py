@@ -139,7 +139,9 @@ def read_metric_flags(batch: Mapping[str, torch.Tensor], batch_size: int, num_vi
         return flag[:, None].expand(batch_size, num_views)
     if tuple(flag.shape) == (batch_size, num_views):
         return flag
-    raise ValueError(f"is_metric must have shape ({batch_size},) or ({batch_size}, {num_views}), got {tuple(flag.shape)}")
+    raise ValueError(
+        f"is_metric must have shape ({batch_size},) or ({batch_size}, {num_views}), got {tuple(flag.shape)}"
+    )
 
 
 def _masked(value: torch.Tensor, flag: torch.Tensor, fill: torch.Tensor | float = 0.0) -> torch.Tensor:

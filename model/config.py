@@ -17,9 +17,20 @@ from cfg import ConfigTypeError, UnknownKeyError, parse_overrides
 from cfg import replace as replace_fields
 from cfg.validate import is_int
 
-__all__ = ["ACTIVATION_NAMES", "DOPPLER_SCALES", "REF_VIEW_EMBEDDINGS", "EncoderConfig", "ConditioningConfig",
-           "TransformerConfig", "HeadsConfig", "Any4DConfig", "CONFIGS", "config_from_dict", "make_config",
-           "parse_overrides"]
+__all__ = [
+    "ACTIVATION_NAMES",
+    "DOPPLER_SCALES",
+    "REF_VIEW_EMBEDDINGS",
+    "EncoderConfig",
+    "ConditioningConfig",
+    "TransformerConfig",
+    "HeadsConfig",
+    "Any4DConfig",
+    "CONFIGS",
+    "config_from_dict",
+    "make_config",
+    "parse_overrides",
+]
 
 #: Activations a DPT output group may use (implemented in ``model.dpt.ACTIVATIONS``).
 ACTIVATION_NAMES = ("linear", "exp", "one_plus_exp", "unit")
@@ -51,17 +62,13 @@ def _check_positive(obj: object, *names: str) -> None:
 def _check_dims(obj: object, name: str, min_len: int = 1) -> None:
     dims = getattr(obj, name)
     if not isinstance(dims, tuple) or len(dims) < min_len or not all(is_int(d) and d > 0 for d in dims):
-        raise ValueError(
-            f"{type(obj).__name__}.{name} must be a tuple of >= {min_len} positive ints, got {dims!r}"
-        )
+        raise ValueError(f"{type(obj).__name__}.{name} must be a tuple of >= {min_len} positive ints, got {dims!r}")
 
 
 def _check_heads(obj: object, dim_name: str, heads_name: str) -> None:
     dim, heads = getattr(obj, dim_name), getattr(obj, heads_name)
     if dim % heads != 0:
-        raise ValueError(
-            f"{type(obj).__name__}.{dim_name}={dim} must be divisible by {heads_name}={heads}"
-        )
+        raise ValueError(f"{type(obj).__name__}.{dim_name}={dim} must be divisible by {heads_name}={heads}")
 
 
 @dataclass(frozen=True)
@@ -92,8 +99,7 @@ class EncoderConfig:
         _check_heads(self, "embed_dim", "num_heads")
         if self.pretrain_img_size < self.patch_size:
             raise ValueError(
-                f"EncoderConfig.pretrain_img_size={self.pretrain_img_size} is smaller than "
-                f"patch_size={self.patch_size}"
+                f"EncoderConfig.pretrain_img_size={self.pretrain_img_size} is smaller than patch_size={self.patch_size}"
             )
         if self.layerscale_init <= 0:
             raise ValueError("EncoderConfig.layerscale_init must be > 0 (the checkpoints have ls1/ls2)")
@@ -149,14 +155,10 @@ class TransformerConfig:
         _check_heads(self, "dim", "num_heads")
         _check_choice(self, "ref_view_embedding", REF_VIEW_EMBEDDINGS)
         if self.depth % 2 != 0:
-            raise ValueError(
-                f"TransformerConfig.depth={self.depth} must be even (frame and global blocks alternate)"
-            )
+            raise ValueError(f"TransformerConfig.depth={self.depth} must be even (frame and global blocks alternate)")
         layers = self.intermediate_layers
         if len(layers) != 2 or not all(isinstance(i, int) for i in layers):
-            raise ValueError(
-                f"TransformerConfig.intermediate_layers must be two block indices, got {layers!r}"
-            )
+            raise ValueError(f"TransformerConfig.intermediate_layers must be two block indices, got {layers!r}")
         if not (0 <= layers[0] < layers[1] < self.depth - 1):
             raise ValueError(
                 f"TransformerConfig.intermediate_layers={layers} must be increasing and lie in "
@@ -199,8 +201,14 @@ class HeadsConfig:
 
     def __post_init__(self) -> None:
         _check_positive(
-            self, "dpt_feature_dim", "dpt_hidden_dim", "pose_dim", "pose_num_res_blocks",
-            "scale_hidden_dim", "scale_num_layers", "scale_min",
+            self,
+            "dpt_feature_dim",
+            "dpt_hidden_dim",
+            "pose_dim",
+            "pose_num_res_blocks",
+            "scale_hidden_dim",
+            "scale_num_layers",
+            "scale_min",
         )
         _check_bool(self, "canonical_quats")
         _check_dims(self, "dpt_layer_dims", min_len=4)
@@ -270,8 +278,12 @@ CONFIGS: dict[str, Any4DConfig] = {
         conditioning=ConditioningConfig(dense_dims=(24, 32), mlp_dims=(16, 16, 16)),
         transformer=TransformerConfig(dim=24, depth=4, num_heads=2, intermediate_layers=(1, 2)),
         heads=HeadsConfig(
-            dpt_feature_dim=16, dpt_layer_dims=(8, 8, 16, 16), dpt_hidden_dim=8,
-            pose_dim=32, pose_num_res_blocks=1, scale_hidden_dim=16,
+            dpt_feature_dim=16,
+            dpt_layer_dims=(8, 8, 16, 16),
+            dpt_hidden_dim=8,
+            pose_dim=32,
+            pose_num_res_blocks=1,
+            scale_hidden_dim=16,
         ),
     ),
 }

@@ -47,15 +47,25 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     try:  # read first, so that an unreadable file (status 2) is told apart from a mismatch (status 1)
         state = read_official_state_dict(args.src)
-    except (OSError, ValueError, RuntimeError, EOFError, IndexError, KeyError, pickle.UnpicklingError,
-            SafetensorError) as exc:
+    except (
+        OSError,
+        ValueError,
+        RuntimeError,
+        EOFError,
+        IndexError,
+        KeyError,
+        pickle.UnpicklingError,
+        SafetensorError,
+    ) as exc:
         parser.exit(2, f"{parser.prog}: error: {args.src}: not a readable checkpoint ({exc})\n")
     # load_official's steps on the state read above (strict: any missing, unexpected or mismatched key fails)
     model = Any4D(cfg)
     mapped, report = map_official_state_dict(state, model, args.source)
     if not report.ok:
-        print(f"{parser.prog}: error: {args.src} does not match the {args.config} config: {report.summary()}",
-              file=sys.stderr)
+        print(
+            f"{parser.prog}: error: {args.src} does not match the {args.config} config: {report.summary()}",
+            file=sys.stderr,
+        )
         return 1
     model.load_state_dict(mapped, strict=False)
     model.eval()

@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from model.vit import maybe_checkpoint
+
 
 def _interp_matrix(n_in: int, n_out: int, device, dtype) -> torch.Tensor:
     """(n_out, n_in) weights of 1-D linear interpolation with aligned corners (output i samples input
@@ -61,7 +63,6 @@ def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         return resize_bilinear_matmul(x, size)
     return F.interpolate(x, size=size, mode="bilinear", align_corners=True)
 
-from model.vit import maybe_checkpoint
 
 # exp is clamped so an untrained or diverging head gives large finite values, not inf.
 _MAX_LOG = 30.0

@@ -96,6 +96,7 @@ def _global_mlp_rules(official: str, ours: str, n_hidden: int) -> list[Rule]:
 def _dense_encoder_rules(official: str, ours: str, n_blocks: int) -> list[Rule]:
     """UniCeption's DenseRepresentationEncoder: ``conv_in``, ``encoder.{i}`` residual blocks then the
     final 1x1 conv at ``encoder.{n_blocks}``, ``norm_layer``."""
+
     def block(m: re.Match) -> str:
         i = int(m[1])
         return f"{ours}blocks.{i}.{m[2]}" if i < n_blocks else f"{ours}conv_out.{m[2]}"
@@ -112,6 +113,7 @@ def _dpt_rules(feature: str, regressor: str, ours: str) -> list[Rule]:
     the reassemble stage (1x1 conv, then the up/down sampling), ``input_process.{k}.1`` the 3x3
     projection (``scratch.layer{k+1}_rn``); ``scratch.refinenet{k+1}`` fusion block k with
     ``resConfUnit1`` on the skip input and ``resConfUnit2`` after the sum."""
+
     def rn(m: re.Match) -> str:
         k = int(m[1])
         return f"{ours}reassemble.{k}.{1 if k == 2 else 2}.weight"
@@ -119,9 +121,18 @@ def _dpt_rules(feature: str, regressor: str, ours: str) -> list[Rule]:
     return [
         (rf"{feature}input_process\.(\d)\.0\.(\d)\.(weight|bias)", lambda m: f"{ours}reassemble.{m[1]}.{m[2]}.{m[3]}"),
         (rf"{feature}input_process\.(\d)\.1\.weight", rn),
-        (rf"{feature}scratch\.refinenet(\d)\.out_conv\.(weight|bias)", lambda m: f"{ours}fusion.{int(m[1]) - 1}.out_conv.{m[2]}"),
-        (rf"{feature}scratch\.refinenet(\d)\.resConfUnit1\.(conv\d\.(?:weight|bias))", lambda m: f"{ours}fusion.{int(m[1]) - 1}.res_skip.{m[2]}"),
-        (rf"{feature}scratch\.refinenet(\d)\.resConfUnit2\.(conv\d\.(?:weight|bias))", lambda m: f"{ours}fusion.{int(m[1]) - 1}.res_out.{m[2]}"),
+        (
+            rf"{feature}scratch\.refinenet(\d)\.out_conv\.(weight|bias)",
+            lambda m: f"{ours}fusion.{int(m[1]) - 1}.out_conv.{m[2]}",
+        ),
+        (
+            rf"{feature}scratch\.refinenet(\d)\.resConfUnit1\.(conv\d\.(?:weight|bias))",
+            lambda m: f"{ours}fusion.{int(m[1]) - 1}.res_skip.{m[2]}",
+        ),
+        (
+            rf"{feature}scratch\.refinenet(\d)\.resConfUnit2\.(conv\d\.(?:weight|bias))",
+            lambda m: f"{ours}fusion.{int(m[1]) - 1}.res_out.{m[2]}",
+        ),
         (rf"{regressor}(conv1|conv2\.0|conv2\.2)\.(weight|bias)", lambda m: f"{ours}{m[1]}.{m[2]}"),
     ]
 
@@ -130,7 +141,9 @@ def official_key_rules(cfg: Any4DConfig) -> list[Rule]:
     """(regex over an official key after alias reduction, our key) rules, first full match wins."""
     n_dense = len(cfg.conditioning.dense_dims) - 1
     n_mlp = len(cfg.conditioning.mlp_dims)
-    ref_view = "transformer.ref_view_embed" if cfg.transformer.ref_view_embedding == "learned" else "transformer.ref_view_pe"
+    ref_view = (
+        "transformer.ref_view_embed" if cfg.transformer.ref_view_embedding == "learned" else "transformer.ref_view_pe"
+    )
     rules: list[Rule] = [
         (r"encoder\.model\.(.+)", lambda m: f"encoder.{m[1]}"),
         *_dense_encoder_rules(r"ray_dirs_encoder\.", "conditioning.ray_dirs_encoder.", n_dense),
@@ -149,7 +162,10 @@ def official_key_rules(cfg: Any4DConfig) -> list[Rule]:
         *_dpt_rules(r"dpt_feature_head\.", r"dpt_regressor_head\.", "geometry_head."),
         *_dpt_rules(r"scene_flow_dpt_feature_head\.", r"scene_flow_dpt_regressor_head\.", "flow_head."),
         (r"pose_head\.proj\.(weight|bias)", lambda m: f"pose_head.proj.{m[1]}"),
-        (r"pose_head\.res_conv\.(\d+)\.res_conv(\d)\.(weight|bias)", lambda m: f"pose_head.blocks.{m[1]}.convs.{int(m[2]) - 1}.{m[3]}"),
+        (
+            r"pose_head\.res_conv\.(\d+)\.res_conv(\d)\.(weight|bias)",
+            lambda m: f"pose_head.blocks.{m[1]}.convs.{int(m[2]) - 1}.{m[3]}",
+        ),
         (r"pose_head\.more_mlps\.(\d+)\.(weight|bias)", lambda m: f"pose_head.mlp.{m[1]}.{m[2]}"),
         (r"pose_head\.fc_t\.(weight|bias)", lambda m: f"pose_head.fc_trans.{m[1]}"),
         (r"pose_head\.fc_rot\.(weight|bias)", lambda m: f"pose_head.fc_rot.{m[1]}"),
@@ -171,11 +187,11 @@ def canonical_alias(key: str) -> str:
     """The one name kept for an official key among its aliases (see the module docstring)."""
     for alias, kept in _MODULE_ALIASES:
         if key.startswith(alias):
-            key = kept + key[len(alias):]
+            key = kept + key[len(alias) :]
             break
     for head in _FEATURE_HEADS:
         if key.startswith(head):
-            rest = key[len(head):]
+            rest = key[len(head) :]
             numbered = re.fullmatch(r"scratch\.layer(\d)_rn\.(.+)", rest)  # layer1_rn .. layer4_rn
             listed = re.fullmatch(r"scratch\.layer_rn\.(\d)\.(.+)", rest)  # layer_rn.0 .. layer_rn.3
             if numbered:
@@ -187,7 +203,11 @@ def canonical_alias(key: str) -> str:
 
 def detect_source(keys: list[str]) -> str:
     """``any4d`` when the file has Any4D's scene-flow modules, else ``mapanything``."""
-    return "any4d" if any(k.startswith(("scene_flow_encoder.", "scene_flow_dpt_", "scene_flow_dense_head.")) for k in keys) else "mapanything"
+    return (
+        "any4d"
+        if any(k.startswith(("scene_flow_encoder.", "scene_flow_dpt_", "scene_flow_dense_head.")) for k in keys)
+        else "mapanything"
+    )
 
 
 def read_official_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
@@ -210,7 +230,7 @@ def read_official_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
         raise ValueError(f"{path}: the state dict holds non-tensor entries: {bad[:5]}")
     state = dict(obj)
     if all(k.startswith("module.") for k in state):  # saved from a DistributedDataParallel wrapper
-        state = {k[len("module."):]: t for k, t in state.items()}
+        state = {k[len("module.") :]: t for k, t in state.items()}
     return state
 
 
@@ -288,6 +308,8 @@ def load_official(
     model = Any4D(cfg)
     mapped, report = map_official_state_dict(read_official_state_dict(path), model, source)
     if strict and not report.ok:
-        raise ValueError(f"{path} does not match the {config if isinstance(config, str) else 'given'} config: {report.summary()}")
+        raise ValueError(
+            f"{path} does not match the {config if isinstance(config, str) else 'given'} config: {report.summary()}"
+        )
     model.load_state_dict(mapped, strict=False)
     return model.eval(), report

@@ -93,7 +93,9 @@ def optimizer_from_flat(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) 
     for key, value in meta["scalars"].items():
         index, name = key.split("/", 1)
         state.setdefault(int(index), {})[name] = value
-    groups = [{**g, "betas": tuple(g["betas"])} if "betas" in g else g for g in meta["param_groups"]]  # JSON made it a list
+    groups = [
+        {**g, "betas": tuple(g["betas"])} if "betas" in g else g for g in meta["param_groups"]
+    ]  # JSON made it a list
     return {"state": state, "param_groups": groups}
 
 
@@ -137,8 +139,15 @@ def snapshot(model: torch.nn.Module, tensors: dict[str, torch.Tensor]) -> tuple[
     return weights, {k: _host_copy(t) for k, t in tensors.items()}
 
 
-def write_checkpoint(run_dir: Path, step: int, model: Any, tensors: dict[str, torch.Tensor],
-                     state: dict[str, Any], keep: int, log: Any = None) -> Path:
+def write_checkpoint(
+    run_dir: Path,
+    step: int,
+    model: Any,
+    tensors: dict[str, torch.Tensor],
+    state: dict[str, Any],
+    keep: int,
+    log: Any = None,
+) -> Path:
     """Write checkpoint ``step`` atomically (see the module docstring) and prune to the newest ``keep``
     (each removed folder is logged through ``log``). ``model``: a module or a :func:`snapshot`'s weights.
     An OSError while writing (ENOSPC, EACCES, ...) removes the partial ``.tmp-`` folder and raises
@@ -154,8 +163,12 @@ def write_checkpoint(run_dir: Path, step: int, model: Any, tensors: dict[str, to
         tmp.mkdir()
         save_weights(model, tmp / "model.safetensors")
         save_file({k: t.contiguous() for k, t in tensors.items()}, str(tmp / "state.safetensors"))
-        record = {"format": FORMAT, "step": step, **state,
-                  "sha256": {n: sha256_file(tmp / n) for n in ("model.safetensors", "state.safetensors")}}
+        record = {
+            "format": FORMAT,
+            "step": step,
+            **state,
+            "sha256": {n: sha256_file(tmp / n) for n in ("model.safetensors", "state.safetensors")},
+        }
         with open(tmp / "state.json", "w") as f:
             json.dump(record, f, indent=1, sort_keys=True)
         for name in ("model.safetensors", "state.safetensors", "state.json"):
@@ -165,9 +178,11 @@ def write_checkpoint(run_dir: Path, step: int, model: Any, tensors: dict[str, to
         shutil.rmtree(tmp, ignore_errors=True)
         kept = sorted(p.name for p in root.iterdir() if p.name.startswith(_PREFIX)) if root.is_dir() else []
         reason = os.strerror(exc.errno) if isinstance(exc, OSError) and exc.errno else str(exc)
-        raise CheckpointWriteError(getattr(exc, "errno", None) or 0,
-                                   f"checkpoint of step {step}: writing {tmp} failed: {reason}; nothing of it is "
-                                   f"left; the previous checkpoints are untouched: {kept or 'none'}") from exc
+        raise CheckpointWriteError(
+            getattr(exc, "errno", None) or 0,
+            f"checkpoint of step {step}: writing {tmp} failed: {reason}; nothing of it is "
+            f"left; the previous checkpoints are untouched: {kept or 'none'}",
+        ) from exc
     if final.exists():  # a re-run of the same step (e.g. after resuming at it)
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -191,8 +206,9 @@ class CheckpointWriter:
         self._error: BaseException | None = None
         self.last: tuple[Path, float] | None = None
 
-    def submit(self, run_dir: Path, step: int, weights: Any, tensors: dict[str, torch.Tensor],
-               state: dict[str, Any], keep: int) -> None:
+    def submit(
+        self, run_dir: Path, step: int, weights: Any, tensors: dict[str, torch.Tensor], state: dict[str, Any], keep: int
+    ) -> None:
         self.wait()
 
         def run() -> None:

@@ -67,7 +67,11 @@ class OptimConfig:
         for n in ("lr", "encoder_lr", "flow_head_lr", "weight_decay", "grad_clip", "warmup_epochs"):
             _num(getattr(self, n), f"optim.{n}")
         _num(self.eps, "optim.eps", strict=True)
-        _check(len(self.betas) == 2 and all(0.0 <= b < 1.0 for b in self.betas), "optim.betas", f"must be two numbers in [0, 1), got {self.betas!r}")
+        _check(
+            len(self.betas) == 2 and all(0.0 <= b < 1.0 for b in self.betas),
+            "optim.betas",
+            f"must be two numbers in [0, 1), got {self.betas!r}",
+        )
         _check(0.0 <= self.min_lr_ratio <= 1.0, "optim.min_lr_ratio", f"must be in [0, 1], got {self.min_lr_ratio!r}")
 
     def group_lrs(self) -> dict[str, float]:
@@ -161,10 +165,15 @@ class TrainConfig:
     them). Costs speed (docs/training.md, "GPU precision and determinism"); no effect on CPU results."""
 
     def __post_init__(self):
-        _check(self.model in MODEL_CONFIGS, "model", f"unknown model config {self.model!r}; known: {sorted(MODEL_CONFIGS)}")
+        _check(
+            self.model in MODEL_CONFIGS, "model", f"unknown model config {self.model!r}; known: {sorted(MODEL_CONFIGS)}"
+        )
         _check(isinstance(self.model_overrides, dict), "model_overrides", "must be a mapping")
-        _check(isinstance(self.mixture, str) and (self.mixture in MIXTURES or self.mixture.endswith((".yaml", ".yml"))),
-               "mixture", f"unknown mixture {self.mixture!r}; presets: {sorted(MIXTURES)} or a .yaml path")
+        _check(
+            isinstance(self.mixture, str) and (self.mixture in MIXTURES or self.mixture.endswith((".yaml", ".yml"))),
+            "mixture",
+            f"unknown mixture {self.mixture!r}; presets: {sorted(MIXTURES)} or a .yaml path",
+        )
         _check(isinstance(self.mixture_overrides, dict), "mixture_overrides", "must be a mapping")
         _check(isinstance(self.loss, dict), "loss", "must be a mapping")
         _int(self.epochs, "epochs", 1)
@@ -174,15 +183,22 @@ class TrainConfig:
         _check(self.device in DEVICES, "device", f"must be one of {DEVICES}, got {self.device!r}")
         _check(isinstance(self.gradient_checkpointing, bool), "gradient_checkpointing", "must be a bool")
         _check(isinstance(self.progress, bool), "progress", "must be a bool")
-        for n, lo in (("seed", 0), ("log_every", 1), ("checkpoint_every", 1), ("keep_checkpoints", 1), ("max_bad_steps", 1)):
+        for n, lo in (
+            ("seed", 0),
+            ("log_every", 1),
+            ("checkpoint_every", 1),
+            ("keep_checkpoints", 1),
+            ("max_bad_steps", 1),
+        ):
             _int(getattr(self, n), n, lo)
         if self.exit_after_step is not None:
             _int(self.exit_after_step, "exit_after_step", 1)
         _num(self.dist_timeout_s, "dist_timeout_s", strict=True)
         if self.hang_timeout_s is not None:
             _num(self.hang_timeout_s, "hang_timeout_s", strict=True)
-        _check(self.bad_data in BAD_DATA_POLICIES, "bad_data",
-               f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}")
+        _check(
+            self.bad_data in BAD_DATA_POLICIES, "bad_data", f"must be one of {BAD_DATA_POLICIES}, got {self.bad_data!r}"
+        )
         _int(self.max_bad_shards, "max_bad_shards", 0)
         _check(isinstance(self.deterministic, bool), "deterministic", "must be a bool")
         from train.losses import LossConfig  # validate the loss settings now, not at the first step
@@ -203,18 +219,39 @@ RESUME_KEYS = ("model", "model_overrides", "mixture", "mixture_overrides", "data
 
 
 def _paper() -> dict:
-    return {"model": "paper", "mixture": "paper", "epochs": 100, "amp": "bf16", "device": "cuda",
-            "optim": {"warmup_epochs": 10.0}, "log_every": 20, "checkpoint_every": 2000,
-            # 24 views of 518 x 518 keep >= 81 GiB of activations for backward without it (#25, docs/training.md)
-            "gradient_checkpointing": True}
+    return {
+        "model": "paper",
+        "mixture": "paper",
+        "epochs": 100,
+        "amp": "bf16",
+        "device": "cuda",
+        "optim": {"warmup_epochs": 10.0},
+        "log_every": 20,
+        "checkpoint_every": 2000,
+        # 24 views of 518 x 518 keep >= 81 GiB of activations for backward without it (#25, docs/training.md)
+        "gradient_checkpointing": True,
+    }
 
 
 def _smoke() -> dict:
     return {
-        "model": "tiny", "mixture": "synthetic", "epochs": 2, "steps_per_epoch": 15, "amp": "none", "device": "cpu",
-        "mixture_overrides": {"batches_per_epoch": 15, "resolution": {"base_size": 112}, "views": {"max_views_per_gpu": 6, "max_views": 3}},
+        "model": "tiny",
+        "mixture": "synthetic",
+        "epochs": 2,
+        "steps_per_epoch": 15,
+        "amp": "none",
+        "device": "cpu",
+        "mixture_overrides": {
+            "batches_per_epoch": 15,
+            "resolution": {"base_size": 112},
+            "views": {"max_views_per_gpu": 6, "max_views": 3},
+        },
         "optim": {"lr": 1e-3, "encoder_lr": 1e-4, "flow_head_lr": 3e-3, "warmup_epochs": 0.2, "weight_decay": 0.0},
-        "log_every": 1, "checkpoint_every": 10, "keep_checkpoints": 2, "out": "runs/smoke", "data": "out",
+        "log_every": 1,
+        "checkpoint_every": 10,
+        "keep_checkpoints": 2,
+        "out": "runs/smoke",
+        "data": "out",
     }
 
 

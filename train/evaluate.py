@@ -7,7 +7,7 @@ Protocol, manifest, metrics and outputs: docs/evaluation.md.
 
 from __future__ import annotations
 
-from train.evaluation import *  # the package's public names
+from train.evaluation import *  # noqa: F403 (the package's public names, listed in __all__)
 from train.evaluation import __all__ as _package_all
 from train.evaluation.cli import build_parser, main, run
 from train.evaluation.model_loading import load_checkpoint

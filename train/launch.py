@@ -48,8 +48,11 @@ from train.config import PRESETS, TrainConfig, resolve_config, resume_conflicts
 from train.planning import summary_lines
 
 #: Converter registry name of a mixture dataset folder, when it differs from the folder name.
-_CONVERTER = {"gcd_kubric": "kubric --variant gcd", "cotracker3_kubric": "kubric --variant cotracker",
-              "dynamic_replica": "dynamicreplica"}
+_CONVERTER = {
+    "gcd_kubric": "kubric --variant gcd",
+    "cotracker3_kubric": "kubric --variant cotracker",
+    "dynamic_replica": "dynamicreplica",
+}
 
 
 class LaunchError(ValueError):
@@ -61,19 +64,23 @@ def check_data(cfg: TrainConfig) -> None:
     mixture = load_mixture(cfg.mixture, cfg.data, {"seed": cfg.seed, **cfg.mixture_overrides})
     root = Path(cfg.data)
     if not root.is_dir():
-        raise LaunchError(f"data folder {root} does not exist; make it with e.g. "
-                          f"python -m datagen.convert --dataset synthetic --out {root / 'synthetic'}")
+        raise LaunchError(
+            f"data folder {root} does not exist; make it with e.g. "
+            f"python -m datagen.convert --dataset synthetic --out {root / 'synthetic'}"
+        )
     for d in mixture.datasets:
         if d.path is None:
             continue  # explicit shard URLs: checked by the loader
         folder = Path(d.path) if Path(d.path).is_absolute() else root / d.path
         if not (folder / "index.json").exists():
             name = _CONVERTER.get(d.name, d.name)
-            raise LaunchError(f"dataset {d.name!r}: {folder} has no index.json; convert it first: "
-                              f"python -m datagen.convert --dataset {name} --root NATIVE_ROOT --out {folder}"
-                              if name != "synthetic" else
-                              f"dataset {d.name!r}: {folder} has no index.json; make it with "
-                              f"python -m datagen.convert --dataset synthetic --out {folder}")
+            raise LaunchError(
+                f"dataset {d.name!r}: {folder} has no index.json; convert it first: "
+                f"python -m datagen.convert --dataset {name} --root NATIVE_ROOT --out {folder}"
+                if name != "synthetic"
+                else f"dataset {d.name!r}: {folder} has no index.json; make it with "
+                f"python -m datagen.convert --dataset synthetic --out {folder}"
+            )
 
 
 def check_resume(cfg: TrainConfig) -> None:
@@ -81,25 +88,48 @@ def check_resume(cfg: TrainConfig) -> None:
     if saved.exists():
         bad = resume_conflicts(json.loads(saved.read_text()), cfg)
         if bad:
-            raise LaunchError(f"{saved}: the run was started with a different {', '.join(bad)}; resuming it with this "
-                              "config would not continue the same run (use another --out, or the same settings)")
+            raise LaunchError(
+                f"{saved}: the run was started with a different {', '.join(bad)}; resuming it with this "
+                "config would not continue the same run (use another --out, or the same settings)"
+            )
 
 
 #: Signals torchrun forwards to the ranks (torchrun's default set plus SIGUSR1, Slurm's early warning).
 FORWARDED = "SIGTERM,SIGINT,SIGHUP,SIGQUIT,SIGUSR1"
 
 
-def torchrun_command(config_path: Path, nproc: int, nnodes: int, node_rank: int, endpoint: str | None,
-                     resume: str | None, run_id: str, max_restarts: int = 0, shutdown_timeout: int = 120) -> list[str]:
-    cmd = [sys.executable, "-m", "torch.distributed.run", f"--nproc-per-node={nproc}", f"--max-restarts={max_restarts}",
-           f"--signals-to-handle={FORWARDED}", f"--shutdown-timeout={shutdown_timeout}"]
+def torchrun_command(
+    config_path: Path,
+    nproc: int,
+    nnodes: int,
+    node_rank: int,
+    endpoint: str | None,
+    resume: str | None,
+    run_id: str,
+    max_restarts: int = 0,
+    shutdown_timeout: int = 120,
+) -> list[str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        f"--nproc-per-node={nproc}",
+        f"--max-restarts={max_restarts}",
+        f"--signals-to-handle={FORWARDED}",
+        f"--shutdown-timeout={shutdown_timeout}",
+    ]
     if nnodes == 1 and endpoint is None:
         cmd.append("--standalone")
     else:
         if endpoint is None:
             raise LaunchError("--nnodes > 1 needs --rdzv-endpoint HOST:PORT (the same on every node)")
-        cmd += [f"--nnodes={nnodes}", f"--node-rank={node_rank}", "--rdzv-backend=c10d",
-                f"--rdzv-endpoint={endpoint}", f"--rdzv-id={run_id}"]
+        cmd += [
+            f"--nnodes={nnodes}",
+            f"--node-rank={node_rank}",
+            "--rdzv-backend=c10d",
+            f"--rdzv-endpoint={endpoint}",
+            f"--rdzv-id={run_id}",
+        ]
     cmd += ["-m", "train.trainer", "--config", str(config_path)]
     if resume:
         cmd += ["--resume", resume]
@@ -135,29 +165,47 @@ def run_torchrun(cmd: list[str], run_dir: Path) -> int:
     marker = run_dir / lifecycle.PREEMPTED_FILE
     if marker.exists() and marker.stat().st_mtime >= t_start - 1:
         rec = json.loads(marker.read_text())
-        print(f"train.launch: stopped by {rec.get('signal')} after step {rec.get('step')}, checkpoint "
-              f"{rec.get('checkpoint')}; continue with --resume auto (exit {lifecycle.EXIT_PREEMPTED})",
-              file=sys.stderr, flush=True)
+        print(
+            f"train.launch: stopped by {rec.get('signal')} after step {rec.get('step')}, checkpoint "
+            f"{rec.get('checkpoint')}; continue with --resume auto (exit {lifecycle.EXIT_PREEMPTED})",
+            file=sys.stderr,
+            flush=True,
+        )
         return lifecycle.EXIT_PREEMPTED
     return rc
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m train.launch", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", default=None, help=f"one of {sorted(PRESETS)} (default: paper with GPUs, smoke without)")
+    parser.add_argument(
+        "--preset", default=None, help=f"one of {sorted(PRESETS)} (default: paper with GPUs, smoke without)"
+    )
     parser.add_argument("--data", default=None, help="data root of the mixture (default: the preset's)")
     parser.add_argument("--out", default=None, help="run directory (default: the preset's)")
-    parser.add_argument("--nproc-per-node", type=int, default=None, help="processes per node (default: visible GPUs, or 2 on CPU)")
+    parser.add_argument(
+        "--nproc-per-node", type=int, default=None, help="processes per node (default: visible GPUs, or 2 on CPU)"
+    )
     parser.add_argument("--nnodes", type=int, default=1)
     parser.add_argument("--node-rank", type=int, default=0)
     parser.add_argument("--rdzv-endpoint", default=None, help="HOST:PORT of the c10d rendezvous (multi-node)")
     parser.add_argument("--resume", default=None, help="'auto': continue from the newest complete checkpoint")
-    parser.add_argument("--max-restarts", type=int, default=0,
-                        help="torchrun restarts of the group after a rank fails (resuming from the newest checkpoint)")
-    parser.add_argument("--shutdown-timeout", type=int, default=120,
-                        help="seconds the ranks get to checkpoint and exit after a signal before torchrun kills them")
-    parser.add_argument("--dry-run", action="store_true",
-                        help="write RUN_DIR/config.json, print it and the torchrun command; start nothing")
+    parser.add_argument(
+        "--max-restarts",
+        type=int,
+        default=0,
+        help="torchrun restarts of the group after a rank fails (resuming from the newest checkpoint)",
+    )
+    parser.add_argument(
+        "--shutdown-timeout",
+        type=int,
+        default=120,
+        help="seconds the ranks get to checkpoint and exit after a signal before torchrun kills them",
+    )
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="write RUN_DIR/config.json, print it and the torchrun command; start nothing",
+    )
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=2e-5")
     args = parser.parse_intermixed_args(argv)  # key=value overrides may come between the options
     gpus = torch.cuda.device_count()
@@ -174,10 +222,13 @@ def main(argv: list[str] | None = None) -> int:
         if nproc is None:  # not `or`: an explicit 0 is an error, not the default
             nproc = gpus if cfg.device != "cpu" and gpus else 2
         if nproc < 1 or args.nnodes < 1 or not 0 <= args.node_rank < args.nnodes:
-            raise LaunchError(f"bad topology: --nproc-per-node {nproc}, --nnodes {args.nnodes}, --node-rank {args.node_rank}")
+            raise LaunchError(
+                f"bad topology: --nproc-per-node {nproc}, --nnodes {args.nnodes}, --node-rank {args.node_rank}"
+            )
         if args.max_restarts < 0 or args.shutdown_timeout < 0:
-            raise LaunchError(f"--max-restarts and --shutdown-timeout must be >= 0, got {args.max_restarts}, "
-                              f"{args.shutdown_timeout}")
+            raise LaunchError(
+                f"--max-restarts and --shutdown-timeout must be >= 0, got {args.max_restarts}, {args.shutdown_timeout}"
+            )
         try:
             check_data(cfg)
         except LaunchError as exc:
@@ -186,16 +237,30 @@ def main(argv: list[str] | None = None) -> int:
             _warn(f"{exc} (a real launch stops here)")
         if not args.dry_run and args.node_rank == 0:  # one owner per run folder (node 0 holds it for all nodes)
             lock = lifecycle.RunLock.acquire(Path(cfg.out), _warn)
-        if not args.resume and (Path(cfg.out) / "checkpoints").is_dir() and any((Path(cfg.out) / "checkpoints").iterdir()):
-            raise LaunchError(f"{cfg.out} already holds checkpoints: pass --resume auto to continue that run, "
-                              "or choose another --out")
+        if (
+            not args.resume
+            and (Path(cfg.out) / "checkpoints").is_dir()
+            and any((Path(cfg.out) / "checkpoints").iterdir())
+        ):
+            raise LaunchError(
+                f"{cfg.out} already holds checkpoints: pass --resume auto to continue that run, or choose another --out"
+            )
         if args.resume:
             if args.resume != "auto" and not Path(args.resume).is_dir():
                 raise LaunchError(f"--resume {args.resume}: not 'auto' nor a checkpoint folder")
             check_resume(cfg)
         config_path = Path(cfg.out) / "config.json"
-        cmd = torchrun_command(config_path, nproc, args.nnodes, args.node_rank, args.rdzv_endpoint, args.resume,
-                               Path(cfg.out).name or "any4d", args.max_restarts, args.shutdown_timeout)
+        cmd = torchrun_command(
+            config_path,
+            nproc,
+            args.nnodes,
+            args.node_rank,
+            args.rdzv_endpoint,
+            args.resume,
+            Path(cfg.out).name or "any4d",
+            args.max_restarts,
+            args.shutdown_timeout,
+        )
     except (ValueError, TypeError, lifecycle.RunLockError) as exc:
         if lock is not None:
             lock.release()

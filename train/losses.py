@@ -67,8 +67,21 @@ from model.compose import compose_points
 TERMS = ("rays", "rot", "trans", "depth", "pointmap", "scene_flow", "scale", "mask")
 """The loss terms, in the order of ``LossOutput.terms``."""
 
-_BATCH_KEYS = ("gt_pts3d", "gt_ray_dirs", "gt_depth_along_ray", "gt_cam_quats", "gt_cam_trans", "gt_scene_flow",
-               "gt_valid", "gt_flow_valid", "is_metric", "sup_depth", "sup_rays", "sup_pose", "sup_scene_flow")
+_BATCH_KEYS = (
+    "gt_pts3d",
+    "gt_ray_dirs",
+    "gt_depth_along_ray",
+    "gt_cam_quats",
+    "gt_cam_trans",
+    "gt_scene_flow",
+    "gt_valid",
+    "gt_flow_valid",
+    "is_metric",
+    "sup_depth",
+    "sup_rays",
+    "sup_pose",
+    "sup_scene_flow",
+)
 _PRED_KEYS = ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "metric_scale", "scene_flow")
 
 
@@ -165,19 +178,35 @@ def _check_inputs(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Te
         raise KeyError(f"any4d_loss: missing {', '.join(missing)}")
     b, v, _, h, w = batch["gt_pts3d"].shape
     shapes = {
-        "gt_ray_dirs": (b, v, 3, h, w), "gt_depth_along_ray": (b, v, 1, h, w), "gt_cam_quats": (b, v, 4),
-        "gt_cam_trans": (b, v, 3), "gt_scene_flow": (b, v, 3, h, w), "gt_valid": (b, v, h, w),
-        "gt_flow_valid": (b, v, h, w), "is_metric": (b,), "sup_depth": (b,), "sup_rays": (b,), "sup_pose": (b,),
+        "gt_ray_dirs": (b, v, 3, h, w),
+        "gt_depth_along_ray": (b, v, 1, h, w),
+        "gt_cam_quats": (b, v, 4),
+        "gt_cam_trans": (b, v, 3),
+        "gt_scene_flow": (b, v, 3, h, w),
+        "gt_valid": (b, v, h, w),
+        "gt_flow_valid": (b, v, h, w),
+        "is_metric": (b,),
+        "sup_depth": (b,),
+        "sup_rays": (b,),
+        "sup_pose": (b,),
         "sup_scene_flow": (b,),
     }
     pred_shapes = {
-        "ray_dirs": (b, v, 3, h, w), "depth_along_ray": (b, v, 1, h, w), "cam_quats": (b, v, 4),
-        "cam_trans": (b, v, 3), "metric_scale": (b, 1), "scene_flow": (b, v, 3, h, w),
-        "conf": (b, v, 1, h, w), "non_ambiguous_mask_logits": (b, v, 1, h, w),
+        "ray_dirs": (b, v, 3, h, w),
+        "depth_along_ray": (b, v, 1, h, w),
+        "cam_quats": (b, v, 4),
+        "cam_trans": (b, v, 3),
+        "metric_scale": (b, 1),
+        "scene_flow": (b, v, 3, h, w),
+        "conf": (b, v, 1, h, w),
+        "non_ambiguous_mask_logits": (b, v, 1, h, w),
     }
     bad = [f"batch[{k!r}] {tuple(batch[k].shape)} != {s}" for k, s in shapes.items() if tuple(batch[k].shape) != s]
-    bad += [f"pred[{k!r}] {tuple(pred[k].shape)} != {s}" for k, s in pred_shapes.items()
-            if k in pred and tuple(pred[k].shape) != s]
+    bad += [
+        f"pred[{k!r}] {tuple(pred[k].shape)} != {s}"
+        for k, s in pred_shapes.items()
+        if k in pred and tuple(pred[k].shape) != s
+    ]
     if bad:
         raise ValueError("any4d_loss: shape mismatch: " + "; ".join(bad))
 
@@ -189,8 +218,9 @@ def _masked_mean(err: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, t
     return total / count.clamp_min(1).to(err.dtype), count
 
 
-def per_sample_terms(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor],
-                     cfg: LossConfig) -> tuple[torch.Tensor, torch.Tensor]:
+def per_sample_terms(
+    pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor], cfg: LossConfig
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-sample term means (len(TERMS), B) and whether each sample carries each term (bool, same shape).
 
     A mean where the sample does not carry the term is finite but meaningless (it is weighted 0).
@@ -198,8 +228,8 @@ def per_sample_terms(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch
     _check_inputs(pred, batch, cfg)
     dt = torch.promote_types(pred["depth_along_ray"].dtype, torch.float32)
     eps = cfg.eps
-    valid = batch["gt_valid"].bool()                      # (B, V, H, W)
-    flow_valid = batch["gt_flow_valid"].bool()            # (B, V, H, W), on the reference grid
+    valid = batch["gt_valid"].bool()  # (B, V, H, W)
+    flow_valid = batch["gt_flow_valid"].bool()  # (B, V, H, W), on the reference grid
     flag = {k: batch[k].bool() for k in ("is_metric", "sup_depth", "sup_rays", "sup_pose", "sup_scene_flow")}
     b = valid.shape[0]
     p = {k: pred[k].to(dt) for k in _PRED_KEYS}
@@ -213,8 +243,8 @@ def per_sample_terms(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch
     z_mean, n_pts = _masked_mean(_norm(pts_gt, 2), valid)
     z_pr_mean, _ = _masked_mean(_norm(pts_pr, 2), valid)
     has_z = n_pts > 0
-    z = torch.where(has_z, z_mean, torch.ones_like(z_mean)).clamp_min(eps)              # (B,)
-    z_pr = torch.where(has_z, z_pr_mean, torch.ones_like(z_pr_mean)).clamp_min(eps)     # (B,)
+    z = torch.where(has_z, z_mean, torch.ones_like(z_mean)).clamp_min(eps)  # (B,)
+    z_pr = torch.where(has_z, z_pr_mean, torch.ones_like(z_pr_mean)).clamp_min(eps)  # (B,)
     z5, z5_pr = z.view(b, 1, 1, 1, 1), z_pr.view(b, 1, 1, 1, 1)
 
     def log_err(x: torch.Tensor, x_pr: torch.Tensor) -> torch.Tensor:  # (B, V, C, H, W) -> (B, V, H, W)
@@ -262,8 +292,13 @@ def per_sample_terms(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch
     return torch.stack([means[k] for k in TERMS]), torch.stack([carry[k] for k in TERMS])
 
 
-def any4d_loss(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor], cfg: LossConfig | None = None,
-               process_group: dist.ProcessGroup | None = None, distributed: bool | None = None) -> LossOutput:
+def any4d_loss(
+    pred: Mapping[str, torch.Tensor],
+    batch: Mapping[str, torch.Tensor],
+    cfg: LossConfig | None = None,
+    process_group: dist.ProcessGroup | None = None,
+    distributed: bool | None = None,
+) -> LossOutput:
     """The Any4D loss of one batch (see the module docstring for the terms and the averaging).
 
     Args:
@@ -281,8 +316,8 @@ def any4d_loss(pred: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tenso
     cfg = LossConfig() if cfg is None else cfg
     means, carry = per_sample_terms(pred, batch, cfg)
     carryf = carry.to(means.dtype)
-    local_sum = torch.where(carry, means, torch.zeros_like(means)).sum(1)   # (K,), differentiable
-    local_count = carryf.sum(1)                                            # (K,)
+    local_sum = torch.where(carry, means, torch.zeros_like(means)).sum(1)  # (K,), differentiable
+    local_count = carryf.sum(1)  # (K,)
     if distributed is None:
         distributed = dist.is_available() and dist.is_initialized()
     if distributed:

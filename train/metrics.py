@@ -125,8 +125,13 @@ def epe(pred: Any, gt: Any, mask: Any = None) -> float:
     return float(d.mean())
 
 
-def apd(pred: Any, gt: Any, mask: Any = None, thresholds: Sequence[float] = ST4RTRACK_APD_THRESHOLDS,
-        return_per_threshold: bool = False):
+def apd(
+    pred: Any,
+    gt: Any,
+    mask: Any = None,
+    thresholds: Sequence[float] = ST4RTRACK_APD_THRESHOLDS,
+    return_per_threshold: bool = False,
+):
     """Average percent of points within delta: mean over thresholds of mean(|pred - gt| <= thr).
 
     pred, gt: (N, 3) or (..., 3) metres; mask: pred.shape[:-1] bool; thresholds in metres,
@@ -302,8 +307,14 @@ def delta_inlier(pred: Any, gt: Any, mask: Any = None, threshold: float = 1.25) 
     return float(np.mean(np.maximum(p / g, g / p) < threshold))
 
 
-def video_depth_metrics(pred: Any, gt: Any, mask: Any = None, align: str = "scale&shift",
-                        max_depth: float | None = None, post_clip_max: float | None = None) -> dict:
+def video_depth_metrics(
+    pred: Any,
+    gt: Any,
+    mask: Any = None,
+    align: str = "scale&shift",
+    max_depth: float | None = None,
+    post_clip_max: float | None = None,
+) -> dict:
     """Per-sequence video-depth evaluation: align once over the whole sequence, then Abs Rel and delta.
 
     pred, gt: (T, H, W) (or (H, W)) depth of one sequence; mask: optional extra validity (same shape).
@@ -333,8 +344,13 @@ def video_depth_metrics(pred: Any, gt: Any, mask: Any = None, align: str = "scal
     q = s * p + t
     if post_clip_max is not None:
         q = np.minimum(q, post_clip_max)
-    return {"abs_rel": abs_rel(q, g, m), "delta_1.25": delta_inlier(q, g, m, 1.25), "scale": s, "shift": t,
-            "valid_pixels": int(m.sum())}
+    return {
+        "abs_rel": abs_rel(q, g, m),
+        "delta_1.25": delta_inlier(q, g, m, 1.25),
+        "scale": s,
+        "shift": t,
+        "valid_pixels": int(m.sum()),
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -348,7 +364,7 @@ def _local_tracks(gt_occ, gt_tr, pr_occ, pr_tr, thresh):
     n = gt_occ.shape[0]
     out_g, out_p, out_go, out_po = [], [], [], []
     for i in range(n):
-        near = (np.sum((gt_tr - gt_tr[i:i + 1]) ** 2, axis=-1) < thresh * thresh).reshape(-1)
+        near = (np.sum((gt_tr - gt_tr[i : i + 1]) ** 2, axis=-1) < thresh * thresh).reshape(-1)
         out_g.append(gt_tr.reshape(-1, 3)[near])
         out_p.append(pr_tr.reshape(-1, 3)[near])
         out_go.append(gt_occ.reshape(-1)[near])
@@ -365,15 +381,27 @@ def _local_tracks(gt_occ, gt_tr, pr_occ, pr_tr, thresh):
     go, po = pad(out_go, (), bool), pad(out_po, (), bool)
     valid = pad([np.ones(x.shape[0]) for x in out_go], (), np.float64)
     weight = np.sum(1.0 - gt_occ, axis=1, keepdims=True) / np.maximum(
-        1.0, np.sum((1.0 - go) * valid, axis=1, keepdims=True))
+        1.0, np.sum((1.0 - go) * valid, axis=1, keepdims=True)
+    )
     return go, g, po, p, valid * weight
 
 
-def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_visible: Any, intrinsics: Any,
-                     *, scaling: str = "median", query_points: Any = None,
-                     use_fixed_metric_threshold: bool = False, get_trackwise_metrics: bool = False,
-                     local_neighborhood_thresh: float = 0.05, order: str = "t n",
-                     image_hw: tuple[int, int] | None = None, metric_eval_resolution: int = 256) -> dict:
+def tapvid3d_metrics(
+    pred_tracks: Any,
+    gt_tracks: Any,
+    pred_visible: Any,
+    gt_visible: Any,
+    intrinsics: Any,
+    *,
+    scaling: str = "median",
+    query_points: Any = None,
+    use_fixed_metric_threshold: bool = False,
+    get_trackwise_metrics: bool = False,
+    local_neighborhood_thresh: float = 0.05,
+    order: str = "t n",
+    image_hw: tuple[int, int] | None = None,
+    metric_eval_resolution: int = 256,
+) -> dict:
     """TAPVid-3D metrics of one video, as tapnet ``compute_tapvid3d_metrics``.
 
     Shapes (``order='t n'``, the TAPVid-3D npz layout; ``'n t'`` swaps the first two axes):
@@ -410,26 +438,32 @@ def tapvid3d_metrics(pred_tracks: Any, gt_tracks: Any, pred_visible: Any, gt_vis
     aliases ``apd``, ``aj``, ``oa``, plus ``scale_factor``. All NaN (with a warning) when no point is
     visible in the ground truth.
     """
-    pr, gt, pvis, gvis, intr = _tapvid3d_inputs(pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsics,
-                                                order, image_hw, metric_eval_resolution)
+    pr, gt, pvis, gvis, intr = _tapvid3d_inputs(
+        pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsics, order, image_hw, metric_eval_resolution
+    )
     gocc, pocc = ~gvis, ~pvis
     if not gvis.any():
         return _tapvid3d_nan(gt.shape[0], get_trackwise_metrics)
-    scale, gocc, gt, pocc, pr, weights = _tapvid3d_scale(pr, gt, gocc, pocc, scaling, query_points,
-                                                         local_neighborhood_thresh)
-    out = _tapvid3d_threshold_scores(pr * scale, gt, gocc, pocc, weights, intr, use_fixed_metric_threshold,
-                                     get_trackwise_metrics)
+    scale, gocc, gt, pocc, pr, weights = _tapvid3d_scale(
+        pr, gt, gocc, pocc, scaling, query_points, local_neighborhood_thresh
+    )
+    out = _tapvid3d_threshold_scores(
+        pr * scale, gt, gocc, pocc, weights, intr, use_fixed_metric_threshold, get_trackwise_metrics
+    )
     out["scale_factor"] = scale if np.ndim(scale) == 0 else np.asarray(scale).reshape(scale.shape[:-1])
     return out
 
 
-_TAPVID3D_KEYS = (["occlusion_accuracy"]
-                  + [f"{n}_{k}" for k in TAPVID3D_PIXEL_THRESHOLDS for n in ("pts_within", "jaccard")]
-                  + ["average_jaccard", "average_pts_within_thresh"])
+_TAPVID3D_KEYS = (
+    ["occlusion_accuracy"]
+    + [f"{n}_{k}" for k in TAPVID3D_PIXEL_THRESHOLDS for n in ("pts_within", "jaccard")]
+    + ["average_jaccard", "average_pts_within_thresh"]
+)
 
 
-def _tapvid3d_inputs(pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsics, order, image_hw,
-                     metric_eval_resolution):
+def _tapvid3d_inputs(
+    pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsics, order, image_hw, metric_eval_resolution
+):
     """Step 1 of :func:`tapvid3d_metrics`: the inputs checked, as float64 / bool arrays in (N, T) order (tracks
     first), and the intrinsics [fx, fy, cx, cy] rescaled to ``metric_eval_resolution`` short side when
     ``image_hw`` is given."""
@@ -439,10 +473,17 @@ def _tapvid3d_inputs(pred_tracks, gt_tracks, pred_visible, gt_visible, intrinsic
     pvis, gvis = _np(pred_visible, dtype=None).astype(bool), _np(gt_visible, dtype=None).astype(bool)
     if order == "t n":
         pr, gt, pvis, gvis = (np.swapaxes(x, 0, 1) for x in (pr, gt, pvis, gvis))
-    if pr.shape != gt.shape or pr.ndim != 3 or pr.shape[-1] != 3 or pvis.shape != gt.shape[:2] \
-            or gvis.shape != gt.shape[:2]:
-        raise ValueError(f"tapvid3d_metrics: shapes pred {pr.shape} gt {gt.shape} "
-                         f"pred_visible {pvis.shape} gt_visible {gvis.shape} disagree")
+    if (
+        pr.shape != gt.shape
+        or pr.ndim != 3
+        or pr.shape[-1] != 3
+        or pvis.shape != gt.shape[:2]
+        or gvis.shape != gt.shape[:2]
+    ):
+        raise ValueError(
+            f"tapvid3d_metrics: shapes pred {pr.shape} gt {gt.shape} "
+            f"pred_visible {pvis.shape} gt_visible {gvis.shape} disagree"
+        )
     intr = _np(intrinsics).reshape(-1)
     if intr.shape != (4,):
         raise ValueError("tapvid3d_metrics: intrinsics must be [fx, fy, cx, cy]")
@@ -456,8 +497,9 @@ def _tapvid3d_nan(n_tracks: int, trackwise: bool) -> dict:
     """The all-NaN result (with one warning) when no point is visible in the ground truth."""
     v = _nan("tapvid3d_metrics", "no point visible in the ground truth")
     out = {k: (np.full(n_tracks, v) if trackwise else v) for k in _TAPVID3D_KEYS}
-    out.update(apd=out["average_pts_within_thresh"], aj=out["average_jaccard"], oa=out["occlusion_accuracy"],
-               scale_factor=v)
+    out.update(
+        apd=out["average_pts_within_thresh"], aj=out["average_jaccard"], oa=out["occlusion_accuracy"], scale_factor=v
+    )
     return out
 
 
@@ -483,8 +525,8 @@ def _tapvid3d_scale(pr, gt, gocc, pocc, scaling, query_points, local_neighborhoo
             # as tapnet: gather first, then row i (track i's neighbourhood) is scaled by track i's factor
             gocc, gt, pocc, pr, weights = _local_tracks(gocc, gt, pocc, pr, local_neighborhood_thresh)
         return scale, gocc, gt, pocc, pr, weights
-    pred_norms = np.sqrt(np.maximum(1e-12, np.sum(pr ** 2, axis=-1)))
-    gt_norms = np.sqrt(np.maximum(1e-12, np.sum(gt ** 2, axis=-1)))
+    pred_norms = np.sqrt(np.maximum(1e-12, np.sum(pr**2, axis=-1)))
+    gt_norms = np.sqrt(np.maximum(1e-12, np.sum(gt**2, axis=-1)))
     either = gocc | pocc
     pn, gn = np.where(either, np.nan, pred_norms), np.where(either, np.nan, gt_norms)
     if scaling == "median_on_queries":
@@ -531,8 +573,11 @@ def _tapvid3d_threshold_scores(pr, gt, gocc, pocc, weights, intr, use_fixed, tra
         out["average_jaccard"] = _scalar(np.mean(np.stack(jacs), axis=0))
         out["average_pts_within_thresh"] = _scalar(np.mean(np.stack(fracs), axis=0))
     out["occlusion_accuracy"] = _scalar(out["occlusion_accuracy"])
-    out["apd"], out["aj"], out["oa"] = out["average_pts_within_thresh"], out["average_jaccard"], \
-        out["occlusion_accuracy"]
+    out["apd"], out["aj"], out["oa"] = (
+        out["average_pts_within_thresh"],
+        out["average_jaccard"],
+        out["occlusion_accuracy"],
+    )
     return out
 
 

@@ -203,7 +203,7 @@ def plot_metrics(records: list[dict], out_png: str | os.PathLike, title: str, sm
                     ax.axvline(s, color="red", linewidth=0.6, alpha=0.5)
                 ax.plot([], [], color="red", linewidth=0.6, label=f"skipped steps ({len(skipped)})")
                 ax.legend(fontsize=7, loc="best")
-    for ax in axes[len(panels):]:
+    for ax in axes[len(panels) :]:
         ax.set_visible(False)
     last = records[-1]
     sub = f"step {last['step']}" + (f", epoch {last['epoch']}" if "epoch" in last else "")

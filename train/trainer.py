@@ -104,8 +104,12 @@ def setup_distributed(device: str, timeout_s: float | None = None) -> DistContex
         dev = torch.device("cpu")
     if world > 1 and not dist.is_initialized():
         timeout = None if timeout_s is None else timedelta(seconds=timeout_s)
-        dist.init_process_group("nccl" if use_cuda else "gloo", device_id=dev if use_cuda else None, timeout=timeout,
-                                **lifecycle.restart_store(rank, world, timeout))
+        dist.init_process_group(
+            "nccl" if use_cuda else "gloo",
+            device_id=dev if use_cuda else None,
+            timeout=timeout,
+            **lifecycle.restart_store(rank, world, timeout),
+        )
     return DistContext(rank, world, local, dev)
 
 
@@ -137,8 +141,10 @@ def param_groups(model: torch.nn.Module, cfg: TrainConfig) -> list[dict]:
         group = next(g for g, match in GROUPS if match(name))
         decay = p.ndim >= 2 and not any(name.endswith(k) for k in NO_DECAY)
         buckets.setdefault((group, decay), []).append(p)
-    return [{"params": ps, "name": g, "lr": lrs[g], "base_lr": lrs[g], "weight_decay": cfg.optim.weight_decay if d else 0.0}
-            for (g, d), ps in sorted(buckets.items())]
+    return [
+        {"params": ps, "name": g, "lr": lrs[g], "base_lr": lrs[g], "weight_decay": cfg.optim.weight_decay if d else 0.0}
+        for (g, d), ps in sorted(buckets.items())
+    ]
 
 
 def initialise(model: Any4D, cfg: TrainConfig, log: Callable[[str], None]) -> None:
@@ -146,7 +152,9 @@ def initialise(model: Any4D, cfg: TrainConfig, log: Callable[[str], None]) -> No
     if cfg.init.weights:
         log(f"init weights {cfg.init.weights}: {load_weights(model, cfg.init.weights).summary()}")
     if cfg.init.official:
-        mapped, report = map_official_state_dict(read_official_state_dict(cfg.init.official), model, cfg.init.official_source)
+        mapped, report = map_official_state_dict(
+            read_official_state_dict(cfg.init.official), model, cfg.init.official_source
+        )
         if not report.ok:
             raise ValueError(f"init.official {cfg.init.official} does not match the model: {report.summary()}")
         model.load_state_dict(mapped, strict=False)
@@ -170,13 +178,16 @@ class Trainer:
         self.loss_cfg = LossConfig(**cfg.loss)
         configure_determinism(cfg.deterministic, ctx.device)
         torch.manual_seed(cfg.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
-        model_cfg = make_config(cfg.model, {**cfg.model_overrides, "gradient_checkpointing": cfg.gradient_checkpointing})
+        model_cfg = make_config(
+            cfg.model, {**cfg.model_overrides, "gradient_checkpointing": cfg.gradient_checkpointing}
+        )
         self.model = Any4D(model_cfg)
         initialise(self.model, cfg, self.log)
         self.model.to(ctx.device).train()
         # fused: the skip of a non-finite step happens on the device (``found_inf``), with no host sync
-        self.optimizer = torch.optim.AdamW(param_groups(self.model, cfg), betas=tuple(cfg.optim.betas),
-                                           eps=cfg.optim.eps, fused=True)
+        self.optimizer = torch.optim.AdamW(
+            param_groups(self.model, cfg), betas=tuple(cfg.optim.betas), eps=cfg.optim.eps, fused=True
+        )
         self.net = wrap_ddp(self.model, ctx)
         mixture = load_mixture(cfg.mixture, cfg.data, bad_data_overrides(cfg))
         self.loader = build_loader(mixture, ctx.rank, ctx.world_size, 0, device=ctx.device)
@@ -243,8 +254,15 @@ class Trainer:
             self.heartbeat.pause()  # no step while rank 0 waits for the disk
         self.settle()  # the pending steps' skip count goes into the checkpoint (a no-op when settled)
         rng = rng_state()
-        ranks = self._gather({"loader": self.loader.state_dict(), "numpy": rng["numpy"], "python": rng["python"],
-                              "torch": rng["torch"], "cuda": rng.get("cuda")})
+        ranks = self._gather(
+            {
+                "loader": self.loader.state_dict(),
+                "numpy": rng["numpy"],
+                "python": rng["python"],
+                "torch": rng["torch"],
+                "cuda": rng.get("cuda"),
+            }
+        )
         self.saved_step = self.step
         if self.ctx.is_main:
             t0 = time.perf_counter()
@@ -253,10 +271,15 @@ class Trainer:
                 tensors[f"rng/torch/{r}"] = st["torch"]
                 if st["cuda"] is not None:
                     tensors[f"rng/cuda/{r}"] = st["cuda"]
-            state = {"epoch": self.step // self.steps_per_epoch, "world_size": self.ctx.world_size,
-                     "config": self.cfg.to_dict(), "optimizer": optim_meta, "skipped_total": self.skipped_total,
-                     "bad_shards": sorted(self.bad_shards.shards),
-                     "ranks": [{"loader": st["loader"], "numpy": st["numpy"], "python": st["python"]} for st in ranks]}
+            state = {
+                "epoch": self.step // self.steps_per_epoch,
+                "world_size": self.ctx.world_size,
+                "config": self.cfg.to_dict(),
+                "optimizer": optim_meta,
+                "skipped_total": self.skipped_total,
+                "bad_shards": sorted(self.bad_shards.shards),
+                "ranks": [{"loader": st["loader"], "numpy": st["numpy"], "python": st["python"]} for st in ranks],
+            }
             weights, tensors = snapshot(self.model, tensors)
             self.snapshot_s = time.perf_counter() - t0
             self.writer.submit(self.run_dir, self.step, weights, tensors, state, self.cfg.keep_checkpoints)
@@ -278,7 +301,9 @@ class Trainer:
         if bad:
             raise ValueError(f"{ckpt.path} was written with a different {', '.join(bad)}: cannot resume exactly")
         if ckpt.state["world_size"] != self.ctx.world_size:
-            raise ValueError(f"{ckpt.path} was written by {ckpt.state['world_size']} processes, this run has {self.ctx.world_size}")
+            raise ValueError(
+                f"{ckpt.path} was written by {ckpt.state['world_size']} processes, this run has {self.ctx.world_size}"
+            )
         load_weights(self.model, ckpt.path / "model.safetensors")
         tensors = ckpt.tensors()
         self.optimizer.load_state_dict(optimizer_from_flat(tensors, ckpt.state["optimizer"]))
@@ -339,8 +364,9 @@ class Trainer:
         self.step += 1
         logged = list(out.logged)
         values = torch.stack([out.logged[k].detach().float() for k in logged] + [grad_norm.detach().float()])
-        self._pending.append({"step": self.step, "lr": lrs, "names": names, "logged": logged,
-                              "values": torch.cat([values, flags])})
+        self._pending.append(
+            {"step": self.step, "lr": lrs, "names": names, "logged": logged, "values": torch.cat([values, flags])}
+        )
         return self.settle()[-1] if sync else None
 
     def settle(self) -> list[dict]:
@@ -355,28 +381,43 @@ class Trainer:
         for p, row in zip(pending, rows):
             n = len(p["logged"])
             logged = dict(zip(p["logged"], row[:n]))
-            grad_norm, flags = row[n], row[n + 1:]
+            grad_norm, flags = row[n], row[n + 1 :]
             bad_terms = [k for k, f in zip(p["names"] + ["total", "grad_norm"], flags) if f]
             skipped = bool(bad_terms)
             if skipped:
                 self.bad_in_a_row += 1
                 self.skipped_total += 1
-                self.log(f"step {p['step']}: non-finite {', '.join(bad_terms)} on some rank: step skipped on every "
-                         f"rank ({self.bad_in_a_row} in a row, {self.skipped_total} in total)")
+                self.log(
+                    f"step {p['step']}: non-finite {', '.join(bad_terms)} on some rank: step skipped on every "
+                    f"rank ({self.bad_in_a_row} in a row, {self.skipped_total} in total)"
+                )
                 if self.bad_in_a_row >= self.cfg.max_bad_steps:
-                    raise FloatingPointError(f"step {p['step']}: {self.bad_in_a_row} non-finite steps in a row "
-                                             f"(max_bad_steps); non-finite: {', '.join(bad_terms)}")
+                    raise FloatingPointError(
+                        f"step {p['step']}: {self.bad_in_a_row} non-finite steps in a row "
+                        f"(max_bad_steps); non-finite: {', '.join(bad_terms)}"
+                    )
             else:
                 self.bad_in_a_row = 0
-            records.append({"step": p["step"], "epoch": (p["step"] - 1) // self.steps_per_epoch,
-                            "total": logged.pop("total"), "terms": logged, "lr": p["lr"], "grad_norm": grad_norm,
-                            "skipped": skipped})
+            records.append(
+                {
+                    "step": p["step"],
+                    "epoch": (p["step"] - 1) // self.steps_per_epoch,
+                    "total": logged.pop("total"),
+                    "terms": logged,
+                    "lr": p["lr"],
+                    "grad_norm": grad_norm,
+                    "skipped": skipped,
+                }
+            )
         return records
 
     def _settle_due(self) -> bool:
         """Whether a checkpoint or the testing exit follows this step (they read the skip counts)."""
-        return (self.step % self.cfg.checkpoint_every == 0 or self.step % self.steps_per_epoch == 0
-                or self.cfg.exit_after_step == self.step)
+        return (
+            self.step % self.cfg.checkpoint_every == 0
+            or self.step % self.steps_per_epoch == 0
+            or self.cfg.exit_after_step == self.step
+        )
 
     def _rates(self, window: "_Window") -> dict:
         """views_per_s (all ranks) and data_wait (this rank) over the steps since the last logged one."""
@@ -395,8 +436,13 @@ class Trainer:
             (self.run_dir / lifecycle.PREEMPTED_FILE).unlink(missing_ok=True)
         from tqdm import tqdm
 
-        bar = tqdm(total=self.total_steps, initial=self.step, disable=not (self.ctx.is_main and self.cfg.progress),
-                   desc="train", dynamic_ncols=True)
+        bar = tqdm(
+            total=self.total_steps,
+            initial=self.step,
+            disable=not (self.ctx.is_main and self.cfg.progress),
+            desc="train",
+            dynamic_ncols=True,
+        )
         first_epoch = self.step // self.steps_per_epoch
         for epoch in range(first_epoch, self.cfg.epochs):
             self.loader.set_epoch(epoch)
@@ -446,15 +492,18 @@ class Trainer:
         except (LoaderError, *CORRUPT_SHARD_ERRORS) as exc:
             raise lifecycle.BadDataError(
                 f"rank {self.ctx.rank}, step {self.step + 1} (batch {self.loader.batches} of epoch "
-                f"{self.loader.epoch}): bad data (bad_data={self.cfg.bad_data}): {exc}") from exc
+                f"{self.loader.epoch}): bad data (bad_data={self.cfg.bad_data}): {exc}"
+            ) from exc
 
     def _sync_bad_shards(self) -> int:
         """Merge the shards skipped by every rank (one gather; at log steps, the same on every rank); the
         number of distinct bad shards so far. Raises BadDataError past ``max_bad_shards``."""
         if self.cfg.bad_data == "skip":
             for url in self.bad_shards.sync(self.loader.stats()["bad_shards"], self.step):
-                self.log(f"step {self.step}: corrupt shard skipped for the rest of the epoch: {url} "
-                         f"({len(self.bad_shards.shards)} of max_bad_shards={self.cfg.max_bad_shards})")
+                self.log(
+                    f"step {self.step}: corrupt shard skipped for the rest of the epoch: {url} "
+                    f"({len(self.bad_shards.shards)} of max_bad_shards={self.cfg.max_bad_shards})"
+                )
         return len(self.bad_shards.shards)
 
     def _after_step(self) -> bool:
@@ -471,16 +520,25 @@ class Trainer:
         else:
             self.writer.wait()
         if self.ctx.is_main:
-            record = {"step": self.step, "signal": self.stop.signal_name, "checkpoint": str(self.writer.last[0])
-                      if self.writer.last else None, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+            record = {
+                "step": self.step,
+                "signal": self.stop.signal_name,
+                "checkpoint": str(self.writer.last[0]) if self.writer.last else None,
+                "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            }
             (self.run_dir / lifecycle.PREEMPTED_FILE).write_text(json.dumps(record) + "\n")
-        self.log(f"stopped by {self.stop.signal_name} after step {self.step} with a checkpoint; "
-                 "continue with --resume auto")
+        self.log(
+            f"stopped by {self.stop.signal_name} after step {self.step} with a checkpoint; continue with --resume auto"
+        )
         return True
 
     def summary(self, preempted: bool = False) -> dict:
-        out = {"steps": self.step, "skipped": self.skipped_total, "bad_shards": sorted(self.bad_shards.shards),
-               "preempted": preempted}
+        out = {
+            "steps": self.step,
+            "skipped": self.skipped_total,
+            "bad_shards": sorted(self.bad_shards.shards),
+            "preempted": preempted,
+        }
         if self.ctx.is_main:
             (self.run_dir / "report.json").write_text(json.dumps(out, indent=1) + "\n")
         return out
@@ -501,8 +559,9 @@ def wrap_ddp(model: torch.nn.Module, ctx: DistContext) -> torch.nn.Module:
     the paper model's trainable parameters)."""
     if not ctx.distributed:
         return model
-    return DistributedDataParallel(model, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None,
-                                   gradient_as_bucket_view=True)
+    return DistributedDataParallel(
+        model, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None, gradient_as_bucket_view=True
+    )
 
 
 #: cuBLAS workspace setting that makes cuBLAS results reproducible (CUDA docs, "Results reproducibility").
@@ -544,7 +603,9 @@ def bad_data_overrides(cfg: TrainConfig) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m train.trainer", description="one rank of a training run (use train.launch)")
+    parser = argparse.ArgumentParser(
+        prog="python -m train.trainer", description="one rank of a training run (use train.launch)"
+    )
     parser.add_argument("--config", type=Path, required=True, help="resolved TrainConfig JSON (train.launch writes it)")
     parser.add_argument("--resume", default=None, help="'auto' or a checkpoint folder")
     args = parser.parse_args(argv)
@@ -568,8 +629,10 @@ def main(argv: list[str] | None = None) -> int:
         summary = trainer.train()
         trainer.heartbeat.stop()
         bad = f", {len(summary['bad_shards'])} corrupt shard(s) skipped" if summary["bad_shards"] else ""
-        trainer.log(f"{'preempted' if summary['preempted'] else 'done'}: {summary['steps']} steps, "
-                    f"{summary['skipped']} skipped{bad}; run in {cfg.out}")
+        trainer.log(
+            f"{'preempted' if summary['preempted'] else 'done'}: {summary['steps']} steps, "
+            f"{summary['skipped']} skipped{bad}; run in {cfg.out}"
+        )
     finally:
         if dist.is_initialized():
             dist.destroy_process_group()

@@ -96,9 +96,14 @@ class Converter:
         exactly where coverage() says depth / tracks / doppler are not "absent"."""
         cov = self.coverage()
         present = {q: cov.get(q).kind != "absent" for q in ("depth", "tracks", "doppler")}
-        return (("frame.json", self.rgb_field()) + (("depth.exr",) if present["depth"] else ()) + ("mask.png",)
-                + (("inst.png",) if self.has_inst else ()) + (("tracks.npz",) if present["tracks"] else ())
-                + (("doppler.exr",) if present["doppler"] else ()))
+        return (
+            ("frame.json", self.rgb_field())
+            + (("depth.exr",) if present["depth"] else ())
+            + ("mask.png",)
+            + (("inst.png",) if self.has_inst else ())
+            + (("tracks.npz",) if present["tracks"] else ())
+            + (("doppler.exr",) if present["doppler"] else ())
+        )
 
     def rgb_field(self) -> str:
         """``rgb.png`` with ``--rgb-lossless``, else ``rgb.jpg``."""
@@ -117,7 +122,9 @@ class Converter:
         ``name``)."""
         splits = self.manifest()["splits"] if splits is None else splits
         if split not in splits:
-            raise ValueError(f"unknown {what or self.name} split {split!r}; manifests/{self.name}.yaml defines {sorted(splits)}")
+            raise ValueError(
+                f"unknown {what or self.name} split {split!r}; manifests/{self.name}.yaml defines {sorted(splits)}"
+            )
         return splits[split]
 
     def split_folder_scenes(self, entries, what: str, layout: str) -> list[str]:
@@ -127,7 +134,11 @@ class Converter:
         ``layout`` when nothing is found."""
         splits = self.manifest()["splits"]
         split = self.options.split
-        chosen = {split: self.split_spec(split, splits)} if split else {k: v for k, v in splits.items() if not v.get("scenes")}
+        chosen = (
+            {split: self.split_spec(split, splits)}
+            if split
+            else {k: v for k, v in splits.items() if not v.get("scenes")}
+        )
         out = []
         for name, spec in chosen.items():
             d = self.root / spec["dir"]
@@ -139,8 +150,10 @@ class Converter:
                 found = [s for s in found if s in set(spec["scenes"])]
             out += [f"{spec['dir']}/{s}" for s in found]
         if not out:
-            raise ValueError(f"no {what} under {self.root} (expected {layout} with split folders "
-                             f"{sorted({v['dir'] for v in chosen.values()})})")
+            raise ValueError(
+                f"no {what} under {self.root} (expected {layout} with split folders "
+                f"{sorted({v['dir'] for v in chosen.values()})})"
+            )
         return sorted(set(out))
 
     def split_scenes(self, found: list[str], split: str | None, where: object) -> list[str]:

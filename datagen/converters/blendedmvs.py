@@ -91,31 +91,44 @@ def read_cam_txt(path: Path, rotation_tolerance: float = 1e-3) -> Camera:
             raise ConversionError(path, f"malformed cam file: no '{tag}' line")
         k = lines.index(tag)
         # rows run to the next tag line (a missing row must not swallow the next block's tag)
-        stop = next((j for j in range(k + 1, min(k + 1 + rows, len(lines))) if lines[j] in ("extrinsic", "intrinsic")), k + 1 + rows)
-        body = lines[k + 1:stop]
+        stop = next(
+            (j for j in range(k + 1, min(k + 1 + rows, len(lines))) if lines[j] in ("extrinsic", "intrinsic")),
+            k + 1 + rows,
+        )
+        body = lines[k + 1 : stop]
         try:
             M = np.array([[float(v) for v in ln.split()] for ln in body], dtype=np.float64)
         except ValueError as e:
             raise ConversionError(path, f"malformed cam file: non-numeric '{tag}' row ({e})") from None
         if M.shape != (rows, cols) or not np.all(np.isfinite(M)):
-            raise ConversionError(path, f"malformed cam file: '{tag}' must be {rows} rows of {cols} finite numbers, "
-                                        f"got {[ln.split() for ln in body]}")
+            raise ConversionError(
+                path,
+                f"malformed cam file: '{tag}' must be {rows} rows of {cols} finite numbers, "
+                f"got {[ln.split() for ln in body]}",
+            )
         return M, stop
 
     E, end_e = block("extrinsic", 4, 4)
     K, end_k = block("intrinsic", 3, 3)
     try:
-        depth_range = [float(v) for ln in lines[max(end_e, end_k):] for v in ln.split()]
+        depth_range = [float(v) for ln in lines[max(end_e, end_k) :] for v in ln.split()]
     except ValueError:
         raise ConversionError(path, "malformed cam file: non-numeric depth range line") from None
     if not 2 <= len(depth_range) <= 4:
-        raise ConversionError(path, f"malformed cam file: expected 'DEPTH_MIN DEPTH_INTERVAL [DEPTH_NUM DEPTH_MAX]', "
-                                    f"got {len(depth_range)} numbers")
+        raise ConversionError(
+            path,
+            f"malformed cam file: expected 'DEPTH_MIN DEPTH_INTERVAL [DEPTH_NUM DEPTH_MAX]', "
+            f"got {len(depth_range)} numbers",
+        )
     if not (K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0):
-        raise ConversionError(path, f"intrinsic is not a pinhole matrix (positive f, no skew, last row 0 0 1): {K.tolist()}")
+        raise ConversionError(
+            path, f"intrinsic is not a pinhole matrix (positive f, no skew, last row 0 0 1): {K.tolist()}"
+        )
     K[2] = [0.0, 0.0, 1.0]
     try:
-        world_from_cam = geometry.world_from_rounded_cam_from_world(E, rotation_tolerance, row_tol=1e-6, name="extrinsic")
+        world_from_cam = geometry.world_from_rounded_cam_from_world(
+            E, rotation_tolerance, row_tol=1e-6, name="extrinsic"
+        )
     except ValueError as e:
         raise ConversionError(path, str(e)) from e
     return Camera(K, world_from_cam, depth_range)
@@ -128,14 +141,18 @@ def read_pair_txt(path: Path) -> dict[int, list[tuple[int, float]]]:
     try:
         n = int(lines[0])
         if len(lines) < 1 + 2 * n:
-            raise ConversionError(path, f"malformed pair file: header says {n} views, only {(len(lines) - 1) // 2} entries")
+            raise ConversionError(
+                path, f"malformed pair file: header says {n} views, only {(len(lines) - 1) // 2} entries"
+            )
         out: dict[int, list[tuple[int, float]]] = {}
         for k in range(n):
             ref = int(lines[1 + 2 * k])
             tok = lines[2 + 2 * k].split()
             m = int(tok[0])
             if len(tok) != 1 + 2 * m:
-                raise ConversionError(path, f"malformed pair file: view {ref} lists {m} neighbours but has {len(tok) - 1} numbers")
+                raise ConversionError(
+                    path, f"malformed pair file: view {ref} lists {m} neighbours but has {len(tok) - 1} numbers"
+                )
             if ref in out:
                 raise ConversionError(path, f"malformed pair file: view {ref} listed twice")
             out[ref] = [(int(tok[1 + 2 * i]), float(tok[2 + 2 * i])) for i in range(m)]
@@ -183,22 +200,32 @@ class BlendedMVSConverter(Converter):
     Options = BlendedMVSOptions
 
     def scenes(self) -> list[str]:
-        found = sorted(p.name for p in self.root.iterdir() if p.is_dir() and PID_RE.match(p.name) and (p / "cams").is_dir())
+        found = sorted(
+            p.name for p in self.root.iterdir() if p.is_dir() and PID_RE.match(p.name) and (p / "cams").is_dir()
+        )
         if self.options.split:
             # BlendedMVS, BlendedMVS+ and ++ are separate downloads: a split converts the scenes of its list that are present
             wanted = set(self.split_spec(self.options.split)["scenes"])
             found = [s for s in found if s in wanted]
         if not found:
-            raise ValueError(f"no BlendedMVS scenes under {self.root} (expected <root>/<PID>/cams/ with PID 24 hex characters"
-                             + (f", of split {self.options.split!r}" if self.options.split else "") + ")")
+            raise ValueError(
+                f"no BlendedMVS scenes under {self.root} (expected <root>/<PID>/cams/ with PID 24 hex characters"
+                + (f", of split {self.options.split!r}" if self.options.split else "")
+                + ")"
+            )
         return found
 
     def coverage(self) -> Coverage:
         return static_coverage(metric=False)
 
     def extra_meta(self) -> dict:
-        return {"depth_units": "scene units (per-scene SfM scale, not metric)", "source_version": "BlendedMVS low-res (MVSNet format)",
-                "covisibility_source": "depth reprojection" if self.options.covisibility == "depth" else "pair.txt score / scene max"}
+        return {
+            "depth_units": "scene units (per-scene SfM scale, not metric)",
+            "source_version": "BlendedMVS low-res (MVSNet format)",
+            "covisibility_source": "depth reprojection"
+            if self.options.covisibility == "depth"
+            else "pair.txt score / scene max",
+        }
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         o = self.options
@@ -207,8 +234,11 @@ class BlendedMVSConverter(Converter):
         views = sorted(pairs)
         cams, files = {}, {}
         for v in views:
-            f = {"cam": d / "cams" / f"{v:08d}_cam.txt", "rgb": d / "blended_images" / f"{v:08d}.jpg",
-                 "depth": d / "rendered_depth_maps" / f"{v:08d}.pfm"}
+            f = {
+                "cam": d / "cams" / f"{v:08d}_cam.txt",
+                "rgb": d / "blended_images" / f"{v:08d}.jpg",
+                "depth": d / "rendered_depth_maps" / f"{v:08d}.pfm",
+            }
             for what, p in f.items():
                 if not p.is_file():
                     raise ConversionError(p, f"missing {what} file of view {v} (listed in cams/pair.txt)")
@@ -230,23 +260,41 @@ class BlendedMVSConverter(Converter):
             depth = np.where(bad, np.float32(0), depth).astype(np.float32)
             K = cams[v].K.copy()
             K[:2, 2] -= shift
-            return static_view(rgb, depth, files[v]["depth"], K, cams[v].world_from_cam, o.max_side, frame_index=v,
-                               source_files=[f"{scene}/{p.relative_to(d)}" for p in files[v].values()],
-                               extra={"view_id": v, "depth_range": cams[v].depth_range})
+            return static_view(
+                rgb,
+                depth,
+                files[v]["depth"],
+                K,
+                cams[v].world_from_cam,
+                o.max_side,
+                frame_index=v,
+                source_files=[f"{scene}/{p.relative_to(d)}" for p in files[v].values()],
+                extra={"view_id": v, "depth_range": cams[v].depth_range},
+            )
 
         cache = ViewCache(load, maxsize=4 * o.clip_length)
         pair_score = {(v, j): s for v in views for j, s in pairs[v]}
         for cid, group in enumerate(groups):
-            pair_extra = [{"pair_scores": [[k, pair_score[(a, b)]] for k, b in enumerate(group) if (a, b) in pair_score]}
-                          for a in group]
+            pair_extra = [
+                {"pair_scores": [[k, pair_score[(a, b)]] for k, b in enumerate(group) if (a, b) in pair_score]}
+                for a in group
+            ]
             frames = [cache[v] for v in group]
             if o.covisibility == "pair":
-                cov = group_scores(group, lambda a, b: pair_score[(a, b)] / max_score if (a, b) in pair_score and max_score > 0 else None)
+                cov = group_scores(
+                    group,
+                    lambda a, b: pair_score[(a, b)] / max_score if (a, b) in pair_score and max_score > 0 else None,
+                )
                 clip = multiview_clip(cid, frames, cov, pair_extra)
             else:
                 clip = set_covisibility(multiview_clip(cid, frames, None, pair_extra), static_only=False)
             writer.add_clip(clip)
         in_clips = {v for g in groups for v in g}
-        return {"views": len(views), "clips": len(groups), "frames_written": sum(len(g) for g in groups),
-                "views_in_no_clip": sorted(set(views) - in_clips), "views_loaded": cache.loads,
-                "invalid_depth_values": invalid[0]}
+        return {
+            "views": len(views),
+            "clips": len(groups),
+            "frames_written": sum(len(g) for g in groups),
+            "views_in_no_clip": sorted(set(views) - in_clips),
+            "views_loaded": cache.loads,
+            "invalid_depth_values": invalid[0],
+        }

@@ -102,7 +102,9 @@ def read_tum_list(path: str | Path, columns: int, what: str) -> list[tuple[float
             continue
         tok = ln.replace(",", " ").split()
         if len(tok) != columns:
-            raise ConversionError(path, f"malformed {what} line {k}: {columns} fields expected, got {len(tok)}: {ln[:80]!r}")
+            raise ConversionError(
+                path, f"malformed {what} line {k}: {columns} fields expected, got {len(tok)}: {ln[:80]!r}"
+            )
         try:
             t = float(tok[0])
         except ValueError:
@@ -115,7 +117,9 @@ def read_tum_list(path: str | Path, columns: int, what: str) -> list[tuple[float
     return out
 
 
-def associate(first: list[float], second: list[float], max_difference: float, offset: float = 0.0) -> list[tuple[int, int]]:
+def associate(
+    first: list[float], second: list[float], max_difference: float, offset: float = 0.0
+) -> list[tuple[int, int]]:
     """TUM ``associate.py``: pairs (i, j) with |first[i] - (second[j] + offset)| < max_difference, chosen
     greedily by increasing difference, each index used once; sorted by i."""
     a = np.asarray(first, np.float64)[:, None]
@@ -145,7 +149,9 @@ def read_groundtruth(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarr
         raise ConversionError(path, "groundtruth holds non-finite values")
     n = np.linalg.norm(v[:, 4:8], axis=1)
     if np.any(np.abs(n - 1) > 1e-3):
-        raise ConversionError(path, f"groundtruth quaternion not of unit norm (|q| = {n[np.argmax(np.abs(n - 1))]:.6g})")
+        raise ConversionError(
+            path, f"groundtruth quaternion not of unit norm (|q| = {n[np.argmax(np.abs(n - 1))]:.6g})"
+        )
     v = v[np.argsort(v[:, 0], kind="stable")]
     if np.any(np.diff(v[:, 0]) <= 0):
         raise ConversionError(path, "groundtruth lists a timestamp twice")
@@ -206,8 +212,12 @@ class BonnConverter(Converter):
 
     def extra_meta(self) -> dict:
         o = self.options
-        return {"depth_units": "m", "depth_scale": o.depth_scale, "pose_lookup": o.pose_lookup,
-                "source_version": "Bonn RGB-D Dynamic (TUM RGB-D layout)"}
+        return {
+            "depth_units": "m",
+            "depth_scale": o.depth_scale,
+            "pose_lookup": o.pose_lookup,
+            "source_version": "Bonn RGB-D Dynamic (TUM RGB-D layout)",
+        }
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         o = self.options
@@ -228,11 +238,14 @@ class BonnConverter(Converter):
                 continue
             entries.append((t_rgb, rgb_list[i][1][0], depth_list[j][0], depth_list[j][1][0], p[0], p[1]))
         n_assoc = len(entries)
-        entries = entries[o.frame_start:(o.frame_stop or None)]
+        entries = entries[o.frame_start : (o.frame_stop or None)]
         if not entries:
-            raise ConversionError(d / "rgb.txt", f"no frame left: {len(pairs)} rgb/depth pairs within {o.max_difference} s, "
-                                                 f"{no_pose} without a pose within {o.pose_tolerance_s} s, "
-                                                 f"selection [{o.frame_start}:{o.frame_stop or ''}]")
+            raise ConversionError(
+                d / "rgb.txt",
+                f"no frame left: {len(pairs)} rgb/depth pairs within {o.max_difference} s, "
+                f"{no_pose} without a pose within {o.pose_tolerance_s} s, "
+                f"selection [{o.frame_start}:{o.frame_stop or ''}]",
+            )
         K = geometry.make_K(o.fx, o.fy, o.cx, o.cy)
         invalid = [0]
 
@@ -248,17 +261,29 @@ class BonnConverter(Converter):
                 depth[depth > o.max_depth] = 0.0
             invalid[0] += int((depth <= 0).sum())
             w, h = target_size(W, H, o.max_side)
-            return FrameSample(rgb=resize_rgb(rgb, (w, h)), K_pix=geometry.resize_K(K, *scale_factors((W, H), (w, h))),
-                               world_from_cam=c2w, frame_index=o.frame_start + k, timestamp=float(t_rgb),
-                               depth_z=resize_nearest(depth, (w, h)),
-                               source_files=[f"{scene}/{rgb_name}", f"{scene}/{depth_name}", f"{scene}/groundtruth.txt"],
-                               extra={"depth_timestamp": float(t_depth), "pose_timestamp": pose_ts})
+            return FrameSample(
+                rgb=resize_rgb(rgb, (w, h)),
+                K_pix=geometry.resize_K(K, *scale_factors((W, H), (w, h))),
+                world_from_cam=c2w,
+                frame_index=o.frame_start + k,
+                timestamp=float(t_rgb),
+                depth_z=resize_nearest(depth, (w, h)),
+                source_files=[f"{scene}/{rgb_name}", f"{scene}/{depth_name}", f"{scene}/groundtruth.txt"],
+                extra={"depth_timestamp": float(t_depth), "pose_timestamp": pose_ts},
+            )
 
         n_clips = n_frames = 0
         for clip in video_clips(scene, LazyFrames(len(entries), frame), o):
             writer.add_clip(set_covisibility(clip, static_only=False))
             n_clips += 1
             n_frames += len(clip.frames)
-        return {"frames": len(entries), "source_frames": len(rgb_list), "frames_written": n_frames, "clips": n_clips,
-                "rgb_without_depth": len(rgb_list) - len(pairs), "frames_without_pose": no_pose,
-                "frames_associated": n_assoc, "invalid_depth_values": invalid[0]}
+        return {
+            "frames": len(entries),
+            "source_frames": len(rgb_list),
+            "frames_written": n_frames,
+            "clips": n_clips,
+            "rgb_without_depth": len(rgb_list) - len(pairs),
+            "frames_without_pose": no_pose,
+            "frames_associated": n_assoc,
+            "invalid_depth_values": invalid[0],
+        }

@@ -36,8 +36,11 @@ _COLUMNS = {
     "images.txt": ["IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME", "POINTS2D[] as (X, Y, POINT3D_ID)"],
     "points3D.txt": ["POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)"],
 }
-_COUNT_RE = {"cameras.txt": r"Number of cameras:\s*(\d+)", "images.txt": r"Number of images:\s*(\d+)",
-             "points3D.txt": r"Number of points:\s*(\d+)"}
+_COUNT_RE = {
+    "cameras.txt": r"Number of cameras:\s*(\d+)",
+    "images.txt": r"Number of images:\s*(\d+)",
+    "points3D.txt": r"Number of points:\s*(\d+)",
+}
 
 
 def read_colmap_text(path: Path) -> list[str]:
@@ -54,7 +57,9 @@ def read_colmap_text(path: Path) -> list[str]:
     want = _COLUMNS[path.name]
     cols = [h for h in header if "," in h and not h.startswith("Number")]
     if [re.sub(r"\s+", " ", c) for c in cols] != want:
-        raise ConversionError(path, f"COLMAP header mismatch: column lines {cols}, expected {want} (another writer or version?)")
+        raise ConversionError(
+            path, f"COLMAP header mismatch: column lines {cols}, expected {want} (another writer or version?)"
+        )
     m = next((re.search(_COUNT_RE[path.name], h) for h in header if re.search(_COUNT_RE[path.name], h)), None)
     if path.name == "images.txt":
         if len(data) % 2 == 1 and data:  # the last image's empty 2D-point line may be missing
@@ -65,7 +70,9 @@ def read_colmap_text(path: Path) -> list[str]:
     # COLMAP writes the count line (MegaDepth's 3- and 4-line headers include it); other writers omit it
     n = records if m is None else int(m.group(1))
     if records != n:
-        raise ConversionError(path, f"COLMAP header mismatch: header says {n} records, the file holds {records} (truncated?)")
+        raise ConversionError(
+            path, f"COLMAP header mismatch: header says {n} records, the file holds {records} (truncated?)"
+        )
     return data
 
 
@@ -84,7 +91,7 @@ class SfMCamera:
     def distortion(self) -> list[float]:
         """The parameters after the pinhole ones (what the undistorted MegaDepth images no longer need)."""
         _, *idx = CAMERA_MODELS[self.model]
-        return self.params[max(i for i in idx if i is not None) + 1:].tolist()
+        return self.params[max(i for i in idx if i is not None) + 1 :].tolist()
 
 
 @dataclass
@@ -113,7 +120,9 @@ def read_cameras(path: Path, models: Iterable[str] | None = None) -> dict[int, S
         if model not in known:
             raise ConversionError(path, f"camera {cid}: model {model} not supported (known: {known})")
         if len(params) != CAMERA_MODELS[model][0] or not np.all(np.isfinite(params)) or w <= 0 or h <= 0:
-            raise ConversionError(path, f"camera {cid}: {model} needs {CAMERA_MODELS[model][0]} finite params, got {tok[4:]}")
+            raise ConversionError(
+                path, f"camera {cid}: {model} needs {CAMERA_MODELS[model][0]} finite params, got {tok[4:]}"
+            )
         out[cid] = SfMCamera(model, w, h, params)
     return out
 
@@ -133,8 +142,16 @@ def read_images(path: Path, unit_tolerance: float | None = None) -> dict[int, Sf
             pts = np.array([float(v) for v in b.split()], dtype=np.float64)
         except (ValueError, IndexError):
             raise ConversionError(path, f"malformed image record {a!r}") from None
-        if not name or len(pts) % 3 or not np.all(np.isfinite(q)) or not np.all(np.isfinite(t)) or np.linalg.norm(q) < 1e-6:
-            raise ConversionError(path, f"image {tok[0]}: malformed record (name, quaternion, or 2D points not in triplets)")
+        if (
+            not name
+            or len(pts) % 3
+            or not np.all(np.isfinite(q))
+            or not np.all(np.isfinite(t))
+            or np.linalg.norm(q) < 1e-6
+        ):
+            raise ConversionError(
+                path, f"image {tok[0]}: malformed record (name, quaternion, or 2D points not in triplets)"
+            )
         if unit_tolerance is not None and abs(np.linalg.norm(q) - 1) > unit_tolerance:
             raise ConversionError(path, f"image {name}: non-unit quaternion {q.tolist()}")
         cfw = np.eye(4)

@@ -57,9 +57,17 @@ def resize_uv(uv: np.ndarray, sx: float, sy: float) -> np.ndarray:
     return np.stack([(uv[..., 0] + 0.5) * sx - 0.5, (uv[..., 1] + 0.5) * sy - 0.5], axis=-1)
 
 
-def doppler_from_tracks(depth_z: np.ndarray, K_pix: np.ndarray, world_from_cam_t: np.ndarray,
-                        world_from_cam_next: np.ndarray, uv_t: np.ndarray, xyz_t: np.ndarray, xyz_next: np.ndarray,
-                        usable: np.ndarray, dt: float | None) -> np.ndarray:
+def doppler_from_tracks(
+    depth_z: np.ndarray,
+    K_pix: np.ndarray,
+    world_from_cam_t: np.ndarray,
+    world_from_cam_next: np.ndarray,
+    uv_t: np.ndarray,
+    xyz_t: np.ndarray,
+    xyz_next: np.ndarray,
+    usable: np.ndarray,
+    dt: float | None,
+) -> np.ndarray:
     """Sparse Doppler (H, W) float32 of frame t at its track pixels, NaN elsewhere.
 
     The image equals ``geometry.doppler_from_flow`` applied to the tracks' flow to the next source frame
@@ -75,7 +83,10 @@ def doppler_from_tracks(depth_z: np.ndarray, K_pix: np.ndarray, world_from_cam_t
     winners, pix, d = winners[keep], pix[keep], d[keep]
     if len(pix):
         row, col = np.divmod(pix, W)
-        rays = np.stack([col, row, np.ones_like(col)], axis=-1).astype(np.float64) @ np.linalg.inv(np.asarray(K_pix, np.float64)).T
+        rays = (
+            np.stack([col, row, np.ones_like(col)], axis=-1).astype(np.float64)
+            @ np.linalg.inv(np.asarray(K_pix, np.float64)).T
+        )
         p = rays / rays[:, 2:3] * d[:, None]
         X = geometry.transform_points(world_from_cam_t, p)
         flow = np.asarray(xyz_next, np.float64)[winners] - np.asarray(xyz_t, np.float64)[winners]
@@ -103,8 +114,12 @@ class LazyFrames(Sequence):
         return self._build(t % self._n)
 
 
-def video_clips(scene: str, frames: Sequence[FrameSample], options: ConvertOptions,
-                tracks: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> Iterator[ClipSample]:
+def video_clips(
+    scene: str,
+    frames: Sequence[FrameSample],
+    options: ConvertOptions,
+    tracks: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> Iterator[ClipSample]:
     """Clips of a converted video: windows of ``options.clip_length`` frames at ``options.clip_stride``;
     with ``tracks`` = (xyz (T, N, 3) world, uv (T, N, 2) output pixels, visible (T, N), valid (T, N)), each
     clip stores only its selected tracks (``options.track_cap``, seeded by (seed, scene, clip)), aligned
@@ -141,8 +156,11 @@ def set_covisibility(clip: ClipSample, static_only: bool = True) -> ClipSample:
             if f.mask is not None:
                 static &= (f.mask & MASK_DYNAMIC) == 0
         points = geometry.covisibility_points(f.depth_z, f.K_pix, f.world_from_cam, static)
-        f.covisibility = {k: geometry.covisible_fraction(points, g.depth_z, g.K_pix, g.world_from_cam)
-                          for k, g in enumerate(clip.frames) if k != j}
+        f.covisibility = {
+            k: geometry.covisible_fraction(points, g.depth_z, g.K_pix, g.world_from_cam)
+            for k, g in enumerate(clip.frames)
+            if k != j
+        }
     return clip
 
 

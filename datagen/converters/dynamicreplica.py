@@ -58,9 +58,17 @@ import numpy as np
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter, Tracks
 from .base import ConversionError, Converter, ConvertOptions
-from .common import LazyFrames, doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size, video_clips
+from .common import (
+    LazyFrames,
+    doppler_from_tracks,
+    resize_nearest,
+    resize_rgb,
+    resize_uv,
+    scale_factors,
+    target_size,
+    video_clips,
+)
 from .native_io import read_pil
-
 
 DEPTH_EPS = 1e-5  # dynamic_stereo's loader: depth below this is invalid
 MOTION_EPS = 1e-5  # metres per frame: a track moving more than this is moving
@@ -69,8 +77,13 @@ CAMERAS = ("left", "right")
 INTRINSICS_FORMATS = ("ndc_isotropic", "ndc_norm_image_bounds")
 PIXEL_CENTERS = {"raster": 0.5, "opencv": 0.0}
 _REQUIRED = {
-    "sequence_name": None, "frame_number": None, "frame_timestamp": None, "camera_name": None,
-    "image": ("path", "size"), "depth": ("path",), "mask": ("path",),
+    "sequence_name": None,
+    "frame_number": None,
+    "frame_timestamp": None,
+    "camera_name": None,
+    "image": ("path", "size"),
+    "depth": ("path",),
+    "mask": ("path",),
     "viewpoint": ("R", "T", "focal_length", "principal_point", "intrinsics_format"),
 }
 
@@ -93,7 +106,9 @@ class DynamicReplicaOptions(ConvertOptions):
         if not cams or any(c not in CAMERAS for c in cams) or len(set(cams)) != len(cams):
             raise ValueError(f"option cameras must be a comma-separated subset of {CAMERAS}, got {self.cameras!r}")
         if self.traj_2d_pixel_center not in ("auto", *PIXEL_CENTERS):
-            raise ValueError(f"option traj_2d_pixel_center must be auto, raster or opencv, got {self.traj_2d_pixel_center!r}")
+            raise ValueError(
+                f"option traj_2d_pixel_center must be auto, raster or opencv, got {self.traj_2d_pixel_center!r}"
+            )
         if not (self.traj_2d_tolerance_px > 0 and self.static_motion_tolerance_m > 0):
             raise ValueError("options traj_2d_tolerance_px and static_motion_tolerance_m must be > 0")
 
@@ -196,7 +211,9 @@ class DynamicReplicaConverter(Converter):
             return [s]
         found = [s for s, v in manifest.items() if v.get("convertible", True) and self._annotation_file(s).is_file()]
         if not found:
-            raise ValueError(f"--root {self.root} holds no <split>/frame_annotations_<split>.jgz for splits {sorted(manifest)}")
+            raise ValueError(
+                f"--root {self.root} holds no <split>/frame_annotations_<split>.jgz for splits {sorted(manifest)}"
+            )
         return found
 
     def _annotation_file(self, split: str) -> Path:
@@ -208,8 +225,17 @@ class DynamicReplicaConverter(Converter):
     def coverage(self) -> Coverage:
         # scene_flow: exact zero on the environment (id 0 of inst.png, at every pixel with depth) plus the
         # tracks on the people and animals; doppler only at track pixels.
-        return Coverage.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                           scene_flow="dense", doppler="sparse", dynamic_mask="dense", tracks="sparse")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="dense",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="dense",
+            doppler="sparse",
+            dynamic_mask="dense",
+            tracks="sparse",
+        )
 
     def extra_meta(self) -> dict:
         return {"doppler_units": "m/s", "depth_units": "m"}
@@ -238,14 +264,23 @@ class DynamicReplicaConverter(Converter):
         xyz, uv, visible, instances, center, err = self._load_tracks(left, ann)
         moving = self._moving_instances(left.traj_files, xyz, instances)
         tracked_ids = set(np.unique(instances).tolist())
-        stats = {"frames": counts["left"], "width": left.size[0], "height": left.size[1], "tracks": int(xyz.shape[1]),
-                 "traj_2d_pixel_center": center, "traj_2d_median_error_px": err, "cameras": wanted}
+        stats = {
+            "frames": counts["left"],
+            "width": left.size[0],
+            "height": left.size[1],
+            "tracks": int(xyz.shape[1]),
+            "traj_2d_pixel_center": center,
+            "traj_2d_median_error_px": err,
+            "cameras": wanted,
+        }
         native_size = left.native_size
         clip_offset = 0
         for cam_name in wanted:
             cam = left if cam_name == "left" else self._load_camera(split_dir, split, ann, by_cam[cam_name])
             if cam.native_size != native_size:
-                raise ConversionError(ann, f"camera {cam_name} has image size {cam.native_size}, left has {native_size}")
+                raise ConversionError(
+                    ann, f"camera {cam_name} has image size {cam.native_size}, left has {native_size}"
+                )
             is_left = cam_name == "left"
             frames = self._frames(cam, moving, tracked_ids, *((xyz, uv, visible) if is_left else (None, None, None)))
             tracks = (xyz, uv, visible, np.ones(visible.shape, bool)) if is_left else None
@@ -262,9 +297,14 @@ class DynamicReplicaConverter(Converter):
         for r in records:
             for key, sub in _REQUIRED.items():
                 if key not in r:
-                    raise ConversionError(ann, f"record of {r.get('sequence_name')!r} lacks {key!r} (unknown annotation version?)")
+                    raise ConversionError(
+                        ann, f"record of {r.get('sequence_name')!r} lacks {key!r} (unknown annotation version?)"
+                    )
                 if sub and not (isinstance(r[key], dict) and all(s in r[key] for s in sub)):
-                    raise ConversionError(ann, f"record of {r['sequence_name']!r}: {key!r} lacks one of {sub} (unknown annotation version?)")
+                    raise ConversionError(
+                        ann,
+                        f"record of {r['sequence_name']!r}: {key!r} lacks one of {sub} (unknown annotation version?)",
+                    )
             cam = r["camera_name"]
             if cam not in CAMERAS:
                 raise ConversionError(ann, f"unknown camera_name {cam!r} (expected {CAMERAS})")
@@ -284,11 +324,24 @@ class DynamicReplicaConverter(Converter):
         H, W = (int(v) for v in records[0]["image"]["size"])
         w, h = target_size(W, H, self.options.max_side)
         sx, sy = scale_factors((W, H), (w, h))
-        cam = _Camera(records[0]["camera_name"], [], np.zeros(T), np.zeros((T, 3, 3)), np.zeros((T, 3, 3)),
-                      np.zeros((T, 4, 4)), [], (W, H), (w, h), [], [])
+        cam = _Camera(
+            records[0]["camera_name"],
+            [],
+            np.zeros(T),
+            np.zeros((T, 3, 3)),
+            np.zeros((T, 3, 3)),
+            np.zeros((T, 4, 4)),
+            [],
+            (W, H),
+            (w, h),
+            [],
+            [],
+        )
         for t, r in enumerate(records):
             if [int(v) for v in r["image"]["size"]] != [H, W]:
-                raise ConversionError(ann, f"frame {t}: image size {r['image']['size']} differs from frame 0's {[H, W]}")
+                raise ConversionError(
+                    ann, f"frame {t}: image size {r['image']['size']} differs from frame 0's {[H, W]}"
+                )
             ts = r["frame_timestamp"]
             if not isinstance(ts, (int, float)) or not np.isfinite(ts) or (t > 0 and not ts > cam.timestamps[t - 1]):
                 raise ConversionError(ann, f"{cam.name} frame {t}: frame_timestamp {ts!r} is not finite and increasing")
@@ -311,7 +364,9 @@ class DynamicReplicaConverter(Converter):
             cam.traj_files.append(split_dir / paths["trajectories"] if paths["trajectories"] else None)
             if cam.traj_files[-1] is not None:
                 sources.append(f"{split}/{paths['trajectories']}")
-            cam.files.append(_FrameFiles(img_p, depth_p, mask_p, inst_p, float(r["depth"].get("scale_adjustment") or 1.0)))
+            cam.files.append(
+                _FrameFiles(img_p, depth_p, mask_p, inst_p, float(r["depth"].get("scale_adjustment") or 1.0))
+            )
             cam.sources.append(sources)
         return cam
 
@@ -338,8 +393,11 @@ class DynamicReplicaConverter(Converter):
             inst = _read_uint16(f.inst, "instance id map", (H, W))
         inst = np.where(fg & (inst == 0), np.uint16(UNKNOWN_FOREGROUND_ID), inst).astype(np.uint16)
         inst[depth <= 0] = 0
-        return (resize_rgb(np.ascontiguousarray(rgb[..., :3]), cam.size), resize_nearest(depth, cam.size),
-                resize_nearest(inst, cam.size))
+        return (
+            resize_rgb(np.ascontiguousarray(rgb[..., :3]), cam.size),
+            resize_nearest(depth, cam.size),
+            resize_nearest(inst, cam.size),
+        )
 
     @staticmethod
     def _camera(ann: Path, r: dict, W: int, H: int) -> tuple[np.ndarray, np.ndarray]:
@@ -380,12 +438,17 @@ class DynamicReplicaConverter(Converter):
             try:
                 d = torch.load(p, map_location="cpu", weights_only=True)
             except Exception as e:  # noqa: BLE001 - refused pickle, truncated zip, ...: all mean an unusable file
-                raise ConversionError(p, f"unreadable trajectory file, or it needs unpickling beyond tensors "
-                                         f"(refused with weights_only=True): {type(e).__name__}: {str(e)[:200]}") from None
+                raise ConversionError(
+                    p,
+                    f"unreadable trajectory file, or it needs unpickling beyond tensors "
+                    f"(refused with weights_only=True): {type(e).__name__}: {str(e)[:200]}",
+                ) from None
             arrays = self._trajectory_arrays(p, d)
             n = arrays["traj_3d_world"].shape[0]
             if t and n != xyz[0].shape[0]:
-                raise ConversionError(p, f"{n} trajectories, frame 0 has {xyz[0].shape[0]} (N must be fixed per sequence)")
+                raise ConversionError(
+                    p, f"{n} trajectories, frame 0 has {xyz[0].shape[0]} (N must be fixed per sequence)"
+                )
             if inst is None:
                 inst = arrays["instances"]
             elif not np.array_equal(inst, arrays["instances"]):
@@ -421,7 +484,9 @@ class DynamicReplicaConverter(Converter):
         a["traj_2d"] = a["traj_2d"].astype(np.float64)
         a["verts_inds_vis"] = a["verts_inds_vis"].astype(bool)
         if not np.all(np.isfinite(a["traj_3d_world"])):
-            raise ConversionError(p, f"{int((~np.isfinite(a['traj_3d_world'])).any(1).sum())} non-finite rows in traj_3d_world")
+            raise ConversionError(
+                p, f"{int((~np.isfinite(a['traj_3d_world'])).any(1).sum())} non-finite rows in traj_3d_world"
+            )
         bad = a["verts_inds_vis"] & ~np.all(np.isfinite(a["traj_2d"][:, :2]), axis=1)
         if bad.any():
             raise ConversionError(p, f"{int(bad.sum())} visible trajectories have non-finite traj_2d")
@@ -436,7 +501,9 @@ class DynamicReplicaConverter(Converter):
         for name, c in PIXEL_CENTERS.items():
             d = []
             for t in range(len(xyz)):
-                uvp, z = geometry.project(geometry.transform_points(geometry.invert_rigid(cam.world_from_cam[t]), xyz[t]), cam.K_native[t])
+                uvp, z = geometry.project(
+                    geometry.transform_points(geometry.invert_rigid(cam.world_from_cam[t]), xyz[t]), cam.K_native[t]
+                )
                 ok = vis[t] & (z > 0)
                 d.append(np.linalg.norm(uv_raw[t][ok] - c - uvp[ok], axis=1))
             d = np.concatenate(d)
@@ -447,9 +514,12 @@ class DynamicReplicaConverter(Converter):
         if choice == "auto":
             choice = min(errs, key=errs.get)
         if errs[choice] > self.options.traj_2d_tolerance_px:
-            raise ConversionError(cam.traj_files[0], f"traj_2d does not match traj_3d_world projected with the camera "
-                                  f"(median error {errs}; tolerance {self.options.traj_2d_tolerance_px} px): camera or "
-                                  "trajectory convention unknown")
+            raise ConversionError(
+                cam.traj_files[0],
+                f"traj_2d does not match traj_3d_world projected with the camera "
+                f"(median error {errs}; tolerance {self.options.traj_2d_tolerance_px} px): camera or "
+                "trajectory convention unknown",
+            )
         return PIXEL_CENTERS[choice], errs[choice]
 
     def _moving_instances(self, traj_files, xyz: np.ndarray, instances: np.ndarray) -> list[set[int]]:
@@ -457,13 +527,20 @@ class DynamicReplicaConverter(Converter):
         T = xyz.shape[0]
         step = np.linalg.norm(np.diff(xyz, axis=0), axis=-1) if T > 1 else np.zeros((0, xyz.shape[1]))
         ids = np.unique(instances)
-        per_id = np.stack([step[:, instances == k].max(axis=1) for k in ids], axis=1) if step.size else np.zeros((0, len(ids)))
+        per_id = (
+            np.stack([step[:, instances == k].max(axis=1) for k in ids], axis=1)
+            if step.size
+            else np.zeros((0, len(ids)))
+        )
         if 0 in ids and per_id.size:
             s0 = per_id[:, list(ids).index(0)]
             if s0.max() > self.options.static_motion_tolerance_m:
                 t = int(s0.argmax())
-                raise ConversionError(traj_files[t + 1], f"tracks of instance 0 (the static environment) move {s0.max():.3g} m "
-                                      f"between frames {t} and {t + 1}: the background is not static")
+                raise ConversionError(
+                    traj_files[t + 1],
+                    f"tracks of instance 0 (the static environment) move {s0.max():.3g} m "
+                    f"between frames {t} and {t + 1}: the background is not static",
+                )
         moving = []
         for t in range(T):
             m = np.zeros(len(ids), bool)
@@ -490,16 +567,41 @@ class DynamicReplicaConverter(Converter):
             doppler = np.full((h, w), np.nan, np.float32)
             if xyz is not None and t + 1 < T:
                 usable = visible[t]
-                doppler = doppler_from_tracks(depth, cam.K[t], cam.world_from_cam[t], cam.world_from_cam[t + 1], uv[t],
-                                              xyz[t], xyz[t + 1], usable, float(cam.timestamps[t + 1] - cam.timestamps[t]))
+                doppler = doppler_from_tracks(
+                    depth,
+                    cam.K[t],
+                    cam.world_from_cam[t],
+                    cam.world_from_cam[t + 1],
+                    uv[t],
+                    xyz[t],
+                    xyz[t + 1],
+                    usable,
+                    float(cam.timestamps[t + 1] - cam.timestamps[t]),
+                )
             return FrameSample(
-                rgb=rgb, K_pix=cam.K[t], world_from_cam=cam.world_from_cam[t], frame_index=cam.frame_numbers[t],
-                timestamp=float(cam.timestamps[t]), depth_z=depth, mask=mask, inst=inst,
-                tracks=None if xyz is not None else _NO_TRACKS, doppler=doppler, source_files=cam.sources[t],
-                extra={"camera": cam.name, "doppler_next_frame_index": cam.frame_numbers[t + 1] if (xyz is not None and t + 1 < T) else None})
+                rgb=rgb,
+                K_pix=cam.K[t],
+                world_from_cam=cam.world_from_cam[t],
+                frame_index=cam.frame_numbers[t],
+                timestamp=float(cam.timestamps[t]),
+                depth_z=depth,
+                mask=mask,
+                inst=inst,
+                tracks=None if xyz is not None else _NO_TRACKS,
+                doppler=doppler,
+                source_files=cam.sources[t],
+                extra={
+                    "camera": cam.name,
+                    "doppler_next_frame_index": cam.frame_numbers[t + 1] if (xyz is not None and t + 1 < T) else None,
+                },
+            )
 
         return LazyFrames(T, build)
 
 
-_NO_TRACKS = Tracks(xyz=np.zeros((0, 3), np.float32), uv=np.zeros((0, 2), np.float32),
-                    visible=np.zeros(0, bool), valid=np.zeros(0, bool))
+_NO_TRACKS = Tracks(
+    xyz=np.zeros((0, 3), np.float32),
+    uv=np.zeros((0, 2), np.float32),
+    visible=np.zeros(0, bool),
+    valid=np.zeros(0, bool),
+)

@@ -103,16 +103,31 @@ class KittiDepthConverter(Converter):
     def scenes(self) -> list[str]:
         """``<split dir>/<drive>`` for every drive with a ground-truth folder; ``--split`` picks one manifest
         split (its folder, and its drive list where it names one)."""
-        return self.split_folder_scenes(lambda d: [p.name for p in d.iterdir() if (p / GT_SUB).is_dir()],
-                                        "KITTI depth drives", f"<root>/<split>/<drive>/{GT_SUB.as_posix()}/")
+        return self.split_folder_scenes(
+            lambda d: [p.name for p in d.iterdir() if (p / GT_SUB).is_dir()],
+            "KITTI depth drives",
+            f"<root>/<split>/<drive>/{GT_SUB.as_posix()}/",
+        )
 
     def coverage(self) -> Coverage:
-        return Coverage.of(metric=True, rgb="dense", depth="sparse", intrinsics="dense", pose="absent",
-                           scene_flow="absent", doppler="absent", dynamic_mask="absent", tracks="absent")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="sparse",
+            intrinsics="dense",
+            pose="absent",
+            scene_flow="absent",
+            doppler="absent",
+            dynamic_mask="absent",
+            tracks="absent",
+        )
 
     def extra_meta(self) -> dict:
-        return {"depth_units": "m", "source_version": "KITTI depth benchmark (data_depth_annotated) + KITTI raw",
-                "pose_source": "none (identity placeholders; coverage pose absent)"}
+        return {
+            "depth_units": "m",
+            "source_version": "KITTI depth benchmark (data_depth_annotated) + KITTI raw",
+            "pose_source": "none (identity placeholders; coverage pose absent)",
+        }
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         src = _Drive(self.root, self.raw_root, scene, self.options)
@@ -120,9 +135,15 @@ class KittiDepthConverter(Converter):
         for clip in video_clips(writer.scene, LazyFrames(len(src.frames), src.frame), self.options):
             writer.add_clip(clip)
             n_clips += 1
-        return {"frames": len(src.frames), "source_frames": src.n_gt, "clips": n_clips,
-                "first_frame": src.frames[0], "source_size": [src.W, src.H], "size": list(src.size),
-                "bytes_per_frame": writer.bytes_per_frame()}
+        return {
+            "frames": len(src.frames),
+            "source_frames": src.n_gt,
+            "clips": n_clips,
+            "first_frame": src.frames[0],
+            "source_size": [src.W, src.H],
+            "size": list(src.size),
+            "bytes_per_frame": writer.bytes_per_frame(),
+        }
 
 
 class _Drive:
@@ -142,7 +163,7 @@ class _Drive:
         if gaps:
             raise ConversionError(self.gt_dir, f"ground-truth frames are not consecutive (gap before frame {gaps[0]})")
         if o.max_frames:
-            frames = frames[:o.max_frames]
+            frames = frames[: o.max_frames]
         self.frames = frames
         self.gt_files = [index[f] for f in frames]
         self.img_files = [self.img_dir / p.name for p in self.gt_files]
@@ -165,16 +186,29 @@ class _Drive:
         try:
             raw = read_png(self.gt_files[i], np.uint16, 1, what="depth")
         except UnexpectedLayout as e:
-            raise ConversionError(self.gt_files[i], f"{e.reason} (KITTI depth is a 16-bit PNG, metres = value / 256)") from e
+            raise ConversionError(
+                self.gt_files[i], f"{e.reason} (KITTI depth is a 16-bit PNG, metres = value / 256)"
+            ) from e
         for name, a, p in (("image", rgb, self.img_files[i]), ("depth", raw, self.gt_files[i])):
             if a.shape[:2] != (self.H, self.W):
-                raise ConversionError(p, f"{name} is {a.shape[1]}x{a.shape[0]}, the drive's frames are {self.W}x{self.H}")
+                raise ConversionError(
+                    p, f"{name} is {a.shape[1]}x{a.shape[0]}, the drive's frames are {self.W}x{self.H}"
+                )
         raw = resize_nearest(raw, self.size)
         depth = raw.astype(np.float32) * np.float32(DEPTH_STEP_M)
         mask = np.where(raw > 0, MASK_VALID, 0).astype(np.uint8)
         drive = Path(self.rel).name
-        return FrameSample(rgb=resize_rgb(rgb, self.size), K_pix=self.K, world_from_cam=np.eye(4), frame_index=self.frames[i],
-                           timestamp=None, depth_z=depth, mask=mask,
-                           source_files=[f"{self.rel}/{GT_SUB.as_posix()}/{self.gt_files[i].name}",
-                                         f"{self.o.raw_dir}/{drive[:10]}/{drive}/{IMAGE_SUB.as_posix()}/{self.img_files[i].name}",
-                                         f"{self.o.raw_dir}/{drive[:10]}/{CALIB_FILE}"])
+        return FrameSample(
+            rgb=resize_rgb(rgb, self.size),
+            K_pix=self.K,
+            world_from_cam=np.eye(4),
+            frame_index=self.frames[i],
+            timestamp=None,
+            depth_z=depth,
+            mask=mask,
+            source_files=[
+                f"{self.rel}/{GT_SUB.as_posix()}/{self.gt_files[i].name}",
+                f"{self.o.raw_dir}/{drive[:10]}/{drive}/{IMAGE_SUB.as_posix()}/{self.img_files[i].name}",
+                f"{self.o.raw_dir}/{drive[:10]}/{CALIB_FILE}",
+            ],
+        )

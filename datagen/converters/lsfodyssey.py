@@ -67,16 +67,32 @@ class LSFOdysseyConverter(Converter):
 
     def scenes(self) -> list[str]:
         """``<split dir>/<sequence>/<sample>`` for every sample folder holding one of SAMPLE_FILES."""
-        def samples(d: Path) -> list[str]:
-            return [f"{seq.name}/{s.name}" for seq in d.iterdir() if seq.is_dir() for s in seq.iterdir()
-                    if s.is_dir() and any((s / f).exists() for f in SAMPLE_FILES)]
 
-        return self.split_folder_scenes(samples, "LSFOdyssey samples",
-                                        f"<root>/<split>/<sequence>/<sample>/{{{','.join(SAMPLE_FILES)}}}")
+        def samples(d: Path) -> list[str]:
+            return [
+                f"{seq.name}/{s.name}"
+                for seq in d.iterdir()
+                if seq.is_dir()
+                for s in seq.iterdir()
+                if s.is_dir() and any((s / f).exists() for f in SAMPLE_FILES)
+            ]
+
+        return self.split_folder_scenes(
+            samples, "LSFOdyssey samples", f"<root>/<split>/<sequence>/<sample>/{{{','.join(SAMPLE_FILES)}}}"
+        )
 
     def coverage(self) -> Coverage:
-        return Coverage.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                           scene_flow="sparse", doppler="absent", dynamic_mask="absent", tracks="sparse")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="dense",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="sparse",
+            doppler="absent",
+            dynamic_mask="absent",
+            tracks="sparse",
+        )
 
     def extra_meta(self) -> dict:
         return {"depth_units": "m", "source_version": "LSFOdyssey (SceneTracker, from PointOdyssey)"}
@@ -89,8 +105,14 @@ class LSFOdysseyConverter(Converter):
             writer.add_clip(clip)
             n_clips += 1
         src.close()
-        return {"frames": src.T, "clips": n_clips, "source_size": [src.W, src.H], "size": list(src.size),
-                "tracks": src.N, "bytes_per_frame": writer.bytes_per_frame()}
+        return {
+            "frames": src.T,
+            "clips": n_clips,
+            "source_size": [src.W, src.H],
+            "size": list(src.size),
+            "tracks": src.N,
+            "bytes_per_frame": writer.bytes_per_frame(),
+        }
 
 
 class _Video:
@@ -129,11 +151,17 @@ class _Sample:
         self.dir, self.rel, self.o = root / scene, scene, o
         for f in SAMPLE_FILES:
             if not (self.dir / f).is_file():
-                extra = " (SceneTracker reads intris.npz only outside the train split; no K without it)" if f == "intris.npz" else ""
+                extra = (
+                    " (SceneTracker reads intris.npz only outside the train split; no K without it)"
+                    if f == "intris.npz"
+                    else ""
+                )
                 raise ConversionError(self.dir / f, f"missing {f}{extra}")
         track = self._npz("track.npz", ("track_g",))["track_g"]
         if track.ndim != 3 or track.shape[2] != 5:
-            raise ConversionError(self.dir / "track.npz", f"track_g is {track.shape}, expected (T, N, 5) = u, v, z, visib, valid")
+            raise ConversionError(
+                self.dir / "track.npz", f"track_g is {track.shape}, expected (T, N, 5) = u, v, z, visib, valid"
+            )
         self.T, self.N = track.shape[:2]
         path = self.dir / "deps.npz"
         d = read_npz(path, (), optional=("deps", "track_g"))
@@ -149,11 +177,23 @@ class _Sample:
         cam = self._npz("intris.npz", ("intris", "extris"))
         K, E = np.asarray(cam["intris"], np.float64), np.asarray(cam["extris"], np.float64)
         if K.shape != (self.T, 3, 3) or E.shape != (self.T, 4, 4):
-            raise ConversionError(self.dir / "intris.npz", f"intris {K.shape} / extris {E.shape}, expected ({self.T}, 3, 3) / ({self.T}, 4, 4)")
-        if not np.all(np.isfinite(K)) or np.any(K[:, 0, 0] <= 0) or np.any(K[:, 1, 1] <= 0) or np.any(np.abs(K[:, 2] - [0, 0, 1]) > 1e-6):
-            raise ConversionError(self.dir / "intris.npz", "intris are not finite pinhole matrices (positive f, last row 0 0 1)")
+            raise ConversionError(
+                self.dir / "intris.npz",
+                f"intris {K.shape} / extris {E.shape}, expected ({self.T}, 3, 3) / ({self.T}, 4, 4)",
+            )
+        if (
+            not np.all(np.isfinite(K))
+            or np.any(K[:, 0, 0] <= 0)
+            or np.any(K[:, 1, 1] <= 0)
+            or np.any(np.abs(K[:, 2] - [0, 0, 1]) > 1e-6)
+        ):
+            raise ConversionError(
+                self.dir / "intris.npz", "intris are not finite pinhole matrices (positive f, last row 0 0 1)"
+            )
         try:
-            self.world_from_cam = geometry.world_from_rounded_cam_from_world(E, ROTATION_TOL, row_tol=1e-3, name="extris")
+            self.world_from_cam = geometry.world_from_rounded_cam_from_world(
+                E, ROTATION_TOL, row_tol=1e-3, name="extris"
+            )
         except ValueError as e:
             raise ConversionError(self.dir / "intris.npz", str(e)) from e
         shift = 0.5 if o.pixel_centres == "raster" else 0.0
@@ -185,13 +225,22 @@ class _Sample:
     def frame(self, t: int) -> FrameSample:
         rgb = self.video.read(t)
         if rgb.shape[:2] != (self.H, self.W):
-            raise ConversionError(self.dir / "rgb.mp4", f"video is {rgb.shape[1]}x{rgb.shape[0]}, deps.npz is {self.W}x{self.H}")
+            raise ConversionError(
+                self.dir / "rgb.mp4", f"video is {rgb.shape[1]}x{rgb.shape[0]}, deps.npz is {self.W}x{self.H}"
+            )
         d = np.asarray(self.deps[t], np.float32)
         d = np.where(np.isfinite(d) & (d > 0), d, 0.0).astype(np.float32)
         d = resize_nearest(d, self.size)
-        return FrameSample(rgb=resize_rgb(rgb, self.size), K_pix=self.K[t], world_from_cam=self.world_from_cam[t],
-                           frame_index=t, timestamp=None, depth_z=d, mask=np.where(d > 0, MASK_VALID, 0).astype(np.uint8),
-                           source_files=[f"{self.rel}/{f}" for f in SAMPLE_FILES])
+        return FrameSample(
+            rgb=resize_rgb(rgb, self.size),
+            K_pix=self.K[t],
+            world_from_cam=self.world_from_cam[t],
+            frame_index=t,
+            timestamp=None,
+            depth_z=d,
+            mask=np.where(d > 0, MASK_VALID, 0).astype(np.uint8),
+            source_files=[f"{self.rel}/{f}" for f in SAMPLE_FILES],
+        )
 
     def close(self):
         self.video.close()

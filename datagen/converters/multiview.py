@@ -31,13 +31,26 @@ Neighbours = Mapping[int, Sequence[tuple[int, float]]]
 def static_coverage(metric: bool) -> Coverage:
     """Coverage of a static multi-view dataset: dense geometry and cameras; scene flow and the dynamic
     mask ``static_zero`` (known: nothing moves)."""
-    return Coverage.of(metric=metric, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                       scene_flow="static_zero", dynamic_mask="static_zero")
+    return Coverage.of(
+        metric=metric,
+        rgb="dense",
+        depth="dense",
+        intrinsics="dense",
+        pose="dense",
+        scene_flow="static_zero",
+        dynamic_mask="static_zero",
+    )
 
 
-def static_view(rgb: np.ndarray, depth: np.ndarray, depth_file: str | Path,
-                K: np.ndarray | Callable[[int, int], np.ndarray], world_from_cam: np.ndarray, max_side: int,
-                **frame: object) -> FrameSample:
+def static_view(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    depth_file: str | Path,
+    K: np.ndarray | Callable[[int, int], np.ndarray],
+    world_from_cam: np.ndarray,
+    max_side: int,
+    **frame: object,
+) -> FrameSample:
     """One view of a static set, resized to ``max_side`` (common.target_size): ``rgb`` (H, W, 3) uint8 and
     ``depth`` (H, W) float32 at the native size with invalid values already 0 (a size mismatch fails,
     naming ``depth_file``); ``K`` the OpenCV pixel intrinsics of the native image, or a function of its
@@ -50,8 +63,13 @@ def static_view(rgb: np.ndarray, depth: np.ndarray, depth_file: str | Path,
         K = K(W, H)
     size = target_size(W, H, max_side)
     sx, sy = scale_factors((W, H), size)
-    return FrameSample(rgb=resize_rgb(rgb, size), K_pix=geometry.resize_K(K, sx, sy), world_from_cam=world_from_cam,
-                       depth_z=resize_nearest(depth, size), **frame)
+    return FrameSample(
+        rgb=resize_rgb(rgb, size),
+        K_pix=geometry.resize_K(K, sx, sy),
+        world_from_cam=world_from_cam,
+        depth_z=resize_nearest(depth, size),
+        **frame,
+    )
 
 
 def shared_point_covisibility(points_by_view: Mapping[int, Iterable[int]]) -> dict[int, dict[int, float]]:
@@ -91,13 +109,19 @@ def shared_point_covisibility(points_by_view: Mapping[int, Iterable[int]]) -> di
     return out
 
 
-def neighbours_from_scores(scores: Mapping[int, Mapping[int, float]], min_score: float = 0.0) -> dict[int, list[tuple[int, float]]]:
+def neighbours_from_scores(
+    scores: Mapping[int, Mapping[int, float]], min_score: float = 0.0
+) -> dict[int, list[tuple[int, float]]]:
     """{view: [(other, score), ...]} sorted by score (descending, ties by id), keeping score > min_score."""
-    return {v: sorted(((j, float(s)) for j, s in row.items() if j != v and s > min_score), key=lambda t: (-t[1], t[0]))
-            for v, row in scores.items()}
+    return {
+        v: sorted(((j, float(s)) for j, s in row.items() if j != v and s > min_score), key=lambda t: (-t[1], t[0]))
+        for v, row in scores.items()
+    }
 
 
-def covisible_groups(neighbours: Neighbours, clip_length: int, cover: bool = True, min_views: int = 2) -> list[list[int]]:
+def covisible_groups(
+    neighbours: Neighbours, clip_length: int, cover: bool = True, min_views: int = 2
+) -> list[list[int]]:
     """View groups: a reference view followed by up to ``clip_length - 1`` of its neighbours (in the order
     given, skipping views not in ``neighbours``). References are taken in id order; with ``cover`` a view
     already in an earlier group is not made a reference again (every view lands in at least one group,
@@ -138,14 +162,23 @@ def group_scores(group: Sequence[int], score: Callable[[int, int], float | None]
     return out
 
 
-def multiview_clip(clip_id: int, frames: Sequence[FrameSample], covisibility: Sequence[dict[int, float]] | None = None,
-                   extra: Sequence[dict] | None = None) -> ClipSample:
+def multiview_clip(
+    clip_id: int,
+    frames: Sequence[FrameSample],
+    covisibility: Sequence[dict[int, float]] | None = None,
+    extra: Sequence[dict] | None = None,
+) -> ClipSample:
     """A ``multiview`` clip of copies of ``frames`` (a frame may sit in several clips: its per-clip
     covisibility and extra must not leak between them), with per-frame covisibility and extra keys."""
     out = []
     for i, f in enumerate(frames):
-        out.append(dataclasses.replace(f, covisibility=None if covisibility is None else dict(covisibility[i]),
-                                       extra={**f.extra, **(extra[i] if extra is not None else {})}))
+        out.append(
+            dataclasses.replace(
+                f,
+                covisibility=None if covisibility is None else dict(covisibility[i]),
+                extra={**f.extra, **(extra[i] if extra is not None else {})},
+            )
+        )
     return ClipSample(clip_id, out, kind="multiview")
 
 

@@ -80,8 +80,13 @@ def read_text(path: str | Path, what: str = "file") -> str:
         raise ConversionError(path, f"unreadable {what} ({e})") from e
 
 
-def read_npz(path: str | Path, keys: Iterable[str], what: str = "npz", optional: Iterable[str] = (),
-             same_length: Iterable[str] = ()) -> dict[str, np.ndarray]:
+def read_npz(
+    path: str | Path,
+    keys: Iterable[str],
+    what: str = "npz",
+    optional: Iterable[str] = (),
+    same_length: Iterable[str] = (),
+) -> dict[str, np.ndarray]:
     """{key: array} of an .npz loaded with ``allow_pickle=False``: every one of ``keys`` (else
     :class:`MissingKeys`) and those of ``optional`` that it holds, each read in full.
 
@@ -121,10 +126,14 @@ def check_counts(path: str | Path, arrays: dict[str, np.ndarray], keys: Iterable
     ``keys`` share one first-axis length (a 0-d array counts as length -1)."""
     counts = {k: (arrays[k].shape[0] if arrays[k].ndim else -1) for k in keys}
     if len(set(counts.values())) > 1:
-        raise ConversionError(path, "mismatched counts (frames per array): " + ", ".join(f"{k} {n}" for k, n in counts.items()))
+        raise ConversionError(
+            path, "mismatched counts (frames per array): " + ", ".join(f"{k} {n}" for k, n in counts.items())
+        )
 
 
-def decode_jpg(data: bytes, path: str | Path, shape: tuple[int, int] | None = None, what: str | None = None) -> np.ndarray:
+def decode_jpg(
+    data: bytes, path: str | Path, shape: tuple[int, int] | None = None, what: str | None = None
+) -> np.ndarray:
     """(H, W, 3) uint8 RGB from JPEG bytes (trailing NUL padding allowed) held by ``path`` (a file, or an
     archive holding the bytes, with ``what`` naming the member). A grey JPEG is expanded to RGB.
     ``shape`` (H, W), when given, must match."""
@@ -147,11 +156,18 @@ def read_jpg(path: str | Path, shape: tuple[int, int] | None = None, what: str =
 def check_png(path: str | Path, data: bytes, what: str | None = None) -> None:
     """Raise unless ``data`` starts with the PNG signature and ends with the IEND chunk."""
     if not data.startswith(PNG_SIGNATURE) or not data.endswith(PNG_IEND):
-        raise ConversionError(path, f"{_prefix(what)}truncated or not a PNG ({len(data)} bytes, no signature/IEND chunk)")
+        raise ConversionError(
+            path, f"{_prefix(what)}truncated or not a PNG ({len(data)} bytes, no signature/IEND chunk)"
+        )
 
 
-def read_png(path: str | Path, dtype=None, channels: int | Iterable[int] | None = None,
-             shape: tuple[int, int] | None = None, what: str = "PNG") -> np.ndarray:
+def read_png(
+    path: str | Path,
+    dtype=None,
+    channels: int | Iterable[int] | None = None,
+    shape: tuple[int, int] | None = None,
+    what: str = "PNG",
+) -> np.ndarray:
     """A PNG decoded by OpenCV with ``IMREAD_UNCHANGED``: (H, W) for one channel, else (H, W, C) in the
     file's channel order as OpenCV gives it (BGR / BGRA), dtype uint8 or uint16 as stored.
 
@@ -165,10 +181,19 @@ def read_png(path: str | Path, dtype=None, channels: int | Iterable[int] | None 
         raise ConversionError(path, "corrupt PNG (cannot be decoded)")
     allowed = None if channels is None else ((channels,) if isinstance(channels, int) else tuple(channels))
     have = 1 if img.ndim == 2 else img.shape[2]
-    if ((dtype is not None and img.dtype != np.dtype(dtype)) or (allowed is not None and have not in allowed)
-            or (shape is not None and img.shape[:2] != tuple(shape))):
-        ch = "" if allowed is None else ("single-channel " if allowed == (1,) else f"{' or '.join(map(str, allowed))}-channel ")
-        want = f"{ch}{'' if dtype is None else np.dtype(dtype).name + ' '}{'' if shape is None else _wh(shape) + ' '}PNG"
+    if (
+        (dtype is not None and img.dtype != np.dtype(dtype))
+        or (allowed is not None and have not in allowed)
+        or (shape is not None and img.shape[:2] != tuple(shape))
+    ):
+        ch = (
+            ""
+            if allowed is None
+            else ("single-channel " if allowed == (1,) else f"{' or '.join(map(str, allowed))}-channel ")
+        )
+        want = (
+            f"{ch}{'' if dtype is None else np.dtype(dtype).name + ' '}{'' if shape is None else _wh(shape) + ' '}PNG"
+        )
         raise UnexpectedLayout(path, f"{what}: expected a {want}, got {img.dtype} {img.shape}")
     return img
 
@@ -179,8 +204,14 @@ def read_png_rgb(path: str | Path, shape: tuple[int, int] | None = None, what: s
     return cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2RGB)
 
 
-def read_pil(path: str | Path, what: str = "image", modes: Iterable[str] | None = None, convert: str | None = None,
-             expect: str | None = None, png: bool = False) -> np.ndarray:
+def read_pil(
+    path: str | Path,
+    what: str = "image",
+    modes: Iterable[str] | None = None,
+    convert: str | None = None,
+    expect: str | None = None,
+    png: bool = False,
+) -> np.ndarray:
     """Fully decoded by PIL (a truncated file raises here) as ``np.array(im)`` or, with ``convert``,
     ``np.array(im.convert(convert))``: e.g. (H, W) uint8 for 'L' / 'P', (H, W) uint16 for 'I;16', (H, W, 3)
     uint8 for 'RGB'. ``modes``, when given, are the PIL modes accepted (``expect`` says what they mean in the
@@ -193,7 +224,9 @@ def read_pil(path: str | Path, what: str = "image", modes: Iterable[str] | None 
         with Image.open(io.BytesIO(data)) as im:
             im.load()
             if modes is not None and im.mode not in tuple(modes):
-                raise UnexpectedLayout(path, f"{what} has mode {im.mode!r}; expected {expect or 'one of ' + str(tuple(modes))}")
+                raise UnexpectedLayout(
+                    path, f"{what} has mode {im.mode!r}; expected {expect or 'one of ' + str(tuple(modes))}"
+                )
             arr = np.array(im.convert(convert) if convert else im)
     except ConversionError:
         raise
@@ -202,8 +235,9 @@ def read_pil(path: str | Path, what: str = "image", modes: Iterable[str] | None 
     return arr
 
 
-def read_palette_indices(path: str | Path, shape: tuple[int, int] | None = None, what: str = "mask",
-                         png: bool = True) -> np.ndarray:
+def read_palette_indices(
+    path: str | Path, shape: tuple[int, int] | None = None, what: str = "mask", png: bool = True
+) -> np.ndarray:
     """(H, W) uint8 palette indices of a palette ('P') or greyscale ('L') PNG, read with PIL (OpenCV would
     expand a palette into colours); an RGB PNG is refused. ``png`` as in :func:`read_pil`."""
     ids = read_pil(path, what, modes=("P", "L"), expect="palette indices ('P')", png=png)

@@ -42,10 +42,17 @@ import numpy as np
 from .. import geometry
 from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, Coverage, FrameSample, SceneWriter
 from .base import ConversionError, Converter, ConvertOptions
-from .common import (LazyFrames, doppler_from_tracks, resize_nearest, resize_rgb, resize_uv, scale_factors, target_size,
-                     video_clips)
+from .common import (
+    LazyFrames,
+    doppler_from_tracks,
+    resize_nearest,
+    resize_rgb,
+    resize_uv,
+    scale_factors,
+    target_size,
+    video_clips,
+)
 from .native_io import MissingKeys, UnexpectedLayout, read_jpg, read_npz, read_palette_indices, read_png
-
 
 #: Depth PNG scale (metres per unit) and the far/sky code.
 DEPTH_STEP_M = 1000.0 / 65535.0
@@ -79,9 +86,15 @@ class PointOdysseyOptions(ConvertOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.fps > 0 or not self.moving_threshold > 0 or self.moving_window < 1 or not 0 < self.moving_fraction <= 1:
-            raise ValueError("pointodyssey options: need fps > 0, moving_threshold > 0, moving_window >= 1, "
-                             "0 < moving_fraction <= 1")
+        if (
+            not self.fps > 0
+            or not self.moving_threshold > 0
+            or self.moving_window < 1
+            or not 0 < self.moving_fraction <= 1
+        ):
+            raise ValueError(
+                "pointodyssey options: need fps > 0, moving_threshold > 0, moving_window >= 1, 0 < moving_fraction <= 1"
+            )
         if self.nonfinite_tracks not in ("error", "drop"):
             raise ValueError(f"option nonfinite_tracks must be 'error' or 'drop', got {self.nonfinite_tracks!r}")
 
@@ -94,18 +107,32 @@ class PointOdysseyConverter(Converter):
     def scenes(self) -> list[str]:
         """``<split dir>/<scene>`` for every scene folder under the root's split folders; with
         ``--split`` only that manifest split (its folder, and its scene list where it names one)."""
-        return self.split_folder_scenes(lambda d: [p.name for p in d.iterdir() if p.is_dir()], "PointOdyssey scenes",
-                                        "<root>/<split>/<scene>/")
+        return self.split_folder_scenes(
+            lambda d: [p.name for p in d.iterdir() if p.is_dir()], "PointOdyssey scenes", "<root>/<split>/<scene>/"
+        )
 
     def coverage(self) -> Coverage:
         # dynamic_mask is dense: every valid pixel belongs to a mask segment that gets a decision (a
         # segment without moving evidence counts as static); scene flow comes from the tracks only.
-        return Coverage.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                           scene_flow="sparse", doppler="sparse", dynamic_mask="dense", tracks="sparse")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="dense",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="sparse",
+            doppler="sparse",
+            dynamic_mask="dense",
+            tracks="sparse",
+        )
 
     def extra_meta(self) -> dict:
-        return {"doppler_units": "m/s", "doppler_dt_s": 1.0 / self.options.fps, "depth_units": "m",
-                "source_version": "PointOdyssey v1.2"}
+        return {
+            "doppler_units": "m/s",
+            "doppler_dt_s": 1.0 / self.options.fps,
+            "depth_units": "m",
+            "source_version": "PointOdyssey v1.2",
+        }
 
     # -- one scene ---------------------------------------------------------------------------------
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
@@ -116,9 +143,16 @@ class PointOdysseyConverter(Converter):
         for clip in video_clips(writer.scene, LazyFrames(src.T, builder.frame), self.options, tracks):
             writer.add_clip(clip)
             n_clips += 1
-        return {"frames": src.T, "clips": n_clips, "source_size": [src.W, src.H], "size": list(src.size),
-                "tracks": src.N, "tracks_nonfinite_dropped": src.dropped, "dynamic_pixel_fraction": builder.dynamic_fraction(),
-                "bytes_per_frame": writer.bytes_per_frame()}
+        return {
+            "frames": src.T,
+            "clips": n_clips,
+            "source_size": [src.W, src.H],
+            "size": list(src.size),
+            "tracks": src.N,
+            "tracks_nonfinite_dropped": src.dropped,
+            "dynamic_pixel_fraction": builder.dynamic_fraction(),
+            "bytes_per_frame": writer.bytes_per_frame(),
+        }
 
 
 class _NativeScene:
@@ -152,8 +186,11 @@ class _NativeScene:
         path = self.dir / "anno.npz"
         if not path.is_file():
             if (self.dir / "annotations.npz").is_file():
-                raise self._err(self.dir / "annotations.npz", "PointOdyssey v1.0 layout (annotations.npz with "
-                                "'visibilities', other axis conventions): this converter reads v1.2 (anno.npz)")
+                raise self._err(
+                    self.dir / "annotations.npz",
+                    "PointOdyssey v1.0 layout (annotations.npz with "
+                    "'visibilities', other axis conventions): this converter reads v1.2 (anno.npz)",
+                )
             raise self._err(path, "missing anno.npz (not a PointOdyssey v1.2 scene folder)")
         try:
             anno = read_npz(path, ANNO_KEYS, same_length=ANNO_KEYS)
@@ -162,8 +199,14 @@ class _NativeScene:
         shapes = {k: a.shape for k, a in anno.items()}
         T = anno["extrinsics"].shape[0] if anno["extrinsics"].ndim else -1
         N = anno["trajs_3d"].shape[1] if anno["trajs_3d"].ndim == 3 else -1
-        want = {"trajs_2d": (T, N, 2), "trajs_3d": (T, N, 3), "visibs": (T, N), "valids": (T, N),
-                "intrinsics": (T, 3, 3), "extrinsics": (T, 4, 4)}
+        want = {
+            "trajs_2d": (T, N, 2),
+            "trajs_3d": (T, N, 3),
+            "visibs": (T, N),
+            "valids": (T, N),
+            "intrinsics": (T, 3, 3),
+            "extrinsics": (T, 4, 4),
+        }
         for k, w in want.items():
             if shapes[k] != w:
                 raise self._err(path, f"unexpected shape: {k} is {shapes[k]}, expected {w} (shapes: {shapes})")
@@ -178,13 +221,15 @@ class _NativeScene:
         index = {}
         for p in d.iterdir():
             if p.name.startswith(prefix) and p.name.endswith(ext):
-                stem = p.name[len(prefix):-len(ext)]
+                stem = p.name[len(prefix) : -len(ext)]
                 if stem.isdigit():
                     index[int(stem)] = p
         for t in range(self.T):
             if t not in index:
-                raise self._err(d / f"{prefix}{t:05d}{ext}", f"missing frame {t} (anno.npz has {self.T} frames, "
-                                                              f"{sub}/ has {len(index)} files)")
+                raise self._err(
+                    d / f"{prefix}{t:05d}{ext}",
+                    f"missing frame {t} (anno.npz has {self.T} frames, {sub}/ has {len(index)} files)",
+                )
         if len(index) != self.T:
             raise self._err(d, f"mismatched counts: {len(index)} {sub} files, anno.npz has {self.T} frames")
         return [index[t] for t in range(self.T)]
@@ -199,13 +244,20 @@ class _NativeScene:
         except (TypeError, ValueError) as e:
             raise self._err(path, f"unreadable npz ({type(e).__name__}: {e})") from e
         if shape is not None and shape != (self.T, self.N, 3):
-            raise self._err(path, f"mismatched counts: info.npz says trajs_3d {shape}, anno.npz has {(self.T, self.N, 3)}")
+            raise self._err(
+                path, f"mismatched counts: info.npz says trajs_3d {shape}, anno.npz has {(self.T, self.N, 3)}"
+            )
 
     def _intrinsics(self, K_raster: np.ndarray) -> np.ndarray:
         K = np.asarray(K_raster, dtype=np.float64)
         path = self.dir / "anno.npz"
-        if not np.all(np.isfinite(K)) or np.any(K[:, 0, 0] <= 0) or np.any(K[:, 1, 1] <= 0) \
-                or np.any(K[:, 2] != [0.0, 0.0, 1.0]) or np.any(K[:, 1, 0] != 0):
+        if (
+            not np.all(np.isfinite(K))
+            or np.any(K[:, 0, 0] <= 0)
+            or np.any(K[:, 1, 1] <= 0)
+            or np.any(K[:, 2] != [0.0, 0.0, 1.0])
+            or np.any(K[:, 1, 0] != 0)
+        ):
             raise self._err(path, "intrinsics are not finite pinhole matrices (positive f, last row 0 0 1)")
         K = K.copy()
         # raster -> OpenCV pixel centres (geometry.raster_to_opencv_K, batched): the generator's c = (W / 2, H / 2)
@@ -233,9 +285,12 @@ class _NativeScene:
         bad2 = visible & fin3 & ~fin2
         self.dropped = int(bad3.sum() + bad2.sum())
         if self.dropped and self.o.nonfinite_tracks == "error":
-            raise self._err(path, f"non-finite trajectories: {int(bad3.sum())} trajs_3d entries flagged valid and "
-                                  f"{int(bad2.sum())} trajs_2d entries flagged visible are NaN/inf "
-                                  "(--nonfinite-tracks drop converts the rest)")
+            raise self._err(
+                path,
+                f"non-finite trajectories: {int(bad3.sum())} trajs_3d entries flagged valid and "
+                f"{int(bad2.sum())} trajs_2d entries flagged visible are NaN/inf "
+                "(--nonfinite-tracks drop converts the rest)",
+            )
         self.valid = valid & fin3
         self.visible = visible & self.valid & fin2
 
@@ -287,15 +342,32 @@ class _FrameBuilder:
         if t + 1 < s.T:
             uv = _OutputUV(s.trajs_2d, s.sx, s.sy)[t]
             usable = s.visible[t] & s.valid[t + 1]
-            doppler = doppler_from_tracks(depth, s.K[t], s.world_from_cam[t], s.world_from_cam[t + 1], uv,
-                                                 s.trajs_3d[t], s.trajs_3d[t + 1], usable, 1.0 / o.fps)
+            doppler = doppler_from_tracks(
+                depth,
+                s.K[t],
+                s.world_from_cam[t],
+                s.world_from_cam[t + 1],
+                uv,
+                s.trajs_3d[t],
+                s.trajs_3d[t + 1],
+                usable,
+                1.0 / o.fps,
+            )
         else:  # no next source frame: unknown
             doppler = np.full(depth.shape, np.nan, np.float32)
         rel = lambda p: f"{s.rel}/{p.parent.name}/{p.name}"  # noqa: E731
-        return FrameSample(rgb=rgb, K_pix=s.K[t], world_from_cam=s.world_from_cam[t], frame_index=t, timestamp=None,
-                           depth_z=depth, mask=mask, doppler=doppler,
-                           source_files=[rel(s.rgb_files[t]), rel(s.depth_files[t]), rel(s.mask_files[t]), f"{s.rel}/anno.npz"],
-                           extra={"doppler_next_frame_index": t + 1 if t + 1 < s.T else None})
+        return FrameSample(
+            rgb=rgb,
+            K_pix=s.K[t],
+            world_from_cam=s.world_from_cam[t],
+            frame_index=t,
+            timestamp=None,
+            depth_z=depth,
+            mask=mask,
+            doppler=doppler,
+            source_files=[rel(s.rgb_files[t]), rel(s.depth_files[t]), rel(s.mask_files[t]), f"{s.rel}/anno.npz"],
+            extra={"doppler_next_frame_index": t + 1 if t + 1 < s.T else None},
+        )
 
     def dynamic_fraction(self) -> float:
         return round(self._dyn[0] / self._dyn[1], 6) if self._dyn[1] else 0.0
@@ -314,7 +386,9 @@ class _FrameBuilder:
                 continue
             ids = read_palette_indices(s.mask_files[t])
             if ids.shape != (s.H, s.W):
-                raise ConversionError(s.mask_files[t], f"mask is {ids.shape[1]}x{ids.shape[0]}, the scene's frames are {s.W}x{s.H}")
+                raise ConversionError(
+                    s.mask_files[t], f"mask is {ids.shape[1]}x{ids.shape[0]}, the scene's frames are {s.W}x{s.H}"
+                )
             uv = np.asarray(s.trajs_2d[t, n], np.float64) - 0.5
             inside, row, col = geometry.nearest_pixels(uv, None, s.H, s.W)
             np.add.at(votes, (n[inside], ids[row[inside], col[inside]]), 1)
@@ -357,4 +431,3 @@ def _read_depth_png(path: Path) -> np.ndarray:
         return read_png(path, np.uint16, 1, what="depth")
     except UnexpectedLayout as e:
         raise ConversionError(path, f"{e.reason} (unknown depth encoding)") from e
-

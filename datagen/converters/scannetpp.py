@@ -53,14 +53,16 @@ import numpy as np
 from .. import geometry
 from ..clips import clip_windows
 from ..format import MASK_IMAGE_INVALID, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
-from .multiview import static_coverage
 from .base import ConversionError, Converter, ConvertOptions
-from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size
 from .colmap import SfMCamera, read_cameras, read_images
+from .common import resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size
+from .multiview import static_coverage
 from .native_io import read_json, read_pil, read_text
 
 #: transforms.json world = P (mesh world); P is a rotation by 180 degrees about (1, 1, 0) / sqrt(2), its own inverse.
-NS_WORLD_PERMUTATION = np.array([[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+NS_WORLD_PERMUTATION = np.array(
+    [[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
 _GL_FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
 PIXEL_CENTERS = {"colmap": 0.5, "opencv": 0.0}
 CAMERA_MODELS = ("OPENCV_FISHEYE",)
@@ -93,7 +95,9 @@ class ScanNetppOptions(ConvertOptions):
     def __post_init__(self):
         super().__post_init__()
         if self.intrinsics_pixel_center not in PIXEL_CENTERS:
-            raise ValueError(f"option intrinsics_pixel_center must be one of {sorted(PIXEL_CENTERS)}, got {self.intrinsics_pixel_center!r}")
+            raise ValueError(
+                f"option intrinsics_pixel_center must be one of {sorted(PIXEL_CENTERS)}, got {self.intrinsics_pixel_center!r}"
+            )
         if not (self.pose_tolerance_m > 0 and self.pose_tolerance_deg > 0):
             raise ValueError("options pose_tolerance_m and pose_tolerance_deg must be > 0")
         if not (0 < self.znear < self.zfar and math.isfinite(self.zfar)):
@@ -108,7 +112,8 @@ def transforms_to_world_from_cam(transform_matrix: np.ndarray) -> np.ndarray:
 def undistorted_K(K_fisheye: np.ndarray, D: np.ndarray, width: int, height: int) -> np.ndarray:
     """The official pinhole K of an OPENCV_FISHEYE camera (balance 0, same size), OpenCV centres."""
     return cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
-        np.asarray(K_fisheye, np.float64), np.asarray(D, np.float64), (int(width), int(height)), np.eye(3), balance=0.0)
+        np.asarray(K_fisheye, np.float64), np.asarray(D, np.float64), (int(width), int(height)), np.eye(3), balance=0.0
+    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -152,7 +157,9 @@ def _read_image(path: Path, what: str, size: tuple[int, int], mode: str) -> np.n
     modes = ("L", "1", "P", "I", "I;16") if mode == "L" else None
     arr = read_pil(path, what, modes=modes, convert=mode, expect="a single-channel PNG")
     if (arr.shape[1], arr.shape[0]) != size:
-        raise ConversionError(path, f"{what} is {arr.shape[1]}x{arr.shape[0]}, transforms.json says {size[0]}x{size[1]}")
+        raise ConversionError(
+            path, f"{what} is {arr.shape[1]}x{arr.shape[0]}, transforms.json says {size[0]}x{size[1]}"
+        )
     return np.ascontiguousarray(arr)
 
 
@@ -176,8 +183,9 @@ class MeshDepthRenderer:
         self._R = R
         faces = np.asarray(faces, np.uint32)
         both = np.concatenate([faces, faces[:, ::-1]])  # double-sided under the culling SEG pass
-        prim = pyrender.Primitive(positions=np.asarray(vertices, np.float32), indices=both,
-                                  mode=pyrender.constants.GLTF.TRIANGLES)
+        prim = pyrender.Primitive(
+            positions=np.asarray(vertices, np.float32), indices=both, mode=pyrender.constants.GLTF.TRIANGLES
+        )
         self._scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 1.0))
         self._node = self._scene.add(pyrender.Mesh(primitives=[prim]))
         self._camera = pyrender.IntrinsicsCamera(1.0, 1.0, 0.0, 0.0, znear=znear, zfar=zfar)
@@ -188,7 +196,9 @@ class MeshDepthRenderer:
         self._camera.fx, self._camera.fy, self._camera.cx, self._camera.cy = fx, fy, cx, cy
         self._scene.set_pose(self._camera_node, pose=geometry.opencv_to_opengl_world_from_cam(world_from_cam))
         r = self._R.get_offscreen_renderer(width, height)
-        _, depth = r.render(self._scene, flags=self._R.pyrender.RenderFlags.SEG, seg_node_map={self._node: (255, 255, 255)})
+        _, depth = r.render(
+            self._scene, flags=self._R.pyrender.RenderFlags.SEG, seg_node_map={self._node: (255, 255, 255)}
+        )
         depth = np.ascontiguousarray(depth, dtype=np.float32)
         depth[~(depth > 0)] = 0.0
         return depth
@@ -234,19 +244,26 @@ class ScanNetppConverter(Converter):
         spec = self.split_spec(self.options.split, what="ScanNet++")
         f = self.root / spec["file"]
         if not f.is_file():
-            raise ValueError(f"split {self.options.split!r} needs its scene list {f} (from the release's splits/ folder)")
+            raise ValueError(
+                f"split {self.options.split!r} needs its scene list {f} (from the release's splits/ folder)"
+            )
         listed = sorted({ln.strip() for ln in read_text(f, "split scene list").splitlines() if ln.strip()})
         missing = [s for s in listed if s not in set(found)]
         if missing:
-            raise ValueError(f"split {self.options.split!r} lists {len(missing)} scene(s) missing under {data}: {missing[:10]}")
+            raise ValueError(
+                f"split {self.options.split!r} lists {len(missing)} scene(s) missing under {data}: {missing[:10]}"
+            )
         return listed
 
     def coverage(self) -> Coverage:
         return static_coverage(metric=True)
 
     def extra_meta(self) -> dict:
-        return {"depth_units": "m", "depth_source": f"rendered from {MESH} at the undistorted pinhole K",
-                "camera": "dslr"}
+        return {
+            "depth_units": "m",
+            "depth_source": f"rendered from {MESH} at the undistorted pinhole K",
+            "camera": "dslr",
+        }
 
     # -- one scene ---------------------------------------------------------------------------------
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
@@ -267,7 +284,9 @@ class ScanNetppConverter(Converter):
         for e in entries:
             name = e["file_path"]
             if name not in cam_from_world:
-                raise ConversionError(base / COLMAP / "images.txt", f"image {name} of transforms.json is not registered in images.txt")
+                raise ConversionError(
+                    base / COLMAP / "images.txt", f"image {name} of transforms.json is not registered in images.txt"
+                )
             c2w = geometry.invert_rigid(cam_from_world[name])
             try:
                 tm = np.asarray(e["transform_matrix"], np.float64).reshape(4, 4)
@@ -277,9 +296,12 @@ class ScanNetppConverter(Converter):
             err_m = float(np.linalg.norm(c2w_ns[:3, 3] - c2w[:3, 3]))
             err_deg = _rotation_deg(c2w_ns[:3, :3], c2w[:3, :3]) if np.all(np.isfinite(c2w_ns)) else float("inf")
             if not (err_m <= self.options.pose_tolerance_m and err_deg <= self.options.pose_tolerance_deg):
-                raise ConversionError(tr_path, f"frame {name}: transforms.json and colmap/images.txt disagree by {err_m:.3g} m and "
-                                      f"{err_deg:.3g} deg (tolerance {self.options.pose_tolerance_m} m, "
-                                      f"{self.options.pose_tolerance_deg} deg): unknown pose convention or mismatched files")
+                raise ConversionError(
+                    tr_path,
+                    f"frame {name}: transforms.json and colmap/images.txt disagree by {err_m:.3g} m and "
+                    f"{err_deg:.3g} deg (tolerance {self.options.pose_tolerance_m} m, "
+                    f"{self.options.pose_tolerance_deg} deg): unknown pose convention or mismatched files",
+                )
             max_err_m, max_err_deg = max(max_err_m, err_m), max(max_err_deg, err_deg)
             frames_meta.append((e, c2w))
 
@@ -299,26 +321,48 @@ class ScanNetppConverter(Converter):
                 anon = _read_image(base / MASKS / e["mask_path"], "anonymisation mask", (W, H), "L")
                 sources.append(f"{rel}/{MASKS}/{e['mask_path']}")
             rgb_u = cv2.remap(rgb, map1, map2, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-            anon_u = cv2.remap(np.where(anon == 255, 255, 0).astype(np.uint8), map1, map2,
-                               interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+            anon_u = cv2.remap(
+                np.where(anon == 255, 255, 0).astype(np.uint8),
+                map1,
+                map2,
+                interpolation=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+            )
             image_ok = resize_nearest((anon_u == 255).astype(np.uint8), (w, h)).astype(bool)
             depth = renderer.render(c2w, K_out, w, h)
             depth[~image_ok] = 0.0
             mask = (np.where(depth > 0, MASK_VALID, 0) | np.where(image_ok, 0, MASK_IMAGE_INVALID)).astype(np.uint8)
             return FrameSample(
-                rgb=resize_rgb(rgb_u, (w, h)), K_pix=K_out, world_from_cam=c2w, frame_index=i, timestamp=None,
-                depth_z=depth, mask=mask, source_files=sources + [f"{rel}/{COLMAP}/images.txt", f"{rel}/{MESH}"],
-                extra={"image_name": e["file_path"], "nvs_split": e["_split"]})
+                rgb=resize_rgb(rgb_u, (w, h)),
+                K_pix=K_out,
+                world_from_cam=c2w,
+                frame_index=i,
+                timestamp=None,
+                depth_z=depth,
+                mask=mask,
+                source_files=sources + [f"{rel}/{COLMAP}/images.txt", f"{rel}/{MESH}"],
+                extra={"image_name": e["file_path"], "nvs_split": e["_split"]},
+            )
 
         # one clip's frames in memory at a time (a scene has hundreds of DSLR frames)
         n_clips = n_frames = 0
-        for clip_id, idx in enumerate(clip_windows(len(frames_meta), self.options.clip_length, self.options.clip_stride)):
+        for clip_id, idx in enumerate(
+            clip_windows(len(frames_meta), self.options.clip_length, self.options.clip_stride)
+        ):
             writer.add_clip(set_covisibility(ClipSample(clip_id, [frame(j) for j in idx], kind="multiview")))
             n_clips += 1
             n_frames += len(idx)
-        return {"frames": n_frames, "clips": n_clips, "width": w, "height": h, "native_size": [W, H],
-                "K_undistorted_native": K_new.tolist(), "pose_check_max_m": max_err_m, "pose_check_max_deg": max_err_deg,
-                "test_frames": sum(e["_split"] == "test" for e, _ in frames_meta)}
+        return {
+            "frames": n_frames,
+            "clips": n_clips,
+            "width": w,
+            "height": h,
+            "native_size": [W, H],
+            "K_undistorted_native": K_new.tolist(),
+            "pose_check_max_m": max_err_m,
+            "pose_check_max_deg": max_err_deg,
+            "test_frames": sum(e["_split"] == "test" for e, _ in frames_meta),
+        }
 
     def _check_colmap_camera(self, path: Path, tr: dict, W: int, H: int) -> None:
         cam = _read_colmap_camera(path)
@@ -327,8 +371,10 @@ class ScanNetppConverter(Converter):
             raise ConversionError(path, f"camera model {model} differs from transforms.json's {tr['camera_model']}")
         want = np.array([float(tr[k]) for k in ("fl_x", "fl_y", "cx", "cy", "k1", "k2", "k3", "k4")])
         if (cw, ch) != (W, H) or params.shape != want.shape or not np.allclose(params, want, rtol=1e-6, atol=1e-9):
-            raise ConversionError(path, f"camera {model} {cw}x{ch} {params.tolist()} differs from transforms.json's "
-                                  f"{W}x{H} {want.tolist()}")
+            raise ConversionError(
+                path,
+                f"camera {model} {cw}x{ch} {params.tolist()} differs from transforms.json's {W}x{H} {want.tolist()}",
+            )
 
     def _frames(self, base: Path, tr_path: Path, tr: dict) -> list[dict]:
         """transforms.json's frames (+ test_frames whose images ship), sorted by file name, each tagged
@@ -341,7 +387,9 @@ class ScanNetppConverter(Converter):
                 groups.append(("test", test))
             elif any(present):
                 missing = test[present.index(False)].get("file_path")
-                raise ConversionError(base / IMAGES / str(missing), "missing image of a test frame (others of test_frames exist)")
+                raise ConversionError(
+                    base / IMAGES / str(missing), "missing image of a test frame (others of test_frames exist)"
+                )
             # none present: a hidden-test scene, whose test images are withheld (as dslr/undistort.py handles it)
         out = []
         for split, frames in groups:

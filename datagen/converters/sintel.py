@@ -78,7 +78,9 @@ def _tag(data: bytes, path: Path, what: str) -> None:
         raise ConversionError(path, f"truncated {what} ({len(data)} bytes, no tag)")
     tag = struct.unpack("<f", data[:4])[0]
     if tag != np.float32(TAG_FLOAT):
-        raise ConversionError(path, f"wrong tag in {what}: {tag!r}, expected {TAG_FLOAT} (not a Sintel file, or big-endian)")
+        raise ConversionError(
+            path, f"wrong tag in {what}: {tag!r}, expected {TAG_FLOAT} (not a Sintel file, or big-endian)"
+        )
 
 
 def read_dpt(path: str | Path) -> np.ndarray:
@@ -112,7 +114,9 @@ def read_cam(path: str | Path, rotation_tolerance: float = 1e-4) -> tuple[np.nda
     R = N[:, :3]
     err = float(np.abs(R @ R.T - np.eye(3)).max())
     if err > rotation_tolerance or np.linalg.det(R) <= 0:
-        raise ConversionError(path, f"extrinsic rotation is not a rotation (|R R^T - I| = {err:.3g}, det {np.linalg.det(R):.3g})")
+        raise ConversionError(
+            path, f"extrinsic rotation is not a rotation (|R R^T - I| = {err:.3g}, det {np.linalg.det(R):.3g})"
+        )
     cam_from_world = np.eye(4)
     cam_from_world[:3] = N
     return K, geometry.invert_rigid(cam_from_world)
@@ -129,7 +133,9 @@ class SintelConverter(Converter):
     def scenes(self) -> list[str]:
         base = self.training / self.options.image_pass
         if not base.is_dir():
-            raise ValueError(f"no Sintel {self.options.image_pass} pass under {self.root} (expected training/{self.options.image_pass}/<seq>/)")
+            raise ValueError(
+                f"no Sintel {self.options.image_pass} pass under {self.root} (expected training/{self.options.image_pass}/<seq>/)"
+            )
         found = sorted(p.name for p in base.iterdir() if p.is_dir())
         found = self.split_scenes(found, self.options.split, base)
         if not found:
@@ -140,8 +146,11 @@ class SintelConverter(Converter):
         return Coverage.of(metric=False, rgb="dense", depth="dense", intrinsics="dense", pose="dense")
 
     def extra_meta(self) -> dict:
-        return {"depth_units": "Sintel scene units (not declared metric)", "image_pass": self.options.image_pass,
-                "source_version": "MPI Sintel training set + depth/camera release"}
+        return {
+            "depth_units": "Sintel scene units (not declared metric)",
+            "image_pass": self.options.image_pass,
+            "source_version": "MPI Sintel training set + depth/camera release",
+        }
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         o = self.options
@@ -152,11 +161,16 @@ class SintelConverter(Converter):
             raise ConversionError(img_dir, "no frame_%04d.png images")
         files = []
         for n in numbers:
-            f = {"rgb": img_dir / f"frame_{n:04d}.png", "depth": tr / "depth" / scene / f"frame_{n:04d}.dpt",
-                 "cam": tr / "camdata_left" / scene / f"frame_{n:04d}.cam"}
+            f = {
+                "rgb": img_dir / f"frame_{n:04d}.png",
+                "depth": tr / "depth" / scene / f"frame_{n:04d}.dpt",
+                "cam": tr / "camdata_left" / scene / f"frame_{n:04d}.cam",
+            }
             for what in ("depth", "cam"):
                 if not f[what].is_file():
-                    raise ConversionError(f[what], f"missing {'depth' if what == 'depth' else 'camera'} file of frame {n}")
+                    raise ConversionError(
+                        f[what], f"missing {'depth' if what == 'depth' else 'camera'} file of frame {n}"
+                    )
             files.append(f)
         invalid = [0]
 
@@ -174,16 +188,28 @@ class SintelConverter(Converter):
             invalid[0] += int(bad.sum())
             depth = np.where(bad, np.float32(0), depth).astype(np.float32)
             w, h = target_size(W, H, o.max_side)
-            return FrameSample(rgb=resize_rgb(rgb, (w, h)), K_pix=geometry.resize_K(K, *scale_factors((W, H), (w, h))),
-                               world_from_cam=c2w, frame_index=numbers[i], timestamp=None,
-                               depth_z=resize_nearest(depth, (w, h)),
-                               source_files=[p.relative_to(tr).as_posix() for p in f.values()],
-                               extra={"sequence": scene, "frame_number": numbers[i]})
+            return FrameSample(
+                rgb=resize_rgb(rgb, (w, h)),
+                K_pix=geometry.resize_K(K, *scale_factors((W, H), (w, h))),
+                world_from_cam=c2w,
+                frame_index=numbers[i],
+                timestamp=None,
+                depth_z=resize_nearest(depth, (w, h)),
+                source_files=[p.relative_to(tr).as_posix() for p in f.values()],
+                extra={"sequence": scene, "frame_number": numbers[i]},
+            )
 
         n_clips = n_frames = 0
         for clip in video_clips(scene, LazyFrames(len(files), frame), o):
             writer.add_clip(set_covisibility(clip, static_only=False))
             n_clips += 1
             n_frames += len(clip.frames)
-        return {"frames": len(files), "source_frames": len(files), "frames_written": n_frames, "clips": n_clips,
-                "invalid_depth_values": invalid[0], "first_frame": numbers[0], "last_frame": numbers[-1]}
+        return {
+            "frames": len(files),
+            "source_frames": len(files),
+            "frames_written": n_frames,
+            "clips": n_clips,
+            "invalid_depth_values": invalid[0],
+            "first_frame": numbers[0],
+            "last_frame": numbers[-1],
+        }

@@ -47,8 +47,17 @@ class SyntheticConverter(Converter):
         return [f"synth{i:04d}" for i in range(self.options.num_scenes)]
 
     def coverage(self) -> Coverage:
-        return Coverage.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                           scene_flow="dense", doppler="dense", dynamic_mask="dense", tracks="sparse")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="dense",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="dense",
+            doppler="dense",
+            dynamic_mask="dense",
+            tracks="sparse",
+        )
 
     def extra_meta(self) -> dict:
         return {"doppler_units": "m/s", "depth_units": "m"}
@@ -62,8 +71,15 @@ class SyntheticConverter(Converter):
         o = self.options
         w, h = self._size()
         idx = int(scene.removeprefix("synth"))
-        cfg = SceneConfig(seed=o.seed + idx, width=w, height=h, num_frames=o.num_frames, fps=o.fps,
-                          num_rigid=o.num_rigid, num_nonrigid=o.num_nonrigid)
+        cfg = SceneConfig(
+            seed=o.seed + idx,
+            width=w,
+            height=h,
+            num_frames=o.num_frames,
+            fps=o.fps,
+            num_rigid=o.num_rigid,
+            num_nonrigid=o.num_nonrigid,
+        )
         sc = generate_scene(cfg, name=scene)
         T = sc.rgb.shape[0]
         dt = 1.0 / o.fps
@@ -71,21 +87,37 @@ class SyntheticConverter(Converter):
         for t in range(T):
             if t + 1 < T:
                 flow, fvalid = sc.scene_flow(t, t + 1)
-                doppler.append(geometry.doppler_from_flow(sc.depth_z[t], sc.K_pix[t], sc.world_from_cam[t],
-                                                          sc.world_from_cam[t + 1], flow, fvalid, dt))
+                doppler.append(
+                    geometry.doppler_from_flow(
+                        sc.depth_z[t], sc.K_pix[t], sc.world_from_cam[t], sc.world_from_cam[t + 1], flow, fvalid, dt
+                    )
+                )
             else:  # no next source frame: unknown
                 doppler.append(np.full((h, w), np.nan, np.float32))
         frames = []
         for t in range(T):
             depth = sc.depth_z[t]
-            mask = (np.where(depth > 0, MASK_VALID, 0) | np.where(sc.dynamic[t], MASK_DYNAMIC, 0)
-                    | np.where(sc.sky[t], MASK_SKY, 0)).astype(np.uint8)
-            frames.append(FrameSample(
-                rgb=sc.rgb[t], K_pix=sc.K_pix[t], world_from_cam=sc.world_from_cam[t], frame_index=t,
-                timestamp=float(sc.timestamps[t]), depth_z=depth, mask=mask, inst=sc.inst[t],
-                instance_poses={k: P[t] for k, P in sc.instance_poses.items()}, doppler=doppler[t],
-                source_files=[f"generated:{scene}/frame{t:05d}"],
-                extra={"doppler_next_frame_index": t + 1 if t + 1 < T else None}))
+            mask = (
+                np.where(depth > 0, MASK_VALID, 0)
+                | np.where(sc.dynamic[t], MASK_DYNAMIC, 0)
+                | np.where(sc.sky[t], MASK_SKY, 0)
+            ).astype(np.uint8)
+            frames.append(
+                FrameSample(
+                    rgb=sc.rgb[t],
+                    K_pix=sc.K_pix[t],
+                    world_from_cam=sc.world_from_cam[t],
+                    frame_index=t,
+                    timestamp=float(sc.timestamps[t]),
+                    depth_z=depth,
+                    mask=mask,
+                    inst=sc.inst[t],
+                    instance_poses={k: P[t] for k, P in sc.instance_poses.items()},
+                    doppler=doppler[t],
+                    source_files=[f"generated:{scene}/frame{t:05d}"],
+                    extra={"doppler_next_frame_index": t + 1 if t + 1 < T else None},
+                )
+            )
         tr = sc.tracks
         for clip in video_clips(scene, frames, o, tracks=(tr.xyz, tr.uv, tr.visible, tr.valid)):
             writer.add_clip(set_covisibility(clip))

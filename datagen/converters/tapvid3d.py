@@ -142,8 +142,12 @@ class TapVid3DOptions(ConvertOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        choices = {"subset": ("auto",) + SUBSETS, "missing_extrinsics": ("auto", "identity", "error"),
-                   "pixel_centres": ("auto", "integer", "half"), "nonfinite_tracks": ("error", "drop")}
+        choices = {
+            "subset": ("auto",) + SUBSETS,
+            "missing_extrinsics": ("auto", "identity", "error"),
+            "pixel_centres": ("auto", "integer", "half"),
+            "nonfinite_tracks": ("error", "drop"),
+        }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"option {name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
@@ -167,9 +171,11 @@ class TapVid3DConverter(Converter):
             return [f"{self.root.name}/{s}" for s in stems]
         unknown = [s for s in stems if detect_subset(s) is None]
         if unknown:
-            raise ValueError(f"cannot tell the TAPVid-3D subset of {len(unknown)} files under {self.root} "
-                             f"({unknown[:3]}{' ...' if len(unknown) > 3 else ''}): pass --subset drivetrack|pstudio|adt "
-                             "or use the generator's layout (subfolders drivetrack/, pstudio/, adt/)")
+            raise ValueError(
+                f"cannot tell the TAPVid-3D subset of {len(unknown)} files under {self.root} "
+                f"({unknown[:3]}{' ...' if len(unknown) > 3 else ''}): pass --subset drivetrack|pstudio|adt "
+                "or use the generator's layout (subfolders drivetrack/, pstudio/, adt/)"
+            )
         return [f"{detect_subset(s)}/{s}" for s in stems]
 
     def scenes(self) -> list[str]:
@@ -187,8 +193,10 @@ class TapVid3DConverter(Converter):
                 want = {f"{subset}/{Path(f).stem}" for f in listed[subset]}
                 missing = sorted(want - set(have))
                 if missing:
-                    raise ValueError(f"split {self.options.split!r} lists {len(missing)} {subset} files missing under "
-                                     f"{self.root}: {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+                    raise ValueError(
+                        f"split {self.options.split!r} lists {len(missing)} {subset} files missing under "
+                        f"{self.root}: {missing[:5]}{' ...' if len(missing) > 5 else ''}"
+                    )
                 keep += [s for s in have if s in want]
             found = sorted(keep)
         if not found:
@@ -201,12 +209,22 @@ class TapVid3DConverter(Converter):
         return nested if nested.parent.is_dir() else self.root / f"{stem}.npz"
 
     def coverage(self) -> Coverage:
-        return Coverage.of(metric=True, rgb="dense", depth="sparse", intrinsics="dense", pose="dense",
-                           scene_flow="sparse", tracks="sparse")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="sparse",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="sparse",
+            tracks="sparse",
+        )
 
     def extra_meta(self) -> dict:
-        return {"depth_units": "m", "source_version": "TAPVid-3D v1.0 release files (tapnet/tapvid3d generators)",
-                "world_origin": "camera 0 of the file" if self.options.recentre else "source world"}
+        return {
+            "depth_units": "m",
+            "source_version": "TAPVid-3D v1.0 release files (tapnet/tapvid3d generators)",
+            "world_origin": "camera 0 of the file" if self.options.recentre else "source world",
+        }
 
     # -- one scene ---------------------------------------------------------------------------------
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
@@ -214,12 +232,19 @@ class TapVid3DConverter(Converter):
         path = self.path_of(scene)
         src = _TapVid3DFile(path, subset, self.options, path.relative_to(self.root).as_posix())
         n_clips = 0
-        for clip in video_clips(writer.scene, LazyFrames(src.T, src.frame), self.options,
-                                (src.xyz, src.uv, src.visible, src.valid)):
+        for clip in video_clips(
+            writer.scene, LazyFrames(src.T, src.frame), self.options, (src.xyz, src.uv, src.visible, src.valid)
+        ):
             writer.add_clip(clip)
             n_clips += 1
-        return {**src.stats(), "frames": src.T, "source_frames": src.T, "clips": n_clips, "size": list(src.size),
-                "bytes_per_frame": writer.bytes_per_frame()}
+        return {
+            **src.stats(),
+            "frames": src.T,
+            "source_frames": src.T,
+            "clips": n_clips,
+            "size": list(src.size),
+            "bytes_per_frame": writer.bytes_per_frame(),
+        }
 
 
 class _TapVid3DFile(_NativeFile):
@@ -257,7 +282,9 @@ class _TapVid3DFile(_NativeFile):
         T, N = X.shape[:2]
         if T < 1:
             raise self._err("no frames")
-        check_counts(self.path, a, ("images_jpeg_bytes", "tracks_XYZ", "visibility") + tuple(k for k in OPTIONAL_KEYS if k in a))
+        check_counts(
+            self.path, a, ("images_jpeg_bytes", "tracks_XYZ", "visibility") + tuple(k for k in OPTIONAL_KEYS if k in a)
+        )
         want = {"visibility": (T, N), "queries_xyt": (N, 3), "fx_fy_cx_cy": (4,), "extrinsics_w2c": (T, 4, 4)}
         for k, w in want.items():
             if k in a and a[k].shape != w:
@@ -274,12 +301,19 @@ class _TapVid3DFile(_NativeFile):
             if mode == "auto":
                 mode = "identity" if self.subset in STATIC_CAMERA_SUBSETS else "error"
             if mode == "error":
-                why = {"drivetrack": "its camera moves (vehicle-mounted)",
-                       "adt": "its camera moves (head-worn Aria) and tapnet's ADT generator writes no poses"}
-                raise self._err(f"lacks key 'extrinsics_w2c' ({self.subset}: {why.get(self.subset, 'no camera poses')}; "
-                                "--missing-extrinsics identity assumes a static camera)")
-            self.pose_source = (STATIC_REASON if self.o.missing_extrinsics == "auto" else
-                                "assumed static camera (--missing-extrinsics identity; no extrinsics_w2c in the npz)")
+                why = {
+                    "drivetrack": "its camera moves (vehicle-mounted)",
+                    "adt": "its camera moves (head-worn Aria) and tapnet's ADT generator writes no poses",
+                }
+                raise self._err(
+                    f"lacks key 'extrinsics_w2c' ({self.subset}: {why.get(self.subset, 'no camera poses')}; "
+                    "--missing-extrinsics identity assumes a static camera)"
+                )
+            self.pose_source = (
+                STATIC_REASON
+                if self.o.missing_extrinsics == "auto"
+                else "assumed static camera (--missing-extrinsics identity; no extrinsics_w2c in the npz)"
+            )
         return a
 
     def stats(self) -> dict:
@@ -287,21 +321,36 @@ class _TapVid3DFile(_NativeFile):
         cam_step = np.linalg.norm(np.diff(C[:, :3, 3], axis=0), axis=-1)
         r6 = lambda a: [round(float(x), 6) for x in a]
         return {
-            "subset": self.subset, "source_size": [self.W, self.H], "tracks": self.N,
-            "pose_source": self.pose_source, "pixel_centres": self.centres,
-            "fx_fy_cx_cy_opencv": r6([self.K_native[0, 0], self.K_native[1, 1], self.K_native[0, 2], self.K_native[1, 2]]),
+            "subset": self.subset,
+            "source_size": [self.W, self.H],
+            "tracks": self.N,
+            "pose_source": self.pose_source,
+            "pixel_centres": self.centres,
+            "fx_fy_cx_cy_opencv": r6(
+                [self.K_native[0, 0], self.K_native[1, 1], self.K_native[0, 2], self.K_native[1, 2]]
+            ),
             "visibility_converted_from_int": bool(self.visibility_converted),
-            "tracks_nonfinite_dropped": self.dropped, "visible_outside_image_dropped": self.visible_outside,
+            "tracks_nonfinite_dropped": self.dropped,
+            "visible_outside_image_dropped": self.visible_outside,
             "camera_step_m": r6(cam_step),
-            "source_world_from_cam0": None if self.source_world_from_cam0 is None
+            "source_world_from_cam0": None
+            if self.source_world_from_cam0 is None
             else np.round(self.source_world_from_cam0, 9).tolist(),
         }
 
     def frame(self, t: int) -> FrameSample:
         rgb, depth = self.rgb_and_track_depth(t)
         mask = np.where(depth > 0, MASK_VALID, 0).astype(np.uint8)
-        return FrameSample(rgb=rgb, K_pix=self.K, world_from_cam=self.world_from_cam[t], frame_index=t, timestamp=None,
-                           depth_z=depth, mask=mask, source_files=[self.rel])
+        return FrameSample(
+            rgb=rgb,
+            K_pix=self.K,
+            world_from_cam=self.world_from_cam[t],
+            frame_index=t,
+            timestamp=None,
+            depth_z=depth,
+            mask=mask,
+            source_files=[self.rel],
+        )
 
 
 __all__ = ["SUBSETS", "ConversionError", "TapVid3DConverter", "TapVid3DOptions", "detect_subset"]

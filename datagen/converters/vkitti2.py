@@ -66,14 +66,60 @@ CAMERAS = (0, 1)
 #: Column names of the text files, as in the v2.0.3 headers (verified in public loaders); a header that
 #: differs fails the scene (unknown version).
 INTRINSIC_COLUMNS = ("frame", "cameraID", "K[0,0]", "K[1,1]", "K[0,2]", "K[1,2]")
-EXTRINSIC_COLUMNS = ("frame", "cameraID", "r1,1", "r1,2", "r1,3", "t1", "r2,1", "r2,2", "r2,3", "t2",
-                     "r3,1", "r3,2", "r3,3", "t3", "0", "0", "0", "1")
-POSE_COLUMNS = ("frame", "cameraID", "trackID", "alpha", "width", "height", "length", "world_space_X",
-                "world_space_Y", "world_space_Z", "rotation_world_space_y", "rotation_world_space_x",
-                "rotation_world_space_z", "camera_space_X", "camera_space_Y", "camera_space_Z",
-                "rotation_camera_space_y", "rotation_camera_space_x", "rotation_camera_space_z")
-BBOX_COLUMNS = ("frame", "cameraID", "trackID", "left", "right", "top", "bottom", "number_pixels",
-                "truncation_ratio", "occupancy_ratio", "isMoving")
+EXTRINSIC_COLUMNS = (
+    "frame",
+    "cameraID",
+    "r1,1",
+    "r1,2",
+    "r1,3",
+    "t1",
+    "r2,1",
+    "r2,2",
+    "r2,3",
+    "t2",
+    "r3,1",
+    "r3,2",
+    "r3,3",
+    "t3",
+    "0",
+    "0",
+    "0",
+    "1",
+)
+POSE_COLUMNS = (
+    "frame",
+    "cameraID",
+    "trackID",
+    "alpha",
+    "width",
+    "height",
+    "length",
+    "world_space_X",
+    "world_space_Y",
+    "world_space_Z",
+    "rotation_world_space_y",
+    "rotation_world_space_x",
+    "rotation_world_space_z",
+    "camera_space_X",
+    "camera_space_Y",
+    "camera_space_Z",
+    "rotation_camera_space_y",
+    "rotation_camera_space_x",
+    "rotation_camera_space_z",
+)
+BBOX_COLUMNS = (
+    "frame",
+    "cameraID",
+    "trackID",
+    "left",
+    "right",
+    "top",
+    "bottom",
+    "number_pixels",
+    "truncation_ratio",
+    "occupancy_ratio",
+    "isMoving",
+)
 #: frames/<modality>/Camera_c/<prefix>_%05d.<ext>; the README lists the folders in lower case
 #: (classsegmentation), the archives use camel case: both are accepted.
 MODALITIES = {
@@ -119,10 +165,17 @@ class VKITTI2Options(ConvertOptions):
             raise ValueError(f"option object_pose_source must be 'camera' or 'world', got {self.object_pose_source!r}")
         if self.principal_point not in ("opencv", "raster"):
             raise ValueError(f"option principal_point must be 'opencv' or 'raster', got {self.principal_point!r}")
-        if not (self.fps > 0 and self.pose_tolerance_m > 0 and self.moving_threshold_m > 0 and self.baseline_m > 0
-                and self.baseline_tolerance_m > 0):
-            raise ValueError("vkitti2 options: fps, pose_tolerance_m, moving_threshold_m, baseline_m and "
-                             "baseline_tolerance_m must be > 0")
+        if not (
+            self.fps > 0
+            and self.pose_tolerance_m > 0
+            and self.moving_threshold_m > 0
+            and self.baseline_m > 0
+            and self.baseline_tolerance_m > 0
+        ):
+            raise ValueError(
+                "vkitti2 options: fps, pose_tolerance_m, moving_threshold_m, baseline_m and "
+                "baseline_tolerance_m must be > 0"
+            )
 
     @property
     def camera_list(self) -> list[int]:
@@ -183,7 +236,9 @@ class _Variation:
         missing = [c for c in self.cams if c not in present_cams]
         if missing:
             raise ConversionError(self.text_path("extrinsic.txt"), f"no rows for camera(s) {missing}")
-        self.cam_from_world = self._per_frame(extr, "extrinsic.txt", lambda r: np.array(r[2:18], np.float64).reshape(4, 4))
+        self.cam_from_world = self._per_frame(
+            extr, "extrinsic.txt", lambda r: np.array(r[2:18], np.float64).reshape(4, 4)
+        )
         intr = self._table("intrinsic.txt", INTRINSIC_COLUMNS)
         self.K_native = self._per_frame(intr, "intrinsic.txt", self._K)
         self.world_from_cam = {}
@@ -192,8 +247,11 @@ class _Variation:
             wfc = []
             for t in range(self.T):  # text precision: each rotation within 1e-4 of orthonormal, re-orthonormalised
                 try:
-                    wfc.append(geometry.world_from_rounded_cam_from_world(self.cam_from_world[c][t], 1e-4, row_tol=0.0,
-                                                                          name=f"frame {t} camera {c}: extrinsic"))
+                    wfc.append(
+                        geometry.world_from_rounded_cam_from_world(
+                            self.cam_from_world[c][t], 1e-4, row_tol=0.0, name=f"frame {t} camera {c}: extrinsic"
+                        )
+                    )
                 except ValueError as e:
                     raise ConversionError(self.text_path("extrinsic.txt"), str(e)) from e
             self.world_from_cam[c] = np.stack(wfc)
@@ -224,7 +282,9 @@ class _Variation:
         lines = read_text(path, name).splitlines()
         if not lines or tuple(lines[0].split()) != columns:
             got = lines[0] if lines else "<empty file>"
-            raise ConversionError(path, f"unknown column header {got!r} (expected {' '.join(columns)!r}: another version?)")
+            raise ConversionError(
+                path, f"unknown column header {got!r} (expected {' '.join(columns)!r}: another version?)"
+            )
         rows = []
         for i, line in enumerate(lines[1:], start=2):
             parts = line.split()
@@ -241,7 +301,9 @@ class _Variation:
             raise ConversionError(self.text_path("extrinsic.txt"), "no frames")
         if frames != list(range(len(frames))):
             gaps = sorted(set(range(frames[-1] + 1)) - set(frames))
-            raise ConversionError(self.text_path("extrinsic.txt"), f"missing frame(s) {gaps[:5]} (frames must be 0..T-1)")
+            raise ConversionError(
+                self.text_path("extrinsic.txt"), f"missing frame(s) {gaps[:5]} (frames must be 0..T-1)"
+            )
         return len(frames)
 
     def _int(self, s: str, name: str) -> int:
@@ -265,8 +327,11 @@ class _Variation:
         for c in self.cams:
             got = sorted(out.get(c, {}))
             if got != list(range(self.T)):
-                raise ConversionError(self.text_path(name), f"mismatched counts: camera {c} has rows for {len(got)} "
-                                      f"frames, extrinsic.txt for {self.T} (frames must be 0..T-1)")
+                raise ConversionError(
+                    self.text_path(name),
+                    f"mismatched counts: camera {c} has rows for {len(got)} "
+                    f"frames, extrinsic.txt for {self.T} (frames must be 0..T-1)",
+                )
         return {c: [v[t] for t in range(self.T)] for c, v in out.items() if sorted(v) == list(range(self.T))}
 
     def _K(self, r: list[str]) -> np.ndarray:
@@ -279,14 +344,19 @@ class _Variation:
     def _check_baseline(self, present: list[int]) -> list[float] | None:
         if not all(c in present for c in CAMERAS):
             return None
-        rel = np.stack([geometry.invert_rigid(self.world_from_cam[0][t]) @ self.world_from_cam[1][t] for t in range(self.T)])
+        rel = np.stack(
+            [geometry.invert_rigid(self.world_from_cam[0][t]) @ self.world_from_cam[1][t] for t in range(self.T)]
+        )
         pos = rel[:, :3, 3]
         err = np.abs(pos - [self.o.baseline_m, 0.0, 0.0]).max()
         if err > self.o.baseline_tolerance_m:
             t = int(np.abs(pos - [self.o.baseline_m, 0.0, 0.0]).max(axis=1).argmax())
-            raise ConversionError(self.text_path("extrinsic.txt"), f"Camera_1 sits at {pos[t].round(4).tolist()} in Camera_0 "
-                                  f"at frame {t}, expected ({self.o.baseline_m}, 0, 0) within {self.o.baseline_tolerance_m} m: "
-                                  "not world-to-camera OpenCV extrinsics?")
+            raise ConversionError(
+                self.text_path("extrinsic.txt"),
+                f"Camera_1 sits at {pos[t].round(4).tolist()} in Camera_0 "
+                f"at frame {t}, expected ({self.o.baseline_m}, 0, 0) within {self.o.baseline_tolerance_m} m: "
+                "not world-to-camera OpenCV extrinsics?",
+            )
         return pos.mean(axis=0).tolist()
 
     # -- objects -----------------------------------------------------------------------------------
@@ -294,7 +364,9 @@ class _Variation:
         path = self.text_path("pose.txt")
         rows = self._table("pose.txt", POSE_COLUMNS)
         self.dims: dict[int, np.ndarray] = {}
-        by_key: dict[tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}  # (t, inst) -> {cam: (chosen, other)}
+        by_key: dict[
+            tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray]]
+        ] = {}  # (t, inst) -> {cam: (chosen, other)}
         for r in rows:
             t, c, track = (self._int(v, "pose.txt") for v in r[:3])
             try:
@@ -304,8 +376,11 @@ class _Variation:
             if not np.all(np.isfinite(v)):
                 raise ConversionError(path, f"frame {t} camera {c} track {track}: non-finite values")
             if not 0 <= t < self.T or c not in self.world_from_cam or track < 0 or track > 254:
-                raise ConversionError(path, f"row for frame {t} camera {c} track {track} outside the scene's "
-                                      f"{self.T} frames, cameras {sorted(self.world_from_cam)} or palette ids")
+                raise ConversionError(
+                    path,
+                    f"row for frame {t} camera {c} track {track} outside the scene's "
+                    f"{self.T} frames, cameras {sorted(self.world_from_cam)} or palette ids",
+                )
             _, width, height, length = v[:4]
             wfo = np.eye(4)
             wfo[:3, :3] = euler_yxz_to_rotmat(*v[7:10])
@@ -328,8 +403,11 @@ class _Variation:
                 d = _corner_motion(P, chosen, self.dims[inst])
                 self.camera_disagreement_m = max(self.camera_disagreement_m, d)
                 if d > self.o.pose_tolerance_m:
-                    raise ConversionError(path, f"frame {t} track {inst - 1}: Camera_{c}'s row puts the box {d:.3g} m "
-                                          f"from Camera_{first}'s (tolerance {self.o.pose_tolerance_m} m)")
+                    raise ConversionError(
+                        path,
+                        f"frame {t} track {inst - 1}: Camera_{c}'s row puts the box {d:.3g} m "
+                        f"from Camera_{first}'s (tolerance {self.o.pose_tolerance_m} m)",
+                    )
                 self.source_disagreement_m = max(self.source_disagreement_m, _corner_motion(P, other, self.dims[inst]))
             self.poses[t][inst] = chosen
         self.is_moving = self._bbox_moving()
@@ -358,7 +436,9 @@ class _Variation:
         for r in self._table("bbox.txt", BBOX_COLUMNS):
             t, track = self._int(r[0], "bbox.txt"), self._int(r[2], "bbox.txt")
             if r[10] not in ("True", "False"):
-                raise ConversionError(self.text_path("bbox.txt"), f"frame {t} track {track}: isMoving {r[10]!r} is not True/False")
+                raise ConversionError(
+                    self.text_path("bbox.txt"), f"frame {t} track {track}: isMoving {r[10]!r} is not True/False"
+                )
             out[(t, track + 1)] = out.get((t, track + 1), False) or r[10] == "True"
         return out
 
@@ -384,7 +464,9 @@ class _Camera:
         raw = read_png(s.frame_path("depth", c, t), np.uint16, 1, (self.H, self.W), "depth")
         inst = read_palette_indices(s.frame_path("inst", c, t), what="instanceSegmentation", png=False)
         if inst.shape != (self.H, self.W):
-            raise ConversionError(s.frame_path("inst", c, t), f"instanceSegmentation is {inst.shape}, expected {(self.H, self.W)}")
+            raise ConversionError(
+                s.frame_path("inst", c, t), f"instanceSegmentation is {inst.shape}, expected {(self.H, self.W)}"
+            )
         depth = _DEPTH_LUT[raw]
         inst = np.where(depth > 0, inst, 0).astype(np.uint16)
         return rgb, raw, depth, inst
@@ -400,18 +482,33 @@ class _Camera:
         sky_o = resize_nearest((raw == DEPTH_SKY).astype(np.uint8), (w, h)) > 0
         valid = depth_o > 0
         dynamic = np.isin(inst_o, sorted(s.moving[t])) & valid
-        mask = (np.where(valid, MASK_VALID, 0) | np.where(dynamic, MASK_DYNAMIC, 0) | np.where(sky_o, MASK_SKY, 0)).astype(np.uint8)
+        mask = (
+            np.where(valid, MASK_VALID, 0) | np.where(dynamic, MASK_DYNAMIC, 0) | np.where(sky_o, MASK_SKY, 0)
+        ).astype(np.uint8)
         K, wfc = self.K[t], s.world_from_cam[c]
         doppler = np.full((h, w), np.nan, np.float32)
         if t + 1 < s.T:
             X = geometry.unproject_depth_z(depth_o, K, wfc[t])
             flow, fvalid = geometry.rigid_scene_flow(X, inst_o, valid, s.poses[t], s.poses[t + 1])
             doppler = geometry.doppler_from_flow(depth_o, K, wfc[t], wfc[t + 1], flow, fvalid, 1.0 / o.fps)
-        sources = [str(s.frame_path(m, c, t).relative_to(self._base_of(s.frame_path(m, c, t)))) for m in ("rgb", "depth", "inst")]
+        sources = [
+            str(s.frame_path(m, c, t).relative_to(self._base_of(s.frame_path(m, c, t))))
+            for m in ("rgb", "depth", "inst")
+        ]
         return FrameSample(
-            rgb=resize_rgb(np.ascontiguousarray(rgb), (w, h)), K_pix=K, world_from_cam=wfc[t], frame_index=t, timestamp=None,
-            depth_z=depth_o, mask=mask, inst=inst_o, instance_poses=dict(s.poses[t]), doppler=doppler, source_files=sources,
-            extra={"camera": f"Camera_{c}", "doppler_next_frame_index": t + 1 if t + 1 < s.T else None})
+            rgb=resize_rgb(np.ascontiguousarray(rgb), (w, h)),
+            K_pix=K,
+            world_from_cam=wfc[t],
+            frame_index=t,
+            timestamp=None,
+            depth_z=depth_o,
+            mask=mask,
+            inst=inst_o,
+            instance_poses=dict(s.poses[t]),
+            doppler=doppler,
+            source_files=sources,
+            extra={"camera": f"Camera_{c}", "doppler_next_frame_index": t + 1 if t + 1 < s.T else None},
+        )
 
     def _base_of(self, p: Path) -> Path:
         for b in sorted(self.src.bases, key=lambda b: -len(b.parts)):
@@ -423,8 +520,12 @@ class _Camera:
         """Compare the dataset's forward scene flow / optical flow at frame t (native resolution) with
         the motion the converter derives from depth, instance poses and cameras."""
         s, c = self.src, self.cam
-        sf = decode_scene_flow(read_png(s.frame_path("sceneflow", c, t), np.uint16, 3, (self.H, self.W), "forwardSceneFlow"))
-        of, of_valid = decode_optical_flow(read_png(s.frame_path("flow", c, t), np.uint16, 3, (self.H, self.W), "forwardFlow"))
+        sf = decode_scene_flow(
+            read_png(s.frame_path("sceneflow", c, t), np.uint16, 3, (self.H, self.W), "forwardSceneFlow")
+        )
+        of, of_valid = decode_optical_flow(
+            read_png(s.frame_path("flow", c, t), np.uint16, 3, (self.H, self.W), "forwardFlow")
+        )
         K, wfc = s.K_native[c][t], s.world_from_cam[c]
         X = geometry.unproject_depth_z(depth, K, wfc[t])
         flow, fvalid = geometry.rigid_scene_flow(X, inst, depth > 0, s.poses[t], s.poses[t + 1])
@@ -434,28 +535,37 @@ class _Camera:
         uv2, z2 = geometry.project(geometry.transform_points(geometry.invert_rigid(wfc[t + 1]), X + flow), K)
         of_mine = uv2 - geometry.pixel_grid(self.H, self.W)
         of_ok = fvalid & of_valid & (z2 > 0)
-        return {"sf_pixels": int(ok.sum()),
-                "sf_err_ego": np.abs(sf - ego).max(axis=-1)[ok],
-                "sf_err_cam_t": np.abs(sf - in_cam_t).max(axis=-1)[ok],
-                "of_pixels": int(of_ok.sum()),
-                "of_err": np.linalg.norm(of - of_mine, axis=-1)[of_ok]}
+        return {
+            "sf_pixels": int(ok.sum()),
+            "sf_err_ego": np.abs(sf - ego).max(axis=-1)[ok],
+            "sf_err_cam_t": np.abs(sf - in_cam_t).max(axis=-1)[ok],
+            "of_pixels": int(of_ok.sum()),
+            "of_err": np.linalg.norm(of - of_mine, axis=-1)[of_ok],
+        }
 
     def check_stats(self) -> dict | None:
         if not self.checks:
             return None
-        cat = {k: np.concatenate([v[k] for v in self.checks.values()]) for k in ("sf_err_ego", "sf_err_cam_t", "of_err")}
+        cat = {
+            k: np.concatenate([v[k] for v in self.checks.values()]) for k in ("sf_err_ego", "sf_err_cam_t", "of_err")
+        }
 
         def q(a, p):
             return float(np.percentile(a, p)) if a.size else None
 
-        return {"frames_checked": len(self.checks),
-                "sceneflow_pixels": int(sum(v["sf_pixels"] for v in self.checks.values())),
-                "sceneflow_ego_err_m": {"median": q(cat["sf_err_ego"], 50), "p99": q(cat["sf_err_ego"], 99),
-                                        "max": q(cat["sf_err_ego"], 100)},
-                "sceneflow_world_motion_in_cam_t_err_m": {"median": q(cat["sf_err_cam_t"], 50)},
-                "sceneflow_png_matches_egocentric": bool(cat["sf_err_ego"].size and q(cat["sf_err_ego"], 50) < 0.01),
-                "optical_flow_pixels": int(cat["of_err"].size),
-                "optical_flow_err_px": {"median": q(cat["of_err"], 50), "p99": q(cat["of_err"], 99)}}
+        return {
+            "frames_checked": len(self.checks),
+            "sceneflow_pixels": int(sum(v["sf_pixels"] for v in self.checks.values())),
+            "sceneflow_ego_err_m": {
+                "median": q(cat["sf_err_ego"], 50),
+                "p99": q(cat["sf_err_ego"], 99),
+                "max": q(cat["sf_err_ego"], 100),
+            },
+            "sceneflow_world_motion_in_cam_t_err_m": {"median": q(cat["sf_err_cam_t"], 50)},
+            "sceneflow_png_matches_egocentric": bool(cat["sf_err_ego"].size and q(cat["sf_err_ego"], 50) < 0.01),
+            "optical_flow_pixels": int(cat["of_err"].size),
+            "optical_flow_err_px": {"median": q(cat["of_err"], 50), "p99": q(cat["of_err"], 99)},
+        }
 
 
 class VKITTI2Converter(Converter):
@@ -467,32 +577,56 @@ class VKITTI2Converter(Converter):
         """``SceneXX/<variation>`` for every folder holding extrinsic.txt (merged tree or vkitti_* parts);
         with ``--split`` only the manifest split's scenes and variations."""
         bases = [self.root] + sorted(p for p in self.root.glob("vkitti*") if p.is_dir())
-        found = sorted({f"{p.parent.parent.name}/{p.parent.name}" for b in bases for p in b.glob("Scene*/*/extrinsic.txt")})
+        found = sorted(
+            {f"{p.parent.parent.name}/{p.parent.name}" for b in bases for p in b.glob("Scene*/*/extrinsic.txt")}
+        )
         if self.options.split:
             spec = self.split_spec(self.options.split)
             found = [s for s in found if s.split("/")[0] in spec["scenes"] and s.split("/")[1] in spec["variations"]]
         if not found:
-            raise ValueError(f"no Virtual KITTI 2 scenes under {self.root} (expected SceneXX/<variation>/extrinsic.txt, "
-                             "or vkitti_2.0.3_textgt/SceneXX/<variation>/extrinsic.txt)")
+            raise ValueError(
+                f"no Virtual KITTI 2 scenes under {self.root} (expected SceneXX/<variation>/extrinsic.txt, "
+                "or vkitti_2.0.3_textgt/SceneXX/<variation>/extrinsic.txt)"
+            )
         return found
 
     def coverage(self) -> Coverage:
         # scene_flow: dense and exact through inst.png + instance poses (static world zero); no tracks.
-        return Coverage.of(metric=True, rgb="dense", depth="dense", intrinsics="dense", pose="dense",
-                           scene_flow="dense", doppler="dense", dynamic_mask="dense", tracks="absent")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="dense",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="dense",
+            doppler="dense",
+            dynamic_mask="dense",
+            tracks="absent",
+        )
 
     def extra_meta(self) -> dict:
-        return {"doppler_units": "m/s", "doppler_dt_s": 1.0 / self.options.fps, "frame_rate_hz_assumed": self.options.fps,
-                "depth_units": "m", "source_version": "Virtual KITTI 2.0.3"}
+        return {
+            "doppler_units": "m/s",
+            "doppler_dt_s": 1.0 / self.options.fps,
+            "frame_rate_hz_assumed": self.options.fps,
+            "depth_units": "m",
+            "source_version": "Virtual KITTI 2.0.3",
+        }
 
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         src = _Variation(self, scene)
         name = self.scene_name(scene)
-        stats = {"frames": src.T, "cameras": [f"Camera_{c}" for c in src.cams], "camera1_in_camera0_m": src.baseline,
-                 "tracks_with_poses": len(src.dims), "object_pose_source": self.options.object_pose_source,
-                 "world_vs_camera_pose_max_diff_m": src.source_disagreement_m,
-                 "camera_rows_max_diff_m": src.camera_disagreement_m,
-                 "is_moving_disagreements": src.moving_disagreements, "flow_png_checks": {}}
+        stats = {
+            "frames": src.T,
+            "cameras": [f"Camera_{c}" for c in src.cams],
+            "camera1_in_camera0_m": src.baseline,
+            "tracks_with_poses": len(src.dims),
+            "object_pose_source": self.options.object_pose_source,
+            "world_vs_camera_pose_max_diff_m": src.source_disagreement_m,
+            "camera_rows_max_diff_m": src.camera_disagreement_m,
+            "is_moving_disagreements": src.moving_disagreements,
+            "flow_png_checks": {},
+        }
         offset = 0
         for c in src.cams:
             cam = _Camera(src, c)

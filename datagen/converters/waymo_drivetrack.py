@@ -75,8 +75,9 @@ class DriveTrackOptions(ConvertOptions):
     def __post_init__(self):
         super().__post_init__()
         if not (self.fps > 0 and self.moving_threshold > 0 and self.rigidity_tol > 0 and self.min_motion_m >= 0):
-            raise ValueError("waymo_drivetrack options: need fps > 0, moving_threshold > 0, rigidity_tol > 0, "
-                             "min_motion_m >= 0")
+            raise ValueError(
+                "waymo_drivetrack options: need fps > 0, moving_threshold > 0, rigidity_tol > 0, min_motion_m >= 0"
+            )
         if self.nonfinite_tracks not in ("error", "drop"):
             raise ValueError(f"option nonfinite_tracks must be 'error' or 'drop', got {self.nonfinite_tracks!r}")
 
@@ -97,36 +98,64 @@ class DriveTrackConverter(Converter):
                 stems = {Path(f).stem for f in listed}
                 missing = sorted(stems - set(found))
                 if missing:
-                    raise ValueError(f"split {self.options.split!r} lists {len(missing)} files missing under "
-                                     f"{self.root}: {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+                    raise ValueError(
+                        f"split {self.options.split!r} lists {len(missing)} files missing under "
+                        f"{self.root}: {missing[:5]}{' ...' if len(missing) > 5 else ''}"
+                    )
                 found = [s for s in found if s in stems]
         if not found:
-            raise ValueError(f"no DriveTrack files under {self.root} (expected tapvid3d_<segment>_<camera>_<object>.npz)")
+            raise ValueError(
+                f"no DriveTrack files under {self.root} (expected tapvid3d_<segment>_<camera>_<object>.npz)"
+            )
         return found
 
     def coverage(self) -> Coverage:
-        return Coverage.of(metric=True, rgb="dense", depth="sparse", intrinsics="dense", pose="dense",
-                           scene_flow="sparse", doppler="sparse", dynamic_mask="sparse", tracks="sparse")
+        return Coverage.of(
+            metric=True,
+            rgb="dense",
+            depth="sparse",
+            intrinsics="dense",
+            pose="dense",
+            scene_flow="sparse",
+            doppler="sparse",
+            dynamic_mask="sparse",
+            tracks="sparse",
+        )
 
     def extra_meta(self) -> dict:
-        return {"doppler_units": "m/s", "doppler_dt_s": 1.0 / self.options.fps, "depth_units": "m",
-                "source_version": "TAPVid-3D DriveTrack (Waymo Open Dataset v2)",
-                "world_origin": "camera 0 of the file" if self.options.recentre else "source (Waymo) world"}
+        return {
+            "doppler_units": "m/s",
+            "doppler_dt_s": 1.0 / self.options.fps,
+            "depth_units": "m",
+            "source_version": "TAPVid-3D DriveTrack (Waymo Open Dataset v2)",
+            "world_origin": "camera 0 of the file" if self.options.recentre else "source (Waymo) world",
+        }
 
     # -- one scene ---------------------------------------------------------------------------------
     def convert_scene(self, scene: str, writer: SceneWriter) -> dict:
         src = _NativeFile(self.root / f"{scene}.npz", self.options)
         stats = src.stats()
         if self.options.min_motion_m > 0 and stats["vehicle_motion_m"] < self.options.min_motion_m:
-            return {**stats, "selected": False, "frames": 0, "clips": 0,
-                    "reason": f"vehicle moves {stats['vehicle_motion_m']:.3f} m < min_motion_m {self.options.min_motion_m}"}
+            return {
+                **stats,
+                "selected": False,
+                "frames": 0,
+                "clips": 0,
+                "reason": f"vehicle moves {stats['vehicle_motion_m']:.3f} m < min_motion_m {self.options.min_motion_m}",
+            }
         n_clips = 0
         tracks = (src.xyz, src.uv, src.visible, src.valid)
         for clip in video_clips(writer.scene, LazyFrames(src.T, src.frame), self.options, tracks):
             writer.add_clip(clip)
             n_clips += 1
-        return {**stats, "selected": True, "frames": src.T, "clips": n_clips, "size": list(src.size),
-                "bytes_per_frame": writer.bytes_per_frame()}
+        return {
+            **stats,
+            "selected": True,
+            "frames": src.T,
+            "clips": n_clips,
+            "size": list(src.size),
+            "bytes_per_frame": writer.bytes_per_frame(),
+        }
 
 
 class _NativeFile:
@@ -203,13 +232,17 @@ class _NativeFile:
         if not np.all(np.isfinite(f)) or f[0] <= 0 or f[1] <= 0:
             raise self._err(f"fx_fy_cx_cy {f.tolist()} is not a finite pinhole (positive focal lengths)")
         if not (0 <= f[2] <= self.W and 0 <= f[3] <= self.H):
-            raise self._err(f"fx_fy_cx_cy principal point ({f[2]:.1f}, {f[3]:.1f}) lies outside the {self.W}x{self.H} "
-                            "frames (intrinsics of another resolution?)")
+            raise self._err(
+                f"fx_fy_cx_cy principal point ({f[2]:.1f}, {f[3]:.1f}) lies outside the {self.W}x{self.H} "
+                "frames (intrinsics of another resolution?)"
+            )
         return geometry.make_K(*f)
 
     def _cameras(self, w2c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         try:
-            world_from_cam = geometry.world_from_rounded_cam_from_world(w2c, ROTATION_TOL, row_tol=1e-6, name="extrinsics_w2c")
+            world_from_cam = geometry.world_from_rounded_cam_from_world(
+                w2c, ROTATION_TOL, row_tol=1e-6, name="extrinsics_w2c"
+            )
         except ValueError as e:
             raise self._err(str(e)) from e
         source_cam0 = world_from_cam[0].copy()
@@ -222,12 +255,16 @@ class _NativeFile:
         finite = np.all(np.isfinite(X_cam), axis=-1)
         self.dropped = int((~finite).sum())
         if self.dropped and self.o.nonfinite_tracks == "error":
-            raise self._err(f"non-finite trajectories: {self.dropped} tracks_XYZ entries are NaN/inf "
-                            f"({int((~finite & visibility).sum())} of them flagged visible; --nonfinite-tracks drop "
-                            "converts the rest)")
+            raise self._err(
+                f"non-finite trajectories: {self.dropped} tracks_XYZ entries are NaN/inf "
+                f"({int((~finite & visibility).sum())} of them flagged visible; --nonfinite-tracks drop "
+                "converts the rest)"
+            )
         X_cam = np.where(finite[..., None], X_cam, 0.0)
         self.z = X_cam[..., 2]
-        self.xyz = np.einsum("tij,tnj->tni", self.world_from_cam[:, :3, :3], X_cam) + self.world_from_cam[:, None, :3, 3]
+        self.xyz = (
+            np.einsum("tij,tnj->tni", self.world_from_cam[:, :3, :3], X_cam) + self.world_from_cam[:, None, :3, 3]
+        )
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = np.einsum("ij,tnj->tni", self.K, X_cam)
             uv = uv[..., :2] / uv[..., 2:3]
@@ -283,11 +320,16 @@ class _NativeFile:
         fin = self.residual[np.isfinite(self.residual)]
         r6 = lambda a: [None if not np.isfinite(x) else round(float(x), 6) for x in a]  # noqa: E731
         return {
-            "source_size": [self.W, self.H], "tracks": self.N, "reference_frame": self.ref,
-            "tracks_nonfinite_dropped": self.dropped, "visible_outside_image_dropped": self.visible_outside,
+            "source_size": [self.W, self.H],
+            "tracks": self.N,
+            "reference_frame": self.ref,
+            "tracks_nonfinite_dropped": self.dropped,
+            "visible_outside_image_dropped": self.visible_outside,
             "vehicle_motion_m": round(self.motion, 6),
-            "vehicle_step_m": r6(self.step), "vehicle_moving_frames": int(self.moving.sum()),
-            "camera_step_m": r6(cam_step), "camera_step_deg": r6(cam_rot),
+            "vehicle_step_m": r6(self.step),
+            "vehicle_moving_frames": int(self.moving.sum()),
+            "camera_step_m": r6(cam_step),
+            "camera_step_deg": r6(cam_rot),
             "rigidity_residual_m": r6(self.residual),
             "rigidity_residual_max_m": round(float(fin.max()), 6) if len(fin) else None,
             "frames_without_pose": int(self.T - len(self.poses)),
@@ -304,13 +346,31 @@ class _NativeFile:
         mask = np.where(has, MASK_VALID | (MASK_DYNAMIC if self.moving[t] else 0), 0).astype(np.uint8)
         if t + 1 < self.T:
             C = self.world_from_cam
-            doppler = doppler_from_tracks(depth, self.K, C[t], C[t + 1], self.uv[t], self.xyz[t], self.xyz[t + 1],
-                                          self.visible[t] & self.valid[t + 1], 1.0 / self.o.fps)
+            doppler = doppler_from_tracks(
+                depth,
+                self.K,
+                C[t],
+                C[t + 1],
+                self.uv[t],
+                self.xyz[t],
+                self.xyz[t + 1],
+                self.visible[t] & self.valid[t + 1],
+                1.0 / self.o.fps,
+            )
         else:
             doppler = np.full((h, w), np.nan, np.float32)
         poses = {VEHICLE_ID: self.poses[t]} if t in self.poses else {}
-        return FrameSample(rgb=rgb, K_pix=self.K, world_from_cam=self.world_from_cam[t], frame_index=t, timestamp=None,
-                           depth_z=depth, mask=mask, inst=inst, instance_poses=poses, doppler=doppler,
-                           source_files=[self.path.name],
-                           extra={"doppler_next_frame_index": t + 1 if t + 1 < self.T else None})
-
+        return FrameSample(
+            rgb=rgb,
+            K_pix=self.K,
+            world_from_cam=self.world_from_cam[t],
+            frame_index=t,
+            timestamp=None,
+            depth_z=depth,
+            mask=mask,
+            inst=inst,
+            instance_poses=poses,
+            doppler=doppler,
+            source_files=[self.path.name],
+            extra={"doppler_next_frame_index": t + 1 if t + 1 < self.T else None},
+        )

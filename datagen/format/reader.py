@@ -17,8 +17,8 @@ import numpy as np
 
 from .. import geometry
 from . import codecs
-from .tarscan import iter_local_members
 from .spec import CONVENTIONS, MASK_VALID, READABLE_FORMAT_VERSIONS, Coverage, parse_key
+from .tarscan import iter_local_members
 
 #: Field names as accepted by Clip.frame (short name -> member suffix).
 FIELD_MEMBERS = {
@@ -46,8 +46,11 @@ def _is_number(x) -> bool:
 
 def _matrix(v, shape: tuple[int, int], what: str) -> np.ndarray:
     """A JSON list of lists of numbers with exactly ``shape`` -> float64 array (finite), else ValueError."""
-    if not (isinstance(v, list) and len(v) == shape[0]
-            and all(isinstance(r, list) and len(r) == shape[1] and all(map(_is_number, r)) for r in v)):
+    if not (
+        isinstance(v, list)
+        and len(v) == shape[0]
+        and all(isinstance(r, list) and len(r) == shape[1] and all(map(_is_number, r)) for r in v)
+    ):
         raise ValueError(f"{what}: expected a {shape[0]}x{shape[1]} list of numbers, got {str(v)[:80]}")
     a = np.asarray(v, dtype=np.float64)
     if not np.all(np.isfinite(a)):
@@ -74,7 +77,7 @@ def parse_instance_poses(raw, version: int) -> dict[int, np.ndarray]:
     for n, e in enumerate(raw):
         if not (isinstance(e, dict) and set(e) == {"id", "world_from_object"}):
             keys = sorted(e) if isinstance(e, dict) else type(e).__name__
-            raise ValueError(f"instance_poses[{n}]: expected {{\"id\", \"world_from_object\"}}, got {keys}")
+            raise ValueError(f'instance_poses[{n}]: expected {{"id", "world_from_object"}}, got {keys}')
         k = e["id"]
         if not _is_int(k) or k <= 0:
             raise ValueError(f"instance_poses[{n}]: id {k!r} is not a positive int (0 is the static world)")
@@ -110,8 +113,14 @@ def parse_covisibility(raw, version: int, clip_length) -> dict[int, float] | Non
             if not (isinstance(e, list) and len(e) == 2 and _is_int(e[0])):
                 raise ValueError(f"covisibility[{n}]: expected a [frame_in_clip (int), score] pair, got {str(e)[:80]}")
             if last is not None and e[0] <= last:
-                raise ValueError(f"covisibility[{n}]: " + (f"duplicate frame {e[0]}" if e[0] == last else
-                                                             f"frame {e[0]} after {last}: pairs must be sorted by frame"))
+                raise ValueError(
+                    f"covisibility[{n}]: "
+                    + (
+                        f"duplicate frame {e[0]}"
+                        if e[0] == last
+                        else f"frame {e[0]} after {last}: pairs must be sorted by frame"
+                    )
+                )
             last = e[0]
             pairs.append((e[0], e[1], f"covisibility[{n}] (frame {e[0]})"))
     out: dict[int, float] = {}
@@ -158,7 +167,7 @@ def iter_clips(url: str | Path, members: Iterable[tuple[str, bytes | memoryview]
     is read); by default they are read from ``url`` (``iter_members``)."""
     current: Clip | None = None
     frame_key = None
-    for name, data in (iter_members(url) if members is None else members):
+    for name, data in iter_members(url) if members is None else members:
         key, field = _split_member(name)
         try:
             dataset, scene, clip_id, frame = parse_key(key)
@@ -172,7 +181,9 @@ def iter_clips(url: str | Path, members: Iterable[tuple[str, bytes | memoryview]
             frame_key = None
         if key != frame_key:
             if frame != len(current.raw):
-                raise FormatError(f"{url}: {key}: frames of a clip must be contiguous and in order (expected f{len(current.raw):05d})")
+                raise FormatError(
+                    f"{url}: {key}: frames of a clip must be contiguous and in order (expected f{len(current.raw):05d})"
+                )
             current.raw.append({})
             current.keys.append(key)
             frame_key = key
@@ -207,11 +218,15 @@ class Clip:
         if "frame.json" in fields0:
             expected = self.meta(0)["clip_length"]
             if expected != len(self.raw):
-                raise FormatError(f"{self.shard}: {self.keys[-1]}: clip has {len(self.raw)} frames, frame.json says "
-                                  f"clip_length {expected} (truncated shard?)")
+                raise FormatError(
+                    f"{self.shard}: {self.keys[-1]}: clip has {len(self.raw)} frames, frame.json says "
+                    f"clip_length {expected} (truncated shard?)"
+                )
         for i, r in enumerate(self.raw):
             if set(r) != fields0:
-                raise FormatError(f"{self.shard}: {self.keys[i]}: fields {sorted(r)} differ from frame 0's {sorted(fields0)}")
+                raise FormatError(
+                    f"{self.shard}: {self.keys[i]}: fields {sorted(r)} differ from frame 0's {sorted(fields0)}"
+                )
         return self
 
     def _err(self, i: int, field: str, msg: str) -> FormatError:
@@ -230,7 +245,9 @@ class Clip:
             raise self._err(i, "frame.json", str(e)) from None
         version = m.get("format_version")
         if type(version) is not int or version not in READABLE_FORMAT_VERSIONS:
-            raise self._err(i, "frame.json", f"format_version {version!r}, this reader reads {list(READABLE_FORMAT_VERSIONS)}")
+            raise self._err(
+                i, "frame.json", f"format_version {version!r}, this reader reads {list(READABLE_FORMAT_VERSIONS)}"
+            )
         if m.get("conventions") != CONVENTIONS:
             raise self._err(i, "frame.json", f"conventions block {m.get('conventions')} differs from {CONVENTIONS}")
         K = np.asarray(m["K"], dtype=np.float64)
@@ -331,7 +348,9 @@ class Clip:
                 fs = self.frame(src, ["mask", "depth", "inst"])
                 geo_valid = (fs["mask"] & MASK_VALID).astype(bool)
                 X = geometry.unproject_depth_z(fs["depth"], ms["K"], ms["cam2world"])
-                flow, valid = geometry.rigid_scene_flow(X, fs["inst"], geo_valid, ms["instance_poses"], mt["instance_poses"])
+                flow, valid = geometry.rigid_scene_flow(
+                    X, fs["inst"], geo_valid, ms["instance_poses"], mt["instance_poses"]
+                )
             if self.has("tracks"):
                 ts = self.frame(src, ["tracks"])["tracks"]
                 tt = self.frame(tgt, ["tracks"])["tracks"]

@@ -81,8 +81,16 @@ class FrameSample:
         def fail(fieldname, msg):
             out.append((fieldname, msg))
 
-        if not (isinstance(self.rgb, np.ndarray) and self.rgb.dtype == np.uint8 and self.rgb.ndim == 3 and self.rgb.shape[2] == 3):
-            fail("rgb", f"expected (H, W, 3) uint8, got {getattr(self.rgb, 'shape', None)} {getattr(self.rgb, 'dtype', None)}")
+        if not (
+            isinstance(self.rgb, np.ndarray)
+            and self.rgb.dtype == np.uint8
+            and self.rgb.ndim == 3
+            and self.rgb.shape[2] == 3
+        ):
+            fail(
+                "rgb",
+                f"expected (H, W, 3) uint8, got {getattr(self.rgb, 'shape', None)} {getattr(self.rgb, 'dtype', None)}",
+            )
             return out  # H and W are unknown
         H, W = self.height, self.width
         K = np.asarray(self.K_pix)
@@ -100,7 +108,10 @@ class FrameSample:
         if self.depth_z is not None:
             d = self.depth_z
             if not (isinstance(d, np.ndarray) and d.dtype == np.float32 and d.shape == (H, W)):
-                fail("depth_z", f"expected ({H}, {W}) float32, got {getattr(d, 'shape', None)} {getattr(d, 'dtype', None)}")
+                fail(
+                    "depth_z",
+                    f"expected ({H}, {W}) float32, got {getattr(d, 'shape', None)} {getattr(d, 'dtype', None)}",
+                )
             else:
                 depth_ok = True
                 if not np.all(np.isfinite(d)):
@@ -121,7 +132,10 @@ class FrameSample:
                     fail("mask", "valid bit set where depth is 0")
         if self.inst is not None:
             if not (isinstance(self.inst, np.ndarray) and self.inst.dtype == np.uint16 and self.inst.shape == (H, W)):
-                fail("inst", f"expected ({H}, {W}) uint16, got {getattr(self.inst, 'shape', None)} {getattr(self.inst, 'dtype', None)}")
+                fail(
+                    "inst",
+                    f"expected ({H}, {W}) uint16, got {getattr(self.inst, 'shape', None)} {getattr(self.inst, 'dtype', None)}",
+                )
         for k, T in self.instance_poses.items():
             if not isinstance(k, (int, np.integer)) or k <= 0:
                 fail("instance_poses", f"instance id {k!r} must be a positive int (0 is the static world)")
@@ -132,12 +146,20 @@ class FrameSample:
         if self.tracks is not None:
             t = self.tracks
             n = np.asarray(t.xyz).shape[0] if np.asarray(t.xyz).ndim == 2 else -1
-            specs = {"xyz": ((n, 3), np.float32), "uv": ((n, 2), np.float32), "visible": ((n,), np.bool_), "valid": ((n,), np.bool_)}
+            specs = {
+                "xyz": ((n, 3), np.float32),
+                "uv": ((n, 2), np.float32),
+                "visible": ((n,), np.bool_),
+                "valid": ((n,), np.bool_),
+            }
             shapes_ok = True
             for name, (shape, dtype) in specs.items():
                 a = getattr(t, name)
                 if not (isinstance(a, np.ndarray) and a.shape == shape and a.dtype == dtype):
-                    fail("tracks", f"{name}: expected {shape} {np.dtype(dtype)}, got {getattr(a, 'shape', None)} {getattr(a, 'dtype', None)}")
+                    fail(
+                        "tracks",
+                        f"{name}: expected {shape} {np.dtype(dtype)}, got {getattr(a, 'shape', None)} {getattr(a, 'dtype', None)}",
+                    )
                     shapes_ok = False
             if shapes_ok:
                 if np.any(t.visible & ~t.valid):
@@ -149,7 +171,10 @@ class FrameSample:
         if self.doppler is not None:
             dp = self.doppler
             if not (isinstance(dp, np.ndarray) and dp.dtype == np.float32 and dp.shape == (H, W)):
-                fail("doppler", f"expected ({H}, {W}) float32, got {getattr(dp, 'shape', None)} {getattr(dp, 'dtype', None)}")
+                fail(
+                    "doppler",
+                    f"expected ({H}, {W}) float32, got {getattr(dp, 'shape', None)} {getattr(dp, 'dtype', None)}",
+                )
             elif np.any(np.isinf(dp)):
                 fail("doppler", "infinite values (NaN = unknown)")
         if self.covisibility is not None:
@@ -197,9 +222,13 @@ class ClipSample:
         for i, f in enumerate(self.frames):
             found = f.problems()
             out += [(i, fieldname, msg) for fieldname, msg in found]
-            beyond = sorted(j for j in (f.covisibility or {}) if isinstance(j, (int, np.integer)) and j >= len(self.frames))
+            beyond = sorted(
+                j for j in (f.covisibility or {}) if isinstance(j, (int, np.integer)) and j >= len(self.frames)
+            )
             if beyond:
-                out.append((i, "covisibility", f"frames {beyond} are not positions of this {len(self.frames)}-frame clip"))
+                out.append(
+                    (i, "covisibility", f"frames {beyond} are not positions of this {len(self.frames)}-frame clip")
+                )
             if f.tracks is not None and isinstance(f.tracks.xyz, np.ndarray) and f.tracks.xyz.ndim == 2:
                 n = f.tracks.xyz.shape[0]
                 if n_tracks is None:

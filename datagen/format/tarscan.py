@@ -63,9 +63,9 @@ def _pax_records(data: bytes, where: str) -> dict[str, str]:
             n = int(data[pos:sp])
         except ValueError:
             raise TarScanError(f"{where}: malformed PAX record length") from None
-        if n <= sp - pos + 1 or pos + n > len(data) or data[pos + n - 1:pos + n] != b"\n":
+        if n <= sp - pos + 1 or pos + n > len(data) or data[pos + n - 1 : pos + n] != b"\n":
             raise TarScanError(f"{where}: malformed PAX record (length {n})")
-        rec = data[sp + 1:pos + n - 1]  # without the trailing newline
+        rec = data[sp + 1 : pos + n - 1]  # without the trailing newline
         k, eq, v = rec.partition(b"=")
         if not eq:
             raise TarScanError(f"{where}: malformed PAX record (no '=')")
@@ -144,7 +144,9 @@ def _scan(fd: int, size: int, buf: memoryview, where: str) -> Iterator[tuple[str
             try:
                 n = int(pax["size"])
             except ValueError:
-                raise TarScanError(f"{where}: PAX size {pax['size']!r} of the member at offset {pos} is not a number") from None
+                raise TarScanError(
+                    f"{where}: PAX size {pax['size']!r} of the member at offset {pos} is not a number"
+                ) from None
         if n < 0:
             raise TarScanError(f"{where}: negative member size {n} at offset {pos}")
         end = data_start + n

@@ -20,8 +20,17 @@ import numpy as np
 
 from . import codecs
 from .sample import ClipSample, FrameSample, SampleError
-from .spec import (CONVENTIONS, FIELDS, FORMAT_VERSION, OPTIONAL_FIELDS, REQUIRED_FIELDS, RGB_FIELDS, Coverage, make_key,
-                   sanitize_name)
+from .spec import (
+    CONVENTIONS,
+    FIELDS,
+    FORMAT_VERSION,
+    OPTIONAL_FIELDS,
+    REQUIRED_FIELDS,
+    RGB_FIELDS,
+    Coverage,
+    make_key,
+    sanitize_name,
+)
 
 DEFAULT_MAX_SHARD_BYTES = 512 * 2**20
 
@@ -49,8 +58,16 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _frame_json(dataset: str, scene: str, clip: ClipSample, i: int, f: FrameSample, coverage: Coverage,
-                fields: tuple[str, ...], extra_meta: dict) -> dict:
+def _frame_json(
+    dataset: str,
+    scene: str,
+    clip: ClipSample,
+    i: int,
+    f: FrameSample,
+    coverage: Coverage,
+    fields: tuple[str, ...],
+    extra_meta: dict,
+) -> dict:
     meta = {
         "format_version": FORMAT_VERSION,
         "dataset": dataset,
@@ -70,21 +87,35 @@ def _frame_json(dataset: str, scene: str, clip: ClipSample, i: int, f: FrameSamp
         "fields": list(fields),
         # v2: lists, never objects keyed by ids or frames (a schema-inferring reader would make one column
         # per key seen in its first samples and drop the others; docs/format.md "v1 -> v2")
-        "instance_poses": [{"id": int(k), "world_from_object": np.asarray(T, dtype=np.float64).tolist()}
-                           for k, T in sorted(f.instance_poses.items())],
-        "covisibility": None if f.covisibility is None else [[int(j), float(s)] for j, s in sorted(f.covisibility.items())],
+        "instance_poses": [
+            {"id": int(k), "world_from_object": np.asarray(T, dtype=np.float64).tolist()}
+            for k, T in sorted(f.instance_poses.items())
+        ],
+        "covisibility": None
+        if f.covisibility is None
+        else [[int(j), float(s)] for j, s in sorted(f.covisibility.items())],
         "source_files": list(f.source_files),
     }
     for what, extra in (("extra_meta", extra_meta), ("frame extra", f.extra)):
         clash = sorted(set(extra) & set(meta))
         if clash:
-            raise SampleError(f"{dataset}/{scene} clip {clip.clip_id} frame {i}: {what} keys {clash} would overwrite frame.json's own")
+            raise SampleError(
+                f"{dataset}/{scene} clip {clip.clip_id} frame {i}: {what} keys {clash} would overwrite frame.json's own"
+            )
         meta.update(extra)
     return meta
 
 
-def encode_frame(dataset: str, scene: str, clip: ClipSample, i: int, coverage: Coverage, fields: tuple[str, ...],
-                 extra_meta: dict | None = None, exr_compression: str = "zip") -> dict[str, bytes]:
+def encode_frame(
+    dataset: str,
+    scene: str,
+    clip: ClipSample,
+    i: int,
+    coverage: Coverage,
+    fields: tuple[str, ...],
+    extra_meta: dict | None = None,
+    exr_compression: str = "zip",
+) -> dict[str, bytes]:
     """Encode frame i of a validated clip into {field: bytes} for exactly ``fields``."""
     f = clip.frames[i]
     where = f"{dataset}/{scene} clip {clip.clip_id} frame {i}"
@@ -97,8 +128,12 @@ def encode_frame(dataset: str, scene: str, clip: ClipSample, i: int, coverage: C
     for name in OPTIONAL_FIELDS:
         if present[name] != (name in fields):
             state = "has" if present[name] else "lacks"
-            raise SampleError(f"{where}: field {name!r}: sample {state} it but the dataset's field set is {list(fields)}")
-    out: dict[str, bytes] = {"frame.json": codecs.encode_json(_frame_json(dataset, scene, clip, i, f, coverage, fields, extra_meta or {}))}
+            raise SampleError(
+                f"{where}: field {name!r}: sample {state} it but the dataset's field set is {list(fields)}"
+            )
+    out: dict[str, bytes] = {
+        "frame.json": codecs.encode_json(_frame_json(dataset, scene, clip, i, f, coverage, fields, extra_meta or {}))
+    }
     if "rgb.png" in fields:
         out["rgb.png"] = codecs.encode_png(f.rgb)
     else:
@@ -123,9 +158,17 @@ class SceneWriter:
     unfinished shard is deleted and nothing that looks complete is left.
     """
 
-    def __init__(self, out_dir: str | Path, dataset: str, scene: str, fields: tuple[str, ...], coverage: Coverage,
-                 max_shard_bytes: int = DEFAULT_MAX_SHARD_BYTES, extra_meta: dict | None = None,
-                 exr_compression: str = "zip"):
+    def __init__(
+        self,
+        out_dir: str | Path,
+        dataset: str,
+        scene: str,
+        fields: tuple[str, ...],
+        coverage: Coverage,
+        max_shard_bytes: int = DEFAULT_MAX_SHARD_BYTES,
+        extra_meta: dict | None = None,
+        exr_compression: str = "zip",
+    ):
         self.out_dir = Path(out_dir)
         if exr_compression not in codecs.EXR_COMPRESSIONS:
             raise ValueError(f"exr_compression {exr_compression!r} not in {sorted(codecs.EXR_COMPRESSIONS)}")
@@ -137,7 +180,9 @@ class SceneWriter:
         make_key(self.dataset, scene, 0, 0)  # validates the scene name
         rgb = [f for f in fields if f in RGB_FIELDS]
         if len(rgb) != 1 or any(f not in fields for f in REQUIRED_FIELDS):
-            raise ValueError(f"field set {fields} must hold {', '.join(REQUIRED_FIELDS)} and exactly one of {', '.join(RGB_FIELDS)}")
+            raise ValueError(
+                f"field set {fields} must hold {', '.join(REQUIRED_FIELDS)} and exactly one of {', '.join(RGB_FIELDS)}"
+            )
         unknown = set(fields) - set(FIELDS)
         if unknown:
             raise ValueError(f"unknown fields {sorted(unknown)}")
@@ -170,18 +215,28 @@ class SceneWriter:
         self._tar.close()
         self._tar = None
         os.replace(self._tmp, self._final)
-        self.shards.append(ShardInfo(
-            path=str(self._final.relative_to(self.out_dir)), scene=self.scene, frames=self._frames, clips=self._clips,
-            bytes=self._final.stat().st_size, sha256=sha256_file(self._final)))
+        self.shards.append(
+            ShardInfo(
+                path=str(self._final.relative_to(self.out_dir)),
+                scene=self.scene,
+                frames=self._frames,
+                clips=self._clips,
+                bytes=self._final.stat().st_size,
+                sha256=sha256_file(self._final),
+            )
+        )
 
     def add_clip(self, clip: ClipSample) -> None:
         """Validate, encode and append a clip (never split across shards)."""
         if clip.clip_id in self._clip_ids:
             raise ValueError(f"{self.dataset}/{self.scene}: clip id {clip.clip_id} written twice")
         clip.validate(f"{self.dataset}/{self.scene} clip {clip.clip_id}")
-        encoded = [encode_frame(self.dataset, self.scene, clip, i, self.coverage, self.fields, self.extra_meta,
-                                self.exr_compression)
-                   for i in range(len(clip.frames))]
+        encoded = [
+            encode_frame(
+                self.dataset, self.scene, clip, i, self.coverage, self.fields, self.extra_meta, self.exr_compression
+            )
+            for i in range(len(clip.frames))
+        ]
         size = sum(len(b) + 1024 for fr in encoded for b in fr.values())
         if self._tar is not None and self._clips > 0 and self._tar.fileobj.tell() + size > self.max_shard_bytes:
             self._close_current()

@@ -66,18 +66,34 @@ def _frame_index(i: int, n: int, what: str, where: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m datagen.inspect",
-                                description="Contact sheet (PNG) and optional point cloud (GLB) of one clip of a shard.")
+    p = argparse.ArgumentParser(
+        prog="python -m datagen.inspect",
+        description="Contact sheet (PNG) and optional point cloud (GLB) of one clip of a shard.",
+    )
     p.add_argument("path", type=Path, help="a shard .tar, or a converted dataset folder (its index.json's first shard)")
     p.add_argument("--out", type=Path, default=None, help="contact sheet PNG to write")
-    p.add_argument("--glb", type=Path, default=None, help="write the clip's coloured point cloud and flow vectors as GLB")
-    p.add_argument("--video", type=Path, default=None,
-                   help="write the clip's frames with its tracks (fading trails) as an MP4 (needs the extra viz)")
+    p.add_argument(
+        "--glb", type=Path, default=None, help="write the clip's coloured point cloud and flow vectors as GLB"
+    )
+    p.add_argument(
+        "--video",
+        type=Path,
+        default=None,
+        help="write the clip's frames with its tracks (fading trails) as an MP4 (needs the extra viz)",
+    )
     p.add_argument("--trail", type=int, default=10, help="frames of track trail in the video (default 10)")
-    p.add_argument("--fps", type=float, default=10.0, help="video frame rate when the clip has no timestamps (default 10)")
+    p.add_argument(
+        "--fps", type=float, default=10.0, help="video frame rate when the clip has no timestamps (default 10)"
+    )
     p.add_argument("--clip", type=int, default=0, help="N-th clip of the shard (default 0)")
-    p.add_argument("--pair", type=int, nargs=2, metavar=("S", "T"), default=None,
-                   help="scene-flow source and target frame within the clip (default: 0 and the last frame)")
+    p.add_argument(
+        "--pair",
+        type=int,
+        nargs=2,
+        metavar=("S", "T"),
+        default=None,
+        help="scene-flow source and target frame within the clip (default: 0 and the last frame)",
+    )
     p.add_argument("--max-frames", type=int, default=8, help="rows of the sheet (default 8)")
     p.add_argument("--tile-width", type=int, default=256, help="tile width in pixels (default 256)")
     p.add_argument("--max-points", type=int, default=200_000, help="point cap of the GLB (default 200000)")
@@ -106,16 +122,19 @@ def run(args: argparse.Namespace) -> int:
     src, tgt = _frame_index(s, n, "source", where), _frame_index(t, n, "target", where)
     if args.out is not None:
         try:
-            sheet, layout = render_sheet(clip, (src, tgt), args.max_frames, args.tile_width,
-                                         title=f"(#{args.clip} of {count} in {shard.name})")
+            sheet, layout = render_sheet(
+                clip, (src, tgt), args.max_frames, args.tile_width, title=f"(#{args.clip} of {count} in {shard.name})"
+            )
         except FormatError as e:
             raise InspectError(f"format error: {e}") from None
         args.out.parent.mkdir(parents=True, exist_ok=True)
         if not cv2.imwrite(str(args.out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
             raise InspectError(f"{args.out}: could not write the PNG")
         h, w = layout.size
-        print(f"wrote {args.out}: contact sheet {w}x{h} px, {layout.rows} frames x {layout.cols} columns "
-              f"({clip.dataset}/{clip.scene} clip {clip.clip_id} of {shard}, flow f{src}->f{tgt})")
+        print(
+            f"wrote {args.out}: contact sheet {w}x{h} px, {layout.rows} frames x {layout.cols} columns "
+            f"({clip.dataset}/{clip.scene} clip {clip.clip_id} of {shard}, flow f{src}->f{tgt})"
+        )
     if args.video is not None:
         if not clip.has("tracks"):
             raise InspectError(f"{where}: --video: the dataset has no tracks (fields: {sorted(clip.fields())})")
@@ -128,8 +147,10 @@ def run(args: argparse.Namespace) -> int:
         except ImportError as e:
             raise InspectError(str(e)) from None
         h, w = frames[0].shape[:2]
-        print(f"wrote {args.video}: {len(frames)} frames {w}x{h} px at {fps:.3g} fps, tracks with "
-              f"{args.trail}-frame trails ({clip.dataset}/{clip.scene} clip {clip.clip_id})")
+        print(
+            f"wrote {args.video}: {len(frames)} frames {w}x{h} px at {fps:.3g} fps, tracks with "
+            f"{args.trail}-frame trails ({clip.dataset}/{clip.scene} clip {clip.clip_id})"
+        )
     if args.glb is not None:
         try:
             xyz, rgba, total = cloud.clip_points(clip, args.max_points)
@@ -142,8 +163,10 @@ def run(args: argparse.Namespace) -> int:
             cloud.write_glb(args.glb, xyz, rgba, starts, ends)
         except ValueError as e:
             raise InspectError(f"{args.glb}: not written: {where}: {e}") from None
-        print(f"wrote {args.glb}: {len(xyz)} points (of {total} valid-depth pixels), "
-              f"{len(starts)} scene-flow segments f{src}->f{tgt} (of {cand} pixels with non-zero flow)")
+        print(
+            f"wrote {args.glb}: {len(xyz)} points (of {total} valid-depth pixels), "
+            f"{len(starts)} scene-flow segments f{src}->f{tgt} (of {cand} pixels with non-zero flow)"
+        )
     return 0
 
 

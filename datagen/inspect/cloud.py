@@ -86,13 +86,16 @@ def write_glb(path: str | Path, xyz: np.ndarray, rgba: np.ndarray, starts: np.nd
         raise ValueError("nothing to export: no valid depth and no scene-flow vectors")
     scene = trimesh.Scene()
     if len(xyz):
-        scene.add_geometry(trimesh.PointCloud(np.asarray(xyz, np.float64), colors=rgba), geom_name="points", node_name="points")
+        scene.add_geometry(
+            trimesh.PointCloud(np.asarray(xyz, np.float64), colors=rgba), geom_name="points", node_name="points"
+        )
     if len(starts):
         m = len(starts)
         vertices = np.stack([starts, ends], axis=1).reshape(-1, 3)
         entities = [Line(np.array([2 * j, 2 * j + 1])) for j in range(m)]
-        path3d = trimesh.path.Path3D(entities=entities, vertices=vertices, process=False,
-                                     colors=np.tile(np.array(FLOW_COLOR, np.uint8), (m, 1)))
+        path3d = trimesh.path.Path3D(
+            entities=entities, vertices=vertices, process=False, colors=np.tile(np.array(FLOW_COLOR, np.uint8), (m, 1))
+        )
         scene.add_geometry(path3d, geom_name="scene_flow", node_name="scene_flow")
     data = scene.export(file_type="glb")
     Path(path).write_bytes(data)

@@ -94,8 +94,10 @@ class Layout:
     @property
     def size(self) -> tuple[int, int]:
         """(height, width) of the sheet."""
-        return (self.header_h + self.rows * self.pitch + (self.rows - 1) * self.gap + self.footer_h,
-                self.row_label_w + self.cols * self.tile_w + (self.cols - 1) * self.gap)
+        return (
+            self.header_h + self.rows * self.pitch + (self.rows - 1) * self.gap + self.footer_h,
+            self.row_label_w + self.cols * self.tile_w + (self.cols - 1) * self.gap,
+        )
 
     def row_origin(self, r: int) -> int:
         """y of row r's top (its label strip)."""
@@ -107,7 +109,7 @@ class Layout:
     def tile(self, sheet: np.ndarray, r: int, column: str) -> np.ndarray:
         """The image area of one tile (a view into ``sheet``)."""
         y, x = self.image_origin(r, self.columns.index(column))
-        return sheet[y:y + self.tile_h, x:x + self.tile_w]
+        return sheet[y : y + self.tile_h, x : x + self.tile_w]
 
 
 def tile_size(height: int, width: int, tile_width: int) -> tuple[int, int, float]:
@@ -155,8 +157,9 @@ def text_width(text: str) -> int:
     return cv2.getTextSize(text, FONT, FONT_SCALE, 1)[0][0]
 
 
-def put_text(img: np.ndarray, text: str, x: int, y: int, color=TEXT, width: int | None = None,
-             log: list[TextBox] | None = None) -> int:
+def put_text(
+    img: np.ndarray, text: str, x: int, y: int, color=TEXT, width: int | None = None, log: list[TextBox] | None = None
+) -> int:
     """Draw text (the sheet's font) with its baseline at y, truncated to ``width`` pixels when given;
     returns the x after it and appends its :class:`TextBox` to ``log`` when given. Shared with
     ``loaders.preview``'s sheet."""
@@ -188,14 +191,24 @@ def cmap_lut(cmap: int) -> np.ndarray:
     return C.apply_cmap(np.linspace(0.0, 1.0, 256)[None], cmap)[0]
 
 
-def draw_colorbar(img: np.ndarray, x: int, y: int, w: int, lut: np.ndarray, lo: float, hi: float, name: str,
-                  unit: str, log: list[TextBox] | None = None) -> None:
+def draw_colorbar(
+    img: np.ndarray,
+    x: int,
+    y: int,
+    w: int,
+    lut: np.ndarray,
+    lo: float,
+    hi: float,
+    name: str,
+    unit: str,
+    log: list[TextBox] | None = None,
+) -> None:
     """A horizontal colour bar of width ``w`` with its top at y: the gradient of ``lut`` (256, 3) from ``lo``
     (left) to ``hi`` (right), then two text lines: ``lo`` at the left end and ``hi unit`` at the right end
     (the latter on the second line when both do not fit on one), and ``name [unit]`` centred on the second
     line where it fits. :data:`CBAR_H` rows in all."""
     idx = np.linspace(0, len(lut) - 1, max(w, 1)).round().astype(int)
-    img[y:y + CBAR_BAR_H, x:x + w] = lut[idx][None]
+    img[y : y + CBAR_BAR_H, x : x + w] = lut[idx][None]
     cv2.rectangle(img, (x, y), (x + w - 1, y + CBAR_BAR_H - 1), DIM, 1)
     base = y + CBAR_BAR_H + LINE_H - 4
     left, right = f"{lo:.3g}", f"{hi:.3g} {unit}".rstrip()
@@ -244,24 +257,35 @@ def _draw_tracks(tile: np.ndarray, tracks: dict, scale: float) -> int:
 
 def _row_lines(clip: Clip, i: int, src: int) -> list[str]:
     """The row label of the row showing frame i: dataset, scene and clip, frame, and the flow reference."""
-    return [clip.dataset, f"{clip.scene} clip {clip.clip_id}", f"frame f{i}",
-            *(["reference (flow source)"] if i == src else [])]
+    return [
+        clip.dataset,
+        f"{clip.scene} clip {clip.clip_id}",
+        f"frame f{i}",
+        *(["reference (flow source)"] if i == src else []),
+    ]
 
 
 def _header_lines(clip: Clip, m0: dict, frames: list[int], src: int, tgt: int, title: str, width: int) -> list[str]:
     cov = m0["coverage"]
-    parts = [f"{q}={c.kind}" + ("" if c.metric or c.kind == "absent" else "(non-metric)")
-             for q, c in ((q, cov.get(q)) for q in QUANTITIES)]
+    parts = [
+        f"{q}={c.kind}" + ("" if c.metric or c.kind == "absent" else "(non-metric)")
+        for q, c in ((q, cov.get(q)) for q in QUANTITIES)
+    ]
     depth_units = m0.get("depth_units") or ("m" if cov.get("depth").metric else "source units")
     stamps = "known" if m0["timestamp"] is not None else "unknown"
-    return [*wrap_text(f"{clip.dataset}/{clip.scene}  clip {clip.clip_id}  {title}".rstrip(), width),
-            *wrap_text(f"{m0['width']}x{m0['height']} px, {len(clip)} frames, rows show frames "
-                       f"{' '.join(f'f{i}' for i in frames)}; scene flow f{src}->f{tgt} drawn in row f{src} only",
-                       width),
-            *wrap_text("coverage: " + " ".join(parts), width),
-            *wrap_text(f"units: depth {depth_units}, doppler {m0.get('doppler_units') or 'undeclared'}; "
-                       f"timestamps {stamps}", width),
-            *wrap_text("fields: " + " ".join(sorted(clip.fields())), width)]
+    return [
+        *wrap_text(f"{clip.dataset}/{clip.scene}  clip {clip.clip_id}  {title}".rstrip(), width),
+        *wrap_text(
+            f"{m0['width']}x{m0['height']} px, {len(clip)} frames, rows show frames "
+            f"{' '.join(f'f{i}' for i in frames)}; scene flow f{src}->f{tgt} drawn in row f{src} only",
+            width,
+        ),
+        *wrap_text("coverage: " + " ".join(parts), width),
+        *wrap_text(
+            f"units: depth {depth_units}, doppler {m0.get('doppler_units') or 'undeclared'}; timestamps {stamps}", width
+        ),
+        *wrap_text("fields: " + " ".join(sorted(clip.fields())), width),
+    ]
 
 
 def legend_rows(entries, title: str, width: int) -> list[list]:
@@ -282,8 +306,9 @@ MASK_ENTRIES = tuple((name, color) for name, _, color in C.MASK_LEGEND) + (("non
 LEGEND_NOTE = "inst 0 dark grey | depth, flow: invalid black | doppler: blue < 0 < red, NaN grey"
 
 
-def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: int = 8, tile_width: int = 256,
-                 title: str = "") -> tuple[np.ndarray, Layout]:
+def render_sheet(
+    clip: Clip, pair: tuple[int, int] | None = None, max_frames: int = 8, tile_width: int = 256, title: str = ""
+) -> tuple[np.ndarray, Layout]:
     """Contact sheet (RGB uint8) of ``clip`` and its :class:`Layout` (with the texts drawn). ``pair`` =
     (source, target) frame of the scene flow (default: first and last); ``title`` is shown after
     dataset/scene/clip in the header. ``tile_width`` is lowered where the sheet would exceed
@@ -304,12 +329,14 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
     legend = legend_rows(MASK_ENTRIES, "mask:", width - 8)
     header_h = (len(head) + len(legend) + len(legend_note)) * LINE_H + 6
     row_h = max(len(v) for v in row_lines.values()) * ROW_LINE_H + 4
-    layout = Layout(tuple(frames), th, tw, header_h=header_h, row_label_w=row_label_w, row_h=row_h,
-                    footer_h=GAP + 4 + CBAR_H)
+    layout = Layout(
+        tuple(frames), th, tw, header_h=header_h, row_label_w=row_label_w, row_h=row_h, footer_h=GAP + 4 + CBAR_H
+    )
     texts: list[TextBox] = []
     has = {f: clip.has(f) for f in FIELD_MEMBERS}
-    decoded = {i: clip.frame(i, [f for f in ("rgb", "depth", "mask", "inst", "tracks", "doppler") if has[f]])
-               for i in frames}
+    decoded = {
+        i: clip.frame(i, [f for f in ("rgb", "depth", "mask", "inst", "tracks", "doppler") if has[f]]) for i in frames
+    }
     cov = m0["coverage"]
     depth_units = m0.get("depth_units") or ("m" if cov.get("depth").metric else "units")
     doppler_units = m0.get("doppler_units") or ""
@@ -323,8 +350,13 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
         vabs = vabs[np.isfinite(vabs)]
         vmax = float(np.percentile(vabs, 98)) if vabs.size else 0.0
         vmax = vmax if vmax > 0 else (float(vabs.max()) if vabs.size and vabs.max() > 0 else 1.0)
-        bars["doppler"] = (C.doppler_colors(np.linspace(-vmax, vmax, 256), vmax), -vmax, vmax, "doppler v_r",
-                           doppler_units or "units undeclared")
+        bars["doppler"] = (
+            C.doppler_colors(np.linspace(-vmax, vmax, 256), vmax),
+            -vmax,
+            vmax,
+            "doppler v_r",
+            doppler_units or "units undeclared",
+        )
 
     flow_kind = cov.get("scene_flow").kind
     flow_tile, flow_label = None, f"no scene flow (coverage {flow_kind})"
@@ -348,8 +380,13 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
             if flow_kind == "sparse":  # single pixels vanish when downscaled: draw dots
                 cols = C.flow_magnitude_colors(mag, fvalid, fscale)
                 for v, u in zip(*np.nonzero(fvalid)):
-                    cv2.circle(flow_tile, (int((u + 0.5) * scale - 0.5), int((v + 0.5) * scale - 0.5)),
-                               max(1, tw // 150), tuple(int(c) for c in cols[v, u]), -1)
+                    cv2.circle(
+                        flow_tile,
+                        (int((u + 0.5) * scale - 0.5), int((v + 0.5) * scale - 0.5)),
+                        max(1, tw // 150),
+                        tuple(int(c) for c in cols[v, u]),
+                        -1,
+                    )
 
     row_tiles = []
     for i in frames:
@@ -361,15 +398,21 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
             label += f" ({_draw_tracks(rgb, d['tracks'], scale)} tracks visible)"
         tiles["rgb"] = (rgb, label, "")
         if has["depth"]:
-            tiles["depth"] = (_resize(C.depth_colors(d["depth"], dlo, dhi), th, tw),
-                              f"f{i} depth {dlo:.3g}-{dhi:.3g} {depth_units}", "")
+            tiles["depth"] = (
+                _resize(C.depth_colors(d["depth"], dlo, dhi), th, tw),
+                f"f{i} depth {dlo:.3g}-{dhi:.3g} {depth_units}",
+                "",
+            )
         tiles["mask"] = (_resize(C.mask_colors(d["mask"]), th, tw), f"f{i} mask bits (legend above)", "")
         if has["inst"]:
             k = int(np.count_nonzero(np.unique(d["inst"])))
             tiles["inst"] = (_resize(C.instance_colors(d["inst"]), th, tw), f"f{i} inst: {k} ids (0 grey)", "")
         if i == src:
-            tiles["flow"] = ((flow_tile, flow_label, "") if flow_tile is not None
-                             else (blank_tile(th, tw, ""), flow_label, flow_label))
+            tiles["flow"] = (
+                (flow_tile, flow_label, "")
+                if flow_tile is not None
+                else (blank_tile(th, tw, ""), flow_label, flow_label)
+            )
         else:
             note = f"flow: only in row f{src}" if flow_tile is not None else flow_label
             tiles["flow"] = (blank_tile(th, tw, ""), note, note)
@@ -385,7 +428,7 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
     for r, i in enumerate(frames):
         for c, (img, label, note) in enumerate(row_tiles[r]):
             y, x = layout.image_origin(r, c)
-            sheet[y:y + th, x:x + tw] = img
+            sheet[y : y + th, x : x + tw] = img
             lines = wrapped[label]
             for k, line in enumerate(lines):
                 put_text(sheet, line, x + 2, y - 5 - (len(lines) - 1 - k) * ROW_LINE_H, TEXT, log=texts)
@@ -406,8 +449,7 @@ def render_sheet(clip: Clip, pair: tuple[int, int] | None = None, max_frames: in
     return sheet, replace(layout, texts=tuple(texts))
 
 
-def _draw_header(sheet: np.ndarray, head: list[str], legend: list[list], note: list[str],
-                 texts: list[TextBox]) -> None:
+def _draw_header(sheet: np.ndarray, head: list[str], legend: list[list], note: list[str], texts: list[TextBox]) -> None:
     width = sheet.shape[1] - 8
     for k, line in enumerate(head):
         put_text(sheet, line, 4, LINE_H * (k + 1), TEXT, width, texts)

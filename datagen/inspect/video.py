@@ -57,12 +57,12 @@ def track_frames(clip: Clip, trail: int = 10, min_width: int = 640) -> list[np.n
     for i in range(len(clip)):
         d = clip.frame(i, ["rgb"] + ["tracks"] * has_tracks)
         canvas = np.zeros((ph, pw, 3), np.uint8)
-        canvas[:H * k, :W * k] = np.repeat(np.repeat(d["rgb"], k, axis=0), k, axis=1)
+        canvas[: H * k, : W * k] = np.repeat(np.repeat(d["rgb"], k, axis=0), k, axis=1)
         if has_tracks:
             t = d["tracks"]
             shown = t["visible"] & t["valid"] & np.all(np.isfinite(t["uv"]), axis=1)
             pos = np.where(shown[:, None], (t["uv"].astype(np.float64) + 0.5) * k - 0.5, np.nan)
-            history = (history + [pos])[-(trail + 1):]
+            history = (history + [pos])[-(trail + 1) :]
             colors = id_color(np.arange(len(pos)))
             n_seg = len(history) - 1
             for s in range(n_seg):  # oldest segment first, so newer ones are drawn over it
@@ -94,9 +94,17 @@ def write_video(path: str | Path, frames: list[np.ndarray], fps: float) -> None:
     h, w = frames[0].shape[:2]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = imageio_ffmpeg.write_frames(str(path), (w, h), fps=fps, codec="libx264", pix_fmt_in="rgb24",
-                                         pix_fmt_out="yuv420p", macro_block_size=MACRO_BLOCK, quality=8,
-                                         ffmpeg_log_level="error")
+    writer = imageio_ffmpeg.write_frames(
+        str(path),
+        (w, h),
+        fps=fps,
+        codec="libx264",
+        pix_fmt_in="rgb24",
+        pix_fmt_out="yuv420p",
+        macro_block_size=MACRO_BLOCK,
+        quality=8,
+        ffmpeg_log_level="error",
+    )
     writer.send(None)
     for f in frames:
         writer.send(np.ascontiguousarray(f))

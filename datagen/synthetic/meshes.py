@@ -68,8 +68,9 @@ def _value_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray:
     return rows[:, i0] * (1 - f)[None, :] + rows[:, i0 + 1] * f[None, :]
 
 
-def procedural_texture(rng: np.random.Generator, size: int = 256, checks: int = 8,
-                       base_rgb: np.ndarray | None = None) -> np.ndarray:
+def procedural_texture(
+    rng: np.random.Generator, size: int = 256, checks: int = 8, base_rgb: np.ndarray | None = None
+) -> np.ndarray:
     """A non-uniform texture (size, size, 3) uint8: a two-colour checkerboard of ``checks`` x ``checks``
     cells, modulated by multi-octave value noise (per channel), plus fine per-texel grain. Rich enough
     for feature matching and for JPEG round trips to be a real test."""
@@ -147,7 +148,9 @@ def grid_surface(P: np.ndarray, uv: np.ndarray, min_area: float = 1e-14) -> tupl
     return V, faces[area2 > min_area], uv.reshape(-1, 2).astype(np.float64)
 
 
-def _assemble(surfaces: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _assemble(
+    surfaces: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Concatenate grid surfaces; weld positions only within each surface (keeps sharp edges apart)."""
     Vs, Fs, UVs, Ws = [], [], [], []
     off = 0
@@ -178,9 +181,12 @@ def concat_meshes(meshes: list[TexturedMesh]) -> tuple[np.ndarray, np.ndarray]:
 
 #: For each box face: (outward normal axis, sign, u axis, v axis) with u x v = outward normal.
 _BOX_FACES = [
-    (0, +1, 1, 2), (0, -1, 2, 1),
-    (1, +1, 2, 0), (1, -1, 0, 2),
-    (2, +1, 0, 1), (2, -1, 1, 0),
+    (0, +1, 1, 2),
+    (0, -1, 2, 1),
+    (1, +1, 2, 0),
+    (1, -1, 0, 2),
+    (2, +1, 0, 1),
+    (2, -1, 1, 0),
 ]
 
 
@@ -228,8 +234,9 @@ def _disk(radius: float, z: float, up: bool, n_rad: int, n_around: int) -> tuple
     return grid_surface(P, uv)
 
 
-def cylinder_mesh(radius: float, height: float, texture: np.ndarray, n_around: int = 24,
-                  n_height: int = 8, n_cap: int = 3) -> TexturedMesh:
+def cylinder_mesh(
+    radius: float, height: float, texture: np.ndarray, n_around: int = 24, n_height: int = 8, n_cap: int = 3
+) -> TexturedMesh:
     """Closed cylinder along z centred at the origin (side, top and bottom caps as separate surfaces)."""
     theta = np.linspace(0.0, 2 * np.pi, n_around + 1)
     z = np.linspace(-height / 2, height / 2, n_height + 1)
@@ -237,13 +244,15 @@ def cylinder_mesh(radius: float, height: float, texture: np.ndarray, n_around: i
     P = np.stack([radius * np.cos(TH), radius * np.sin(TH), Z], axis=-1)
     uv = np.stack([TH / (2 * np.pi) * 3.0, (Z + height / 2) / max(height, 1e-9)], axis=-1)
     side = grid_surface(P, uv)
-    V, F, UV, W = _assemble([side, _disk(radius, height / 2, True, n_cap, n_around),
-                             _disk(radius, -height / 2, False, n_cap, n_around)])
+    V, F, UV, W = _assemble(
+        [side, _disk(radius, height / 2, True, n_cap, n_around), _disk(radius, -height / 2, False, n_cap, n_around)]
+    )
     return TexturedMesh(V, F, UV, texture, W, smooth=True)  # welds stay within a surface: sharp rims
 
 
-def tube_rest_mesh(texture: np.ndarray, n_along: int = 32, n_around: int = 24,
-                   n_cap: int = 3) -> tuple[TexturedMesh, np.ndarray]:
+def tube_rest_mesh(
+    texture: np.ndarray, n_along: int = 32, n_around: int = 24, n_cap: int = 3
+) -> tuple[TexturedMesh, np.ndarray]:
     """Topology of a closed tube for deformation: returns (mesh, params (V, 3)) with params
     (s, theta, rho) per vertex: s in [0, 1] along the axis, theta around it, rho in [0, 1] the radial
     fraction (1 on the side, < 1 on the end caps). The mesh's vertices are the rest shape of a unit

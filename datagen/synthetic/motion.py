@@ -15,8 +15,14 @@ import numpy as np
 
 from datagen.geometry import quat_to_rotmat
 
-__all__ = ["axis_angle_to_rotmat", "look_at_world_from_cam", "RigidMotion", "TubeDeformation",
-           "BlobDeformation", "CameraPath"]
+__all__ = [
+    "axis_angle_to_rotmat",
+    "look_at_world_from_cam",
+    "RigidMotion",
+    "TubeDeformation",
+    "BlobDeformation",
+    "CameraPath",
+]
 
 
 def axis_angle_to_rotmat(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -64,8 +70,9 @@ class RigidMotion:
 
     @classmethod
     def sample(cls, rng: np.random.Generator, anchor_xy, base_z: float, max_offset: float) -> "RigidMotion":
-        amp = np.array([rng.uniform(0.5, 1.0) * max_offset, rng.uniform(0.5, 1.0) * max_offset,
-                        rng.uniform(0.03, 0.15)])
+        amp = np.array(
+            [rng.uniform(0.5, 1.0) * max_offset, rng.uniform(0.5, 1.0) * max_offset, rng.uniform(0.03, 0.15)]
+        )
         omega = rng.uniform(0.8, 2.0, size=3)
         phase = rng.uniform(0.0, 2 * np.pi, size=3)
         R0 = axis_angle_to_rotmat(_unit(rng), rng.uniform(0.0, np.pi))
@@ -113,13 +120,20 @@ class TubeDeformation:
     def sample(cls, rng: np.random.Generator, base_xy) -> "TubeDeformation":
         return cls(
             base=np.array([base_xy[0], base_xy[1], 0.03]),
-            length=rng.uniform(0.8, 1.2), radius=rng.uniform(0.11, 0.16),
-            bend_amp=rng.uniform(0.15, 0.3), bend_omega=rng.uniform(1.5, 3.0),
-            bend_phase=rng.uniform(0, 2 * np.pi), bend_azimuth=rng.uniform(0, 2 * np.pi),
+            length=rng.uniform(0.8, 1.2),
+            radius=rng.uniform(0.11, 0.16),
+            bend_amp=rng.uniform(0.15, 0.3),
+            bend_omega=rng.uniform(1.5, 3.0),
+            bend_phase=rng.uniform(0, 2 * np.pi),
+            bend_azimuth=rng.uniform(0, 2 * np.pi),
             bend_azimuth_rate=rng.uniform(-1.0, 1.0),
-            twist_amp=rng.uniform(0.6, 1.2), twist_omega=rng.uniform(1.5, 3.0), twist_phase=rng.uniform(0, 2 * np.pi),
-            pulse_amp=rng.uniform(0.12, 0.25), pulse_waves=rng.uniform(1.0, 2.0),
-            pulse_omega=rng.uniform(3.0, 6.0), pulse_phase=rng.uniform(0, 2 * np.pi),
+            twist_amp=rng.uniform(0.6, 1.2),
+            twist_omega=rng.uniform(1.5, 3.0),
+            twist_phase=rng.uniform(0, 2 * np.pi),
+            pulse_amp=rng.uniform(0.12, 0.25),
+            pulse_waves=rng.uniform(1.0, 2.0),
+            pulse_omega=rng.uniform(3.0, 6.0),
+            pulse_phase=rng.uniform(0, 2 * np.pi),
         )
 
     def positions(self, params: np.ndarray, tau: float) -> np.ndarray:
@@ -128,8 +142,9 @@ class TubeDeformation:
         bend = self.bend_amp * np.sin(self.bend_omega * tau + self.bend_phase)
         az = self.bend_azimuth + self.bend_azimuth_rate * tau
         lateral = bend * self.length * s**2
-        r = self.radius * (1.0 + self.pulse_amp * np.sin(2 * np.pi * self.pulse_waves * s - self.pulse_omega * tau
-                                                          + self.pulse_phase))
+        r = self.radius * (
+            1.0 + self.pulse_amp * np.sin(2 * np.pi * self.pulse_waves * s - self.pulse_omega * tau + self.pulse_phase)
+        )
         th = theta + self.twist_amp * np.sin(self.twist_omega * tau + self.twist_phase) * s
         x = lateral * np.cos(az) + rho * r * np.cos(th)
         y = lateral * np.sin(az) + rho * r * np.sin(th)
@@ -158,9 +173,14 @@ class BlobDeformation:
         K = 3
         wave = np.stack([_unit(rng) * rng.uniform(2.0, 3.5) for _ in range(K)])
         return cls(
-            centre=np.array([centre_xy[0], centre_xy[1], radius * 1.5 + 0.05]), radius=radius,
-            amps=rng.uniform(0.05, 0.09, size=K), wavevecs=wave, omegas=rng.uniform(2.0, 5.0, size=K),
-            phases=rng.uniform(0, 2 * np.pi, size=K), bob_amp=rng.uniform(0.03, 0.08), bob_omega=rng.uniform(1.0, 2.5),
+            centre=np.array([centre_xy[0], centre_xy[1], radius * 1.5 + 0.05]),
+            radius=radius,
+            amps=rng.uniform(0.05, 0.09, size=K),
+            wavevecs=wave,
+            omegas=rng.uniform(2.0, 5.0, size=K),
+            phases=rng.uniform(0, 2 * np.pi, size=K),
+            bob_amp=rng.uniform(0.03, 0.08),
+            bob_omega=rng.uniform(1.0, 2.5),
         )
 
     def positions(self, directions: np.ndarray, tau: float) -> np.ndarray:
@@ -187,10 +207,13 @@ class CameraPath:
     def sample(cls, rng: np.random.Generator, azimuth: float, extra_radius: float = 0.0) -> "CameraPath":
         """``extra_radius`` (m) moves the camera back (used when objects fill the outer slots)."""
         return cls(
-            target=np.array([0.0, 0.0, 0.45]), azimuth=azimuth, radius=rng.uniform(4.0, 4.6) + extra_radius,
+            target=np.array([0.0, 0.0, 0.45]),
+            azimuth=azimuth,
+            radius=rng.uniform(4.0, 4.6) + extra_radius,
             height=rng.uniform(1.5, 1.9),
             amps=np.array([rng.uniform(0.25, 0.35), 0.4, 0.2, 0.2, 0.2, 0.05]),
-            omegas=rng.uniform(0.5, 0.9, size=6), phases=rng.uniform(0, 2 * np.pi, size=6),
+            omegas=rng.uniform(0.5, 0.9, size=6),
+            phases=rng.uniform(0, 2 * np.pi, size=6),
         )
 
     def world_from_cam(self, tau: float) -> np.ndarray:

@@ -41,8 +41,15 @@ class RayHits:
         return out
 
 
-def intersect_pairs(orig: np.ndarray, dirs: np.ndarray, v0: np.ndarray, v1: np.ndarray, v2: np.ndarray,
-                    cull_back_faces: bool = True, t_min: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def intersect_pairs(
+    orig: np.ndarray,
+    dirs: np.ndarray,
+    v0: np.ndarray,
+    v1: np.ndarray,
+    v2: np.ndarray,
+    cull_back_faces: bool = True,
+    t_min: float = 1e-9,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Moller-Trumbore for P (ray, triangle) pairs, all arrays (P, 3). Returns (ok (P,) bool,
     t (P,), u (P,), v (P,)) with the hit at v0 + u (v1 - v0) + v (v2 - v0) = orig + t dirs."""
     e1, e2 = v1 - v0, v2 - v0
@@ -61,8 +68,9 @@ def intersect_pairs(orig: np.ndarray, dirs: np.ndarray, v0: np.ndarray, v1: np.n
     return ok, t, u, v
 
 
-def _nearest(n_rays: int, ray_idx: np.ndarray, face_idx: np.ndarray, t: np.ndarray, u: np.ndarray,
-             v: np.ndarray, out: RayHits) -> None:
+def _nearest(
+    n_rays: int, ray_idx: np.ndarray, face_idx: np.ndarray, t: np.ndarray, u: np.ndarray, v: np.ndarray, out: RayHits
+) -> None:
     """Keep, per ray, the hit with the smallest t (ties: lowest face index); update ``out`` in place."""
     if len(ray_idx) == 0:
         return
@@ -84,8 +92,14 @@ def _empty_hits(n: int) -> RayHits:
     return RayHits(np.zeros(n, bool), np.full(n, np.inf), np.full(n, -1, np.int64), np.zeros((n, 3)))
 
 
-def raycast_mesh(origins: np.ndarray, dirs: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
-                 cull_back_faces: bool = True, max_pairs: int = 1_000_000) -> RayHits:
+def raycast_mesh(
+    origins: np.ndarray,
+    dirs: np.ndarray,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    cull_back_faces: bool = True,
+    max_pairs: int = 1_000_000,
+) -> RayHits:
     """Nearest hits of rays origins (N, 3) + t dirs (N, 3) on a mesh (vertices (V, 3), faces (F, 3)),
     by brute force over all (ray, face) pairs in chunks of at most ``max_pairs``."""
     O = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
@@ -107,9 +121,15 @@ def raycast_mesh(origins: np.ndarray, dirs: np.ndarray, vertices: np.ndarray, fa
     return out
 
 
-def raycast_camera_pixels(uv: np.ndarray, K_pix: np.ndarray, world_from_cam: np.ndarray,
-                          vertices_world: np.ndarray, faces: np.ndarray, cull_back_faces: bool = True,
-                          max_pairs: int = 4_000_000) -> RayHits:
+def raycast_camera_pixels(
+    uv: np.ndarray,
+    K_pix: np.ndarray,
+    world_from_cam: np.ndarray,
+    vertices_world: np.ndarray,
+    faces: np.ndarray,
+    cull_back_faces: bool = True,
+    max_pairs: int = 4_000_000,
+) -> RayHits:
     """Nearest hits of the rays through pixel positions uv (N, 2) (OpenCV pixels) of a pinhole camera
     (K_pix (3, 3), world_from_cam (4, 4) OpenCV axes) on a mesh in world coordinates. The rays are cast
     in the camera frame with directions K^-1 (u, v, 1), so ``t`` is the planar depth z of the hit.
@@ -137,8 +157,12 @@ def raycast_camera_pixels(uv: np.ndarray, K_pix: np.ndarray, world_from_cam: np.
     for a in range(0, N, chunk):
         b = min(N, a + chunk)
         q = uv[a:b]
-        cand = ((q[:, None, 0] >= lo[None, :, 0]) & (q[:, None, 0] <= hi[None, :, 0])
-                & (q[:, None, 1] >= lo[None, :, 1]) & (q[:, None, 1] <= hi[None, :, 1]))
+        cand = (
+            (q[:, None, 0] >= lo[None, :, 0])
+            & (q[:, None, 0] <= hi[None, :, 0])
+            & (q[:, None, 1] >= lo[None, :, 1])
+            & (q[:, None, 1] <= hi[None, :, 1])
+        )
         ri, fi = np.nonzero(cand)
         ri = ri + a
         ok, t, u, v = intersect_pairs(np.zeros((len(ri), 3)), D[ri], v0[fi], v1[fi], v2[fi], cull_back_faces)

@@ -61,8 +61,18 @@ import pyrender  # noqa: E402
 from datagen.geometry import opencv_to_opengl_world_from_cam  # noqa: E402
 from datagen.synthetic.meshes import TexturedMesh  # noqa: E402
 
-__all__ = ["ZNEAR", "ZFAR", "SKY_RGB", "RenderedView", "pyrender_intrinsics", "get_offscreen_renderer",
-           "close_renderer", "GLScene", "encode_seg_color", "decode_seg"]
+__all__ = [
+    "ZNEAR",
+    "ZFAR",
+    "SKY_RGB",
+    "RenderedView",
+    "pyrender_intrinsics",
+    "get_offscreen_renderer",
+    "close_renderer",
+    "GLScene",
+    "encode_seg_color",
+    "decode_seg",
+]
 
 ZNEAR = 0.05  # metres
 ZFAR = 100.0  # metres
@@ -110,7 +120,8 @@ def get_offscreen_renderer(width: int, height: int) -> pyrender.OffscreenRendere
     elif _GL_PID[0] != os.getpid():
         raise RuntimeError(
             "datagen.synthetic cannot render in a process forked after its parent used OpenGL (Mesa "
-            "hangs); start worker processes with the 'spawn' or 'forkserver' method")
+            "hangs); start worker processes with the 'spawn' or 'forkserver' method"
+        )
     r = _RENDERER[0]
     if r is None:
         r = _RENDERER[0] = pyrender.OffscreenRenderer(viewport_width=int(width), viewport_height=int(height))
@@ -184,23 +195,36 @@ class GLScene:
         m = self._materials.get((key, i))
         if m is None:
             tex = pyrender.Texture(source=np.ascontiguousarray(texture), source_channels="RGB")
-            m = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=1.0,
-                                                   doubleSided=False)
+            m = pyrender.MetallicRoughnessMaterial(
+                baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=1.0, doubleSided=False
+            )
             self._materials[(key, i)] = m
         return m
 
-    def set_mesh(self, key: object, inst_id: int, meshes: list[TexturedMesh],
-                 vertices: list[np.ndarray] | None = None, pose: np.ndarray | None = None) -> None:
+    def set_mesh(
+        self,
+        key: object,
+        inst_id: int,
+        meshes: list[TexturedMesh],
+        vertices: list[np.ndarray] | None = None,
+        pose: np.ndarray | None = None,
+    ) -> None:
         """Add or replace the mesh under ``key``: parts ``meshes`` (one primitive each), optionally with
         replacement ``vertices`` per part (same topology), placed at ``pose`` (4, 4) world_from_object."""
         encode_seg_color(inst_id)  # validates the id
         prims = []
         for i, m in enumerate(meshes):
             V = m.vertices if vertices is None else vertices[i]
-            prims.append(pyrender.Primitive(
-                positions=np.asarray(V, dtype=np.float32), normals=m.normals(V).astype(np.float32),
-                texcoord_0=np.asarray(m.uv, dtype=np.float32), indices=np.asarray(m.faces, dtype=np.uint32),
-                material=self._material(key, i, m.texture), mode=pyrender.constants.GLTF.TRIANGLES))
+            prims.append(
+                pyrender.Primitive(
+                    positions=np.asarray(V, dtype=np.float32),
+                    normals=m.normals(V).astype(np.float32),
+                    texcoord_0=np.asarray(m.uv, dtype=np.float32),
+                    indices=np.asarray(m.faces, dtype=np.uint32),
+                    material=self._material(key, i, m.texture),
+                    mode=pyrender.constants.GLTF.TRIANGLES,
+                )
+            )
         old = self._nodes.pop(key, None)
         if old is not None:
             self._scene.remove_node(old)  # its GL buffers are freed by the renderer at the next render

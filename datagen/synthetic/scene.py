@@ -16,14 +16,21 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from datagen.geometry import (check_rigid, make_K, rigid_scene_flow, transform_points,
-                              unproject_depth_z)
+from datagen.geometry import check_rigid, make_K, rigid_scene_flow, transform_points, unproject_depth_z
 from datagen.synthetic.config import MAX_OBJECTS, SceneConfig
-from datagen.synthetic.meshes import (TexturedMesh, box_mesh, concat_meshes, cylinder_mesh, grid_surface,
-                                      procedural_texture, sample_texture, sphere_mesh, tube_rest_mesh,
-                                      weld_index)
-from datagen.synthetic.motion import (BlobDeformation, CameraPath, RigidMotion, TubeDeformation,
-                                      axis_angle_to_rotmat)
+from datagen.synthetic.meshes import (
+    TexturedMesh,
+    box_mesh,
+    concat_meshes,
+    cylinder_mesh,
+    grid_surface,
+    procedural_texture,
+    sample_texture,
+    sphere_mesh,
+    tube_rest_mesh,
+    weld_index,
+)
+from datagen.synthetic.motion import BlobDeformation, CameraPath, RigidMotion, TubeDeformation, axis_angle_to_rotmat
 from datagen.synthetic.raycast import raycast_camera_pixels
 from datagen.synthetic.render import GLScene, RenderedView
 from datagen.synthetic.tracks import OCCLUSION_REL_MARGIN, Tracks, depth_visibility, project_tracks
@@ -79,7 +86,8 @@ class SceneModel:
         cam_rng = _rng(cfg.seed, _STREAM_CAMERA)
         azimuth = float(cam_rng.uniform(0.0, 2 * np.pi))
         self._camera_path = CameraPath.sample(
-            cam_rng, azimuth, extra_radius=0.0 if cfg.num_rigid + cfg.num_nonrigid <= 4 else 1.6)
+            cam_rng, azimuth, extra_radius=0.0 if cfg.num_rigid + cfg.num_nonrigid <= 4 else 1.6
+        )
         # scene frame aligned with the camera's mean viewing direction: radial axis toward the camera
         radial = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
         tangent = np.array([-np.sin(azimuth), np.cos(azimuth), 0.0])
@@ -254,8 +262,12 @@ class SceneModel:
         """The static world (ground, walls, boxes) in world coordinates, vertex colours from its textures."""
         colours = np.concatenate([sample_texture(p.texture, p.uv) for p in self._static_parts])
         alpha = np.full((len(colours), 1), 255, np.uint8)
-        return trimesh.Trimesh(self._static_vertices.copy(), self._static_faces.copy(),
-                               vertex_colors=np.concatenate([colours, alpha], axis=1), process=False)
+        return trimesh.Trimesh(
+            self._static_vertices.copy(),
+            self._static_faces.copy(),
+            vertex_colors=np.concatenate([colours, alpha], axis=1),
+            process=False,
+        )
 
     # ------------------------------------------------------------------------------------------------
     # rendering and ground truth
@@ -286,8 +298,9 @@ class SceneModel:
             gl.set_mesh(k, k, [self._nonrigid_mesh[k]], vertices=[self.vertices(k, t)])
         return gl.render(world_from_cam, K_pix, int(width), int(height))
 
-    def render_video(self, world_from_cam: np.ndarray, K_pix: np.ndarray, width: int, height: int,
-                     frames=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def render_video(
+        self, world_from_cam: np.ndarray, K_pix: np.ndarray, width: int, height: int, frames=None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Render one camera's video: world_from_cam (T, 4, 4), K_pix (3, 3) or (T, 3, 3), ``frames``
         (T,) frame times (default 0..T-1). Returns (rgb (T, H, W, 3) uint8, depth_z (T, H, W) float32,
         inst (T, H, W) uint16), each frame as :meth:`render` gives it."""
@@ -297,11 +310,21 @@ class SceneModel:
         if frames.shape != (T,):
             raise ValueError(f"frames: expected shape ({T},), got {frames.shape}")
         views = [self.render(float(frames[t]), world_from_cam[t], K[t], width, height) for t in range(T)]
-        return (np.stack([v.rgb for v in views]), np.stack([v.depth_z for v in views]),
-                np.stack([v.inst for v in views]))
+        return (
+            np.stack([v.rgb for v in views]),
+            np.stack([v.depth_z for v in views]),
+            np.stack([v.inst for v in views]),
+        )
 
-    def scene_flow(self, src: float, tgt: float, depth_z_src: np.ndarray, inst_src: np.ndarray,
-                   world_from_cam_src: np.ndarray, K_pix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def scene_flow(
+        self,
+        src: float,
+        tgt: float,
+        depth_z_src: np.ndarray,
+        inst_src: np.ndarray,
+        world_from_cam_src: np.ndarray,
+        K_pix: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Analytic dense allocentric scene flow from frame src to frame tgt for a rendering of frame src
         by any camera (depth_z_src (H, W), inst_src (H, W), world_from_cam_src (4, 4), K_pix (3, 3)).
 
@@ -324,8 +347,9 @@ class SceneModel:
             if len(rows) == 0:
                 continue
             F = self.faces(k)
-            hits = raycast_camera_pixels(np.stack([cols, rows], axis=1).astype(np.float64), K_pix,
-                                         world_from_cam_src, self.vertices(k, src), F)
+            hits = raycast_camera_pixels(
+                np.stack([cols, rows], axis=1).astype(np.float64), K_pix, world_from_cam_src, self.vertices(k, src), F
+            )
             h = hits.hit
             flow[rows[h], cols[h]] = hits.points(self.vertices(k, tgt), F)[h] - hits.points(self.vertices(k, src), F)[h]
             flow_valid[rows[h], cols[h]] = True
@@ -339,8 +363,9 @@ class SceneModel:
         """(N, 3) world positions of the tracked vertices at frame t."""
         return np.concatenate([self.vertices(k, t)[idx] for k, idx in self._track_groups])
 
-    def unoccluded(self, t: float, world_from_cam: np.ndarray, K_pix: np.ndarray, uv: np.ndarray,
-                   z: np.ndarray) -> np.ndarray:
+    def unoccluded(
+        self, t: float, world_from_cam: np.ndarray, K_pix: np.ndarray, uv: np.ndarray, z: np.ndarray
+    ) -> np.ndarray:
         """(N,) bool: no mesh (back faces culled, as rendered) lies on the exact ray from the camera to
         the points at pixel positions uv (N, 2), planar depth z (N,), nearer than the point itself."""
         ok = np.isfinite(uv).all(axis=-1) & (z > 0)
@@ -351,8 +376,16 @@ class SceneModel:
             first[idx] = np.minimum(first[idx], h.t)
         return ok & (first >= z * (1.0 - OCCLUSION_REL_MARGIN))
 
-    def tracks(self, world_from_cam: np.ndarray, K_pix: np.ndarray, width: int, height: int,
-               depth_z: np.ndarray, inst: np.ndarray | None = None, frames=None) -> Tracks:
+    def tracks(
+        self,
+        world_from_cam: np.ndarray,
+        K_pix: np.ndarray,
+        width: int,
+        height: int,
+        depth_z: np.ndarray,
+        inst: np.ndarray | None = None,
+        frames=None,
+    ) -> Tracks:
         """Vertex tracks seen by a camera: world_from_cam (T, 4, 4), K_pix (3, 3) or (T, 3, 3), the
         camera's renderings' depth_z (T, H, W) and optionally inst (T, H, W); ``frames`` (T,) frame
         times (default 0..T-1).
@@ -382,8 +415,7 @@ class SceneModel:
         for i in range(T):
             uv[i], z = project_tracks(xyz[i], world_from_cam[i], K[i])
             valid[i] = z > 0
-            agree = depth_visibility(uv[i], z, depth_z[i], inst=None if inst is None else inst[i],
-                                     point_inst=instance)
+            agree = depth_visibility(uv[i], z, depth_z[i], inst=None if inst is None else inst[i], point_inst=instance)
             cand = np.nonzero(agree & valid[i])[0]
             visible[i, cand] = self.unoccluded(frames[i], world_from_cam[i], K[i], uv[i, cand], z[cand])
         return Tracks(xyz=xyz, uv=uv, visible=visible, valid=valid, instance=instance)
@@ -416,8 +448,9 @@ class SyntheticScene:
     def scene_flow(self, src: int, tgt: int) -> tuple[np.ndarray, np.ndarray]:
         """Dense allocentric flow (H, W, 3) float64 metres and valid (H, W) bool, frame src -> tgt, on
         frame src's pixels (see :meth:`SceneModel.scene_flow`)."""
-        return self.model.scene_flow(src, tgt, self.depth_z[src], self.inst[src], self.world_from_cam[src],
-                                     self.K_pix[src])
+        return self.model.scene_flow(
+            src, tgt, self.depth_z[src], self.inst[src], self.world_from_cam[src], self.K_pix[src]
+        )
 
 
 def generate_scene(cfg: SceneConfig = SceneConfig(), name: str | None = None) -> SyntheticScene:
@@ -431,8 +464,15 @@ def generate_scene(cfg: SceneConfig = SceneConfig(), name: str | None = None) ->
     dynamic = np.stack([np.isin(inst[t], model.moving_ids(t)) & (depth[t] > 0) for t in range(T)])
     return SyntheticScene(
         name=f"synth{cfg.seed:04d}" if name is None else name,
-        model=model, K_pix=K, world_from_cam=world_from_cam, timestamps=model.timestamps.copy(),
-        rgb=rgb, depth_z=depth, inst=inst, dynamic=dynamic, sky=depth <= 0,
+        model=model,
+        K_pix=K,
+        world_from_cam=world_from_cam,
+        timestamps=model.timestamps.copy(),
+        rgb=rgb,
+        depth_z=depth,
+        inst=inst,
+        dynamic=dynamic,
+        sky=depth <= 0,
         instance_poses={k: np.stack([model.instance_pose(k, t) for t in range(T)]) for k in model.rigid_ids},
         tracks=model.tracks(world_from_cam, K, W, H, depth, inst),
     )

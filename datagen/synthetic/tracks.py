@@ -44,8 +44,14 @@ def project_tracks(xyz: np.ndarray, world_from_cam: np.ndarray, K_pix: np.ndarra
     return project(transform_points(invert_rigid(world_from_cam), xyz), K_pix)
 
 
-def depth_visibility(uv: np.ndarray, z: np.ndarray, depth_z: np.ndarray, rel_tol: float = VISIBILITY_REL_TOL,
-                     inst: np.ndarray | None = None, point_inst: np.ndarray | None = None) -> np.ndarray:
+def depth_visibility(
+    uv: np.ndarray,
+    z: np.ndarray,
+    depth_z: np.ndarray,
+    rel_tol: float = VISIBILITY_REL_TOL,
+    inst: np.ndarray | None = None,
+    point_inst: np.ndarray | None = None,
+) -> np.ndarray:
     """Depth agreement (N,) bool of points at pixel positions uv (N, 2) with planar depth z (N,) in a
     rendering with depth_z (H, W) (and, optionally, instance ids inst (H, W) and the points' own
     instance ids point_inst (N,), which must then match at the pixel).

@@ -32,10 +32,27 @@ from .lidar import simulate_lidar
 from .models import MODALITIES, SENSOR_MODELS, SensorGroup, SensorInputs
 from .radar import simulate_radar
 
-__all__ = ["SensorInputError", "SensorsConfig", "LidarConfig", "DepthCameraConfig", "PoseDriftConfig", "IntrinsicsErrorConfig",
-           "RadarConfig", "PRESETS", "SUITES", "apply_sensors", "simulate_lidar", "simulate_depth_camera",
-           "simulate_pose", "perturb_intrinsics", "simulate_radar", "sensor_groups", "SENSOR_MODELS",
-           "SensorGroup", "SensorInputs"]
+__all__ = [
+    "SensorInputError",
+    "SensorsConfig",
+    "LidarConfig",
+    "DepthCameraConfig",
+    "PoseDriftConfig",
+    "IntrinsicsErrorConfig",
+    "RadarConfig",
+    "PRESETS",
+    "SUITES",
+    "apply_sensors",
+    "simulate_lidar",
+    "simulate_depth_camera",
+    "simulate_pose",
+    "perturb_intrinsics",
+    "simulate_radar",
+    "sensor_groups",
+    "SENSOR_MODELS",
+    "SensorGroup",
+    "SensorInputs",
+]
 
 
 def sensor_groups(p: dict) -> dict[SensorsConfig, list[int]]:
@@ -61,9 +78,15 @@ def apply_sensors(p: dict, out: dict, groups: dict[SensorsConfig, list[int]], in
         out[k] = out[k].clone()
     for cfg, rows in groups.items():
         idx = torch.tensor(rows, device=dev, dtype=torch.int64)
-        group = SensorGroup(idx=idx, seeds=p["sensor_seed"][idx].to(torch.int64), K=p["K_pix"][idx].to(torch.float64),
-                            view_time=p["view_time"][idx], H=H, W=W,
-                            has={m: out[f"has_{m}"][idx].to(torch.bool) for m in MODALITIES})
+        group = SensorGroup(
+            idx=idx,
+            seeds=p["sensor_seed"][idx].to(torch.int64),
+            K=p["K_pix"][idx].to(torch.float64),
+            view_time=p["view_time"][idx],
+            H=H,
+            W=W,
+            has={m: out[f"has_{m}"][idx].to(torch.bool) for m in MODALITIES},
+        )
         for name, model in SENSOR_MODELS.items():
             block = getattr(cfg, name)
             if block is not None:

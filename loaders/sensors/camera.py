@@ -38,7 +38,9 @@ def drift_walk(sigma: float, times: torch.Tensor, seed: torch.Tensor, stream: in
     order = torch.argsort(a + side.to(torch.float64) * (a.max() + 1.0) * 2.0, dim=1, stable=True)
     ts, ss = torch.gather(a, 1, order), torch.gather(side, 1, order)
     view = torch.arange(V, device=dev, dtype=torch.int64)
-    z = normal_at(substream(seed.to(torch.int64), stream)[:, None, None], (view[:, None] * 3 + torch.arange(3, device=dev))[None]).to(torch.float64)  # (n, V, 3)
+    z = normal_at(
+        substream(seed.to(torch.int64), stream)[:, None, None], (view[:, None] * 3 + torch.arange(3, device=dev))[None]
+    ).to(torch.float64)  # (n, V, 3)
     zs = torch.gather(z, 1, order[..., None].expand(n, V, 3))
     out = torch.zeros((n, V, 3), dtype=torch.float64, device=dev)
     prev_w = torch.zeros((n, 3), dtype=torch.float64, device=dev)
@@ -68,14 +70,20 @@ def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product a b of (..., 4) quaternions x y z w (rotation b then a)."""
     ax, ay, az, aw = a.unbind(-1)
     bx, by, bz, bw = b.unbind(-1)
-    return torch.stack([aw * bx + ax * bw + ay * bz - az * by,
-                        aw * by - ax * bz + ay * bw + az * bx,
-                        aw * bz + ax * by - ay * bx + az * bw,
-                        aw * bw - ax * bx - ay * by - az * bz], -1)
+    return torch.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        -1,
+    )
 
 
-def simulate_pose(cfg: PoseDriftConfig, quats: torch.Tensor, trans: torch.Tensor, times: torch.Tensor,
-                  seed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def simulate_pose(
+    cfg: PoseDriftConfig, quats: torch.Tensor, trans: torch.Tensor, times: torch.Tensor, seed: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Drifted ref_from_view poses: quats (n, V, 4) x y z w and trans (n, V, 3) (the true poses), times
     (n, V) seconds from the reference, seed (n,) -> (quats', trans') float32, quats' with w >= 0."""
     w_rot = drift_walk(math.radians(cfg.rotation_walk_deg), times, seed, _ROT)
@@ -85,7 +93,10 @@ def simulate_pose(cfg: PoseDriftConfig, quats: torch.Tensor, trans: torch.Tensor
     q = torch.where(q[..., 3:] < 0, -q, q)
     t = trans.to(torch.float64) + w_tr
     if cfg.scale_sigma > 0:
-        s = torch.exp(cfg.scale_sigma * normal_at(substream(seed.to(torch.int64), _SCALE), torch.zeros_like(seed)).to(torch.float64))
+        s = torch.exp(
+            cfg.scale_sigma
+            * normal_at(substream(seed.to(torch.int64), _SCALE), torch.zeros_like(seed)).to(torch.float64)
+        )
         t = t * s[:, None, None]
     return q.to(torch.float32), t.to(torch.float32)
 

@@ -62,11 +62,17 @@ class LidarConfig:
         for e in self.elevations_deg:
             _num(e, f"{w}.elevations_deg", -90.0, 90.0)
         _check(len(set(self.elevations_deg)) == len(self.elevations_deg), f"{w}.elevations_deg", "repeated elevation")
-        _check(isinstance(self.num_rings, int) and not isinstance(self.num_rings, bool) and self.num_rings >= 1,
-               f"{w}.num_rings", f"must be an int >= 1, got {self.num_rings!r}")
+        _check(
+            isinstance(self.num_rings, int) and not isinstance(self.num_rings, bool) and self.num_rings >= 1,
+            f"{w}.num_rings",
+            f"must be an int >= 1, got {self.num_rings!r}",
+        )
         lo, hi = self.elevation_range_deg
-        _check(-90.0 <= lo <= hi <= 90.0 and (self.num_rings == 1 or lo < hi), f"{w}.elevation_range_deg",
-               f"must be (lowest, highest) in [-90, 90], got {self.elevation_range_deg!r}")
+        _check(
+            -90.0 <= lo <= hi <= 90.0 and (self.num_rings == 1 or lo < hi),
+            f"{w}.elevation_range_deg",
+            f"must be (lowest, highest) in [-90, 90], got {self.elevation_range_deg!r}",
+        )
         _num(self.azimuth_resolution_deg, f"{w}.azimuth_resolution_deg", 0.0, 90.0, lo_open=True)
         _check(len(self.offset_m) == 3, f"{w}.offset_m", "must be (x, y, z)")
         for n in ("range_noise_m", "range_noise_rel", "min_range_m", "edge_threshold"):
@@ -118,8 +124,15 @@ class DepthCameraConfig:
         _check(self.kind in DEPTH_CAMERA_KINDS, f"{w}.kind", f"{self.kind!r} not in {DEPTH_CAMERA_KINDS}")
         _num(self.baseline_m, f"{w}.baseline_m", 0.0, lo_open=True)
         _opt(self.focal_px, f"{w}.focal_px")
-        for n in ("disparity_noise_px", "disparity_step_px", "tof_noise_m", "tof_noise_rel", "quantum_m",
-                  "min_range_m", "edge_threshold"):
+        for n in (
+            "disparity_noise_px",
+            "disparity_step_px",
+            "tof_noise_m",
+            "tof_noise_rel",
+            "quantum_m",
+            "min_range_m",
+            "edge_threshold",
+        ):
             _num(getattr(self, n), f"{w}.{n}")
         _num(self.max_range_m, f"{w}.max_range_m", self.min_range_m, lo_open=True)
         _num(self.dropout, f"{w}.dropout", 0.0, 1.0)
@@ -201,8 +214,11 @@ class RadarConfig:
 
     def __post_init__(self):
         w = "sensors.radar"
-        _check(isinstance(self.max_returns, int) and not isinstance(self.max_returns, bool) and self.max_returns >= 1,
-               f"{w}.max_returns", f"must be an int >= 1, got {self.max_returns!r}")
+        _check(
+            isinstance(self.max_returns, int) and not isinstance(self.max_returns, bool) and self.max_returns >= 1,
+            f"{w}.max_returns",
+            f"must be an int >= 1, got {self.max_returns!r}",
+        )
         _num(self.range_resolution_m, f"{w}.range_resolution_m", 0.0, lo_open=True)
         _num(self.azimuth_resolution_deg, f"{w}.azimuth_resolution_deg", 0.0, 360.0, lo_open=True)
         _num(self.elevation_resolution_deg, f"{w}.elevation_resolution_deg", 0.0, 360.0, lo_open=True)
@@ -228,8 +244,11 @@ class SensorsConfig:
 
     def __post_init__(self):
         _num(self.probability, "sensors.probability", 0.0, 1.0)
-        _check(self.lidar is None or self.depth_camera is None, "sensors",
-               "give at most one depth sensor: 'lidar' or 'depth_camera'")
+        _check(
+            self.lidar is None or self.depth_camera is None,
+            "sensors",
+            "give at most one depth sensor: 'lidar' or 'depth_camera'",
+        )
 
     def any(self) -> bool:
         return any(getattr(self, f.name) is not None for f in dataclasses.fields(self) if f.name != "probability")
@@ -239,22 +258,52 @@ class SensorsConfig:
 PRESETS: dict[type, dict[str, object]] = {
     LidarConfig: {
         # Velodyne HDL-32E: 32 rings 1.33 deg apart, -30.67 .. +10.67 deg, ~1 - 100 m (manual); 0.16 deg, 2 cm unverified
-        "lidar32": LidarConfig(num_rings=32, elevation_range_deg=(-30.67, 10.67), azimuth_resolution_deg=0.16,
-                               range_noise_m=0.02, dropout=0.02, min_range_m=1.0, max_range_m=100.0,
-                               mixed_pixel_probability=0.5),
+        "lidar32": LidarConfig(
+            num_rings=32,
+            elevation_range_deg=(-30.67, 10.67),
+            azimuth_resolution_deg=0.16,
+            range_noise_m=0.02,
+            dropout=0.02,
+            min_range_m=1.0,
+            max_range_m=100.0,
+            mixed_pixel_probability=0.5,
+        ),
         # Ouster OS1-128 datasheet: 128 rings over +-22.5 deg, 2048 per turn (0.176 deg), 0.8 - 120 m, 1.5 - 3 cm 1 sigma
-        "lidar128": LidarConfig(num_rings=128, elevation_range_deg=(-22.5, 22.5), azimuth_resolution_deg=0.176,
-                                range_noise_m=0.03, dropout=0.02, min_range_m=0.8, max_range_m=120.0,
-                                mixed_pixel_probability=0.5),
+        "lidar128": LidarConfig(
+            num_rings=128,
+            elevation_range_deg=(-22.5, 22.5),
+            azimuth_resolution_deg=0.176,
+            range_noise_m=0.03,
+            dropout=0.02,
+            min_range_m=0.8,
+            max_range_m=120.0,
+            mixed_pixel_probability=0.5,
+        ),
     },
     DepthCameraConfig: {
         # Intel RealSense D435 at 848 x 480: 50 mm baseline, f = 424 px (HFOV 90), 1/32 px steps, Min-Z ~ f b / 128 px
-        "stereo_d435": DepthCameraConfig(kind="stereo", baseline_m=0.050, focal_px=424.0, disparity_noise_px=0.08,
-                                         disparity_step_px=1.0 / 32.0, min_range_m=0.17, max_range_m=10.0,
-                                         edge_threshold=0.05, dropout=0.01),
+        "stereo_d435": DepthCameraConfig(
+            kind="stereo",
+            baseline_m=0.050,
+            focal_px=424.0,
+            disparity_noise_px=0.08,
+            disparity_step_px=1.0 / 32.0,
+            min_range_m=0.17,
+            max_range_m=10.0,
+            edge_threshold=0.05,
+            dropout=0.01,
+        ),
         # Azure Kinect NFOV unbinned: 0.5 - 3.86 m (spec); sigma 1.7 mm + 0.1 % z, within the spec's <= 17 mm; 1 mm
-        "tof_kinect": DepthCameraConfig(kind="tof", tof_noise_m=0.0017, tof_noise_rel=0.001, quantum_m=0.001,
-                                        min_range_m=0.5, max_range_m=3.86, edge_threshold=0.05, dropout=0.005),
+        "tof_kinect": DepthCameraConfig(
+            kind="tof",
+            tof_noise_m=0.0017,
+            tof_noise_rel=0.001,
+            quantum_m=0.001,
+            min_range_m=0.5,
+            max_range_m=3.86,
+            edge_threshold=0.05,
+            dropout=0.005,
+        ),
     },
     PoseDriftConfig: {
         # assumed: a few times the EuRoC ADIS16448 gyro noise (0.0097 deg/sqrt(s)); translation walks assumed
@@ -268,33 +317,60 @@ PRESETS: dict[type, dict[str, object]] = {
     },
     RadarConfig: {
         # Continental ARS 408-21 class 2D radar (nuScenes); resolutions as commonly quoted, datasheet not verified
-        "radar_2d": RadarConfig(max_returns=250, range_resolution_m=0.39, azimuth_resolution_deg=1.6,
-                                elevation_resolution_deg=180.0, max_range_m=250.0, velocity_noise=0.1,
-                                detection_probability=0.9, clutter_per_frame=10.0, clutter_velocity=5.0),
+        "radar_2d": RadarConfig(
+            max_returns=250,
+            range_resolution_m=0.39,
+            azimuth_resolution_deg=1.6,
+            elevation_resolution_deg=180.0,
+            max_range_m=250.0,
+            velocity_noise=0.1,
+            detection_probability=0.9,
+            clutter_per_frame=10.0,
+            clutter_velocity=5.0,
+        ),
         # 4D imaging radar, Continental ARS540 class: 1.2 deg azimuth, 2.3 deg elevation, 300 m; the rest assumed
-        "radar_4d": RadarConfig(max_returns=800, range_resolution_m=0.22, azimuth_resolution_deg=1.2,
-                                elevation_resolution_deg=2.3, max_range_m=300.0, velocity_noise=0.1,
-                                detection_probability=0.9, clutter_per_frame=20.0, clutter_velocity=5.0,
-                                ghost_probability=0.05),
+        "radar_4d": RadarConfig(
+            max_returns=800,
+            range_resolution_m=0.22,
+            azimuth_resolution_deg=1.2,
+            elevation_resolution_deg=2.3,
+            max_range_m=300.0,
+            velocity_noise=0.1,
+            detection_probability=0.9,
+            clutter_per_frame=20.0,
+            clutter_velocity=5.0,
+            ghost_probability=0.05,
+        ),
     },
 }
 
 #: Whole-section presets (``sensors: NAME``, ``python -m train.evaluate --sensors NAME``).
 SUITES: dict[str, SensorsConfig] = {
-    "automotive": SensorsConfig(lidar=PRESETS[LidarConfig]["lidar32"], pose=PRESETS[PoseDriftConfig]["vio_stereo"],
-                                intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"],
-                                radar=PRESETS[RadarConfig]["radar_2d"]),
-    "automotive_hd": SensorsConfig(lidar=PRESETS[LidarConfig]["lidar128"], pose=PRESETS[PoseDriftConfig]["vio_stereo"],
-                                   intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"],
-                                   radar=PRESETS[RadarConfig]["radar_4d"]),
-    "handheld_stereo": SensorsConfig(depth_camera=PRESETS[DepthCameraConfig]["stereo_d435"],
-                                     pose=PRESETS[PoseDriftConfig]["vio_stereo"],
-                                     intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"]),
-    "handheld_tof": SensorsConfig(depth_camera=PRESETS[DepthCameraConfig]["tof_kinect"],
-                                  pose=PRESETS[PoseDriftConfig]["vio_mono"],
-                                  intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"]),
-    "phone_mono": SensorsConfig(pose=PRESETS[PoseDriftConfig]["vio_mono"],
-                                intrinsics=PRESETS[IntrinsicsErrorConfig]["uncalibrated"]),
+    "automotive": SensorsConfig(
+        lidar=PRESETS[LidarConfig]["lidar32"],
+        pose=PRESETS[PoseDriftConfig]["vio_stereo"],
+        intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"],
+        radar=PRESETS[RadarConfig]["radar_2d"],
+    ),
+    "automotive_hd": SensorsConfig(
+        lidar=PRESETS[LidarConfig]["lidar128"],
+        pose=PRESETS[PoseDriftConfig]["vio_stereo"],
+        intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"],
+        radar=PRESETS[RadarConfig]["radar_4d"],
+    ),
+    "handheld_stereo": SensorsConfig(
+        depth_camera=PRESETS[DepthCameraConfig]["stereo_d435"],
+        pose=PRESETS[PoseDriftConfig]["vio_stereo"],
+        intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"],
+    ),
+    "handheld_tof": SensorsConfig(
+        depth_camera=PRESETS[DepthCameraConfig]["tof_kinect"],
+        pose=PRESETS[PoseDriftConfig]["vio_mono"],
+        intrinsics=PRESETS[IntrinsicsErrorConfig]["calibrated"],
+    ),
+    "phone_mono": SensorsConfig(
+        pose=PRESETS[PoseDriftConfig]["vio_mono"], intrinsics=PRESETS[IntrinsicsErrorConfig]["uncalibrated"]
+    ),
 }
 
 
@@ -314,5 +390,17 @@ def has_presets(cls: type) -> bool:
     return cls in BLOCK_PRESETS
 
 
-__all__ = ["SensorInputError", "LidarConfig", "DepthCameraConfig", "PoseDriftConfig", "IntrinsicsErrorConfig", "RadarConfig",
-           "SensorsConfig", "PRESETS", "SUITES", "BLOCK_PRESETS", "preset", "has_presets"]
+__all__ = [
+    "SensorInputError",
+    "LidarConfig",
+    "DepthCameraConfig",
+    "PoseDriftConfig",
+    "IntrinsicsErrorConfig",
+    "RadarConfig",
+    "SensorsConfig",
+    "PRESETS",
+    "SUITES",
+    "BLOCK_PRESETS",
+    "preset",
+    "has_presets",
+]

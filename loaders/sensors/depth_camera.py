@@ -21,8 +21,9 @@ from .grid import neighbour_min_max
 _NOISE, _DROP = 201, 202
 
 
-def simulate_depth_camera(cfg: DepthCameraConfig, depth_z: torch.Tensor, valid: torch.Tensor, fx: torch.Tensor,
-                          seed: torch.Tensor) -> torch.Tensor:
+def simulate_depth_camera(
+    cfg: DepthCameraConfig, depth_z: torch.Tensor, valid: torch.Tensor, fx: torch.Tensor, seed: torch.Tensor
+) -> torch.Tensor:
     """Measured z depth (N, H, W) float32, 0 = hole. depth_z (N, H, W) true z (0 where invalid), valid
     (N, H, W), fx (N,) the grid's focal length in pixels (used when ``focal_px`` is None), seed (N,)."""
     N, H, W = depth_z.shape

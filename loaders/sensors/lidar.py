@@ -37,8 +37,15 @@ _NOISE, _DROP, _MIX, _MIXW = 101, 102, 103, 104
 _ITERATIONS_WITH_OFFSET = 12
 
 
-def simulate_lidar(cfg: LidarConfig, depth_z: torch.Tensor, valid: torch.Tensor, x: torch.Tensor, y: torch.Tensor,
-                   K: torch.Tensor, seed: torch.Tensor) -> torch.Tensor:
+def simulate_lidar(
+    cfg: LidarConfig,
+    depth_z: torch.Tensor,
+    valid: torch.Tensor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    K: torch.Tensor,
+    seed: torch.Tensor,
+) -> torch.Tensor:
     """LiDAR depth along the camera ray (N, H, W) float32, 0 where no return.
 
     depth_z, valid, x, y: (N, H, W) z depth (0 where invalid), validity and the ray's x and y at z = 1
@@ -60,8 +67,11 @@ def simulate_lidar(cfg: LidarConfig, depth_z: torch.Tensor, valid: torch.Tensor,
     lims = torch.stack([torch.where(valid, depth_z, far).amin().to(f64), x.amin().to(f64), x.amax().to(f64)])
     zmin, x_lo, x_hi = lims.tolist()
     zmin = zmin if math.isfinite(zmin) else 1.0
-    margin = 2 + (int(math.ceil(math.atan(math.hypot(cfg.offset_m[0], cfg.offset_m[2]) / max(zmin, 1e-3)) / da))
-                  if has_offset else 0)
+    margin = 2 + (
+        int(math.ceil(math.atan(math.hypot(cfg.offset_m[0], cfg.offset_m[2]) / max(zmin, 1e-3)) / da))
+        if has_offset
+        else 0
+    )
     j0 = math.floor(math.atan(x_lo) / da) - margin
     j1 = math.ceil(math.atan(x_hi) / da) + margin
     j1 = min(j1, j0 + n_turn - 1)

@@ -34,8 +34,16 @@ from .grid import azimuth_elevation, direction, nearest_pixel
 _KEY, _DET, _VEL, _GHOST, _CLUTTER, _CLUTTER_V = 401, 402, 403, 404, 405, 406
 
 
-def simulate_radar(cfg: RadarConfig, depth_z: torch.Tensor, valid: torch.Tensor, vr: torch.Tensor, x: torch.Tensor,
-                   y: torch.Tensor, K: torch.Tensor, seed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def simulate_radar(
+    cfg: RadarConfig,
+    depth_z: torch.Tensor,
+    valid: torch.Tensor,
+    vr: torch.Tensor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    K: torch.Tensor,
+    seed: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(measured radial velocity (N, H, W) float32, 0 where none; returned (N, H, W) bool).
 
     depth_z, valid, x, y as in ``loaders.sensors.lidar``; vr (N, H, W) radial velocity, NaN = unknown;

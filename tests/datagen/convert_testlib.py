@@ -61,8 +61,10 @@ def run_cli(cmd: list[str], check: bool = True) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYOPENGL_PLATFORM="egl")
     res = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if check and res.returncode != 0:
-        raise AssertionError(f"{' '.join(map(str, cmd))} exited {res.returncode}\n--- stdout (tail)\n{res.stdout[-3000:]}"
-                             f"\n--- stderr (tail)\n{res.stderr[-3000:]}")
+        raise AssertionError(
+            f"{' '.join(map(str, cmd))} exited {res.returncode}\n--- stdout (tail)\n{res.stdout[-3000:]}"
+            f"\n--- stderr (tail)\n{res.stderr[-3000:]}"
+        )
     return res
 
 
@@ -111,6 +113,8 @@ def assert_tracks_exact(clips, truth, min_rows: int = 20) -> int:
             np.testing.assert_array_equal(tk["visible"], truth.visible[t, rows])
             np.testing.assert_allclose(tk["xyz"], truth.xyz[t, rows].astype(np.float32), rtol=0, atol=2e-6)
             vis = tk["visible"]
-            np.testing.assert_allclose(tk["uv"][vis], truth.uv(t, m["width"], m["height"])[rows][vis], rtol=0, atol=1e-4)
+            np.testing.assert_allclose(
+                tk["uv"][vis], truth.uv(t, m["width"], m["height"])[rows][vis], rtol=0, atol=1e-4
+            )
             n += int(vis.sum())
     return n

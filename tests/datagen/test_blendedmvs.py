@@ -13,17 +13,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from convert_testlib import (
+    convert_cmd,
+    iter_frames,
+    kill_after_first_scene_then_resume,
+    read_clips,
+    run_cli,
+    run_convert,
+    scaled_truth,
+    shard_hashes,
+    truncate,
+)
 
 import manifests
 from datagen import geometry, validate
+from datagen.converters.base import ConversionError
 from datagen.converters.blendedmvs import BlendedMVSOptions, read_cam_txt, read_pair_txt, read_pfm
 from datagen.converters.common import resize_nearest
-from datagen.converters.base import ConversionError
 from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.blendedmvs import write_blendedmvs, write_pfm
-from convert_testlib import (convert_cmd, scaled_truth, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
-                             run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=2, width=128, height=96, num_frames=6, num_rigid=0, num_nonrigid=0)
 SCALE = 0.37  # arbitrary world scale: BlendedMVS is not metric
@@ -50,8 +59,16 @@ def conv(scene, tmp_path_factory):
     assert run_convert("blendedmvs", base / "root", base / "native", "--max-side", "0", clip_length=L) == 0
     assert run_convert("blendedmvs", base / "root", base / "small", "--max-side", "96", clip_length=L) == 0
     assert run_convert("blendedmvs", base / "exact", base / "exact_out", "--max-side", "96", clip_length=L) == 0
-    return {"root": base / "root", "dir": d, "native": read_clips(base / "native"), "small": read_clips(base / "small"),
-            "exact": read_clips(base / "exact_out"), "out_native": base / "native", "out_small": base / "small", "base": base}
+    return {
+        "root": base / "root",
+        "dir": d,
+        "native": read_clips(base / "native"),
+        "small": read_clips(base / "small"),
+        "exact": read_clips(base / "exact_out"),
+        "out_native": base / "native",
+        "out_small": base / "small",
+        "base": base,
+    }
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -63,8 +80,11 @@ def test_native_layout(scene, conv):
     d = conv["dir"]
     T = CFG.num_frames
     assert sorted(p.name for p in (d / "blended_images").iterdir()) == sorted(
-        [f"{t:08d}.jpg" for t in range(T)] + [f"{t:08d}_masked.jpg" for t in range(T)])
-    assert sorted(p.name for p in (d / "cams").iterdir()) == sorted([f"{t:08d}_cam.txt" for t in range(T)] + ["pair.txt"])
+        [f"{t:08d}.jpg" for t in range(T)] + [f"{t:08d}_masked.jpg" for t in range(T)]
+    )
+    assert sorted(p.name for p in (d / "cams").iterdir()) == sorted(
+        [f"{t:08d}_cam.txt" for t in range(T)] + ["pair.txt"]
+    )
     assert sorted(p.name for p in (d / "rendered_depth_maps").iterdir()) == [f"{t:08d}.pfm" for t in range(T)]
     lines = (d / "cams" / "00000002_cam.txt").read_text().split("\n")
     assert lines[0] == "extrinsic" and lines[5] == "" and lines[6] == "intrinsic" and lines[10] == ""
@@ -79,7 +99,9 @@ def test_pfm_rows_are_bottom_to_top_and_reader_handles_endianness(tmp_path):
     write_pfm(tmp_path / "a.pfm", a)
     raw = (tmp_path / "a.pfm").read_bytes()
     assert raw.startswith(b"Pf\n4 3\n-1\n")
-    np.testing.assert_array_equal(np.frombuffer(raw[len(b"Pf\n4 3\n-1\n"):], "<f4")[:4], a[2])  # first stored row = bottom
+    np.testing.assert_array_equal(
+        np.frombuffer(raw[len(b"Pf\n4 3\n-1\n") :], "<f4")[:4], a[2]
+    )  # first stored row = bottom
     np.testing.assert_array_equal(read_pfm(tmp_path / "a.pfm"), a)
     (tmp_path / "b.pfm").write_bytes(b"Pf\n4 3\n1.0\n" + np.ascontiguousarray(a[::-1]).astype(">f4").tobytes())
     np.testing.assert_array_equal(read_pfm(tmp_path / "b.pfm"), a)
@@ -92,8 +114,10 @@ def test_pfm_rows_are_bottom_to_top_and_reader_handles_endianness(tmp_path):
 
 
 def test_cam_txt_reader_tolerates_spaces_and_short_depth_line(tmp_path):
-    text = ("extrinsic \n1 0 0 0.5   \n0 1 0 0 \n0 0 1 2\n0 0 0 1\n\n\nintrinsic\n100 0 31.5 \n0 100 23.5\n0 0 1\n\n"
-            "0.5 0.01\n")
+    text = (
+        "extrinsic \n1 0 0 0.5   \n0 1 0 0 \n0 0 1 2\n0 0 0 1\n\n\nintrinsic\n100 0 31.5 \n0 100 23.5\n0 0 1\n\n"
+        "0.5 0.01\n"
+    )
     (tmp_path / "x_cam.txt").write_text(text)
     cam = read_cam_txt(tmp_path / "x_cam.txt")
     np.testing.assert_allclose(cam.world_from_cam[:3, 3], [-0.5, 0, -2])
@@ -181,7 +205,7 @@ def test_clips_follow_pair_txt_and_store_scores(conv, truth):
     for c in conv["small"]:
         ids = [c.meta(i)["frame_index"] for i in range(len(c))]
         ref = ids[0]
-        assert ids == [ref] + [j for j, _ in pairs[ref]][:L - 1]  # reference + best pair.txt neighbours
+        assert ids == [ref] + [j for j, _ in pairs[ref]][: L - 1]  # reference + best pair.txt neighbours
         assert ref not in covered  # --cover: a view already in a clip is never a reference again
         covered.update(ids)
         for i in range(len(c)):
@@ -194,15 +218,19 @@ def test_clips_follow_pair_txt_and_store_scores(conv, truth):
                 d_k = c.frame(k, ["depth"])["depth"]
                 sx = m["width"] / CFG.width
                 Ki, Kk = (geometry.resize_K(truth["K"][ids[x]], sx, sx) for x in (i, k))
-                want = geometry.covisibility_score(d_i, Ki, truth["world_from_cam"][ids[i]], d_k, Kk, truth["world_from_cam"][ids[k]])
+                want = geometry.covisibility_score(
+                    d_i, Ki, truth["world_from_cam"][ids[i]], d_k, Kk, truth["world_from_cam"][ids[k]]
+                )
                 assert abs(s - want) <= 0.01
             assert set(m["covisibility"]) == set(range(len(c))) - {i}
     assert covered == set(range(CFG.num_frames))
 
 
 def test_pair_covisibility_option_and_one_clip_per_view(conv, tmp_path):
-    assert run_convert("blendedmvs", conv["root"], tmp_path / "o", "--covisibility", "pair", "--no-cover",
-                       clip_length=L) == 0
+    assert (
+        run_convert("blendedmvs", conv["root"], tmp_path / "o", "--covisibility", "pair", "--no-cover", clip_length=L)
+        == 0
+    )
     clips = read_clips(tmp_path / "o")
     pairs = read_pair_txt(conv["dir"] / "cams" / "pair.txt")
     top = max(s for v in pairs.values() for _, s in v)
@@ -229,7 +257,9 @@ def test_split_and_manifest(scene, conv, tmp_path):
     assert run_convert("blendedmvs", root, tmp_path / "val", "--split", "val", clip_length=L) == 0
     assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == [PID]
     assert run_convert("blendedmvs", root, tmp_path / "train", "--split", "train", clip_length=L) == 0
-    assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == [PID_TRAIN]
+    assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == [
+        PID_TRAIN
+    ]
     with pytest.raises(SystemExit):
         run_convert("blendedmvs", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
     man = manifests.load_manifest("blendedmvs")
@@ -248,8 +278,12 @@ def test_options_are_validated():
 
 
 def test_raster_pixel_center_option_shifts_K(conv, tmp_path):
-    assert run_convert("blendedmvs", conv["root"], tmp_path / "o", "--max-side", "0", "--pixel-center", "raster",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "blendedmvs", conv["root"], tmp_path / "o", "--max-side", "0", "--pixel-center", "raster", clip_length=L
+        )
+        == 0
+    )
     shifted, native = list(iter_frames(read_clips(tmp_path / "o"))), list(iter_frames(conv["native"]))
     assert len(shifted) == len(native) > 0
     for (a, i), (b, j) in zip(shifted, native):
@@ -277,21 +311,41 @@ def _negate_first_row(text):
 
 
 FAILURES = {
-    "malformed_cam": (lambda d: _edit(d / "cams" / "00000003_cam.txt", _drop_extrinsic_row), "cams/00000003_cam.txt",
-                      "'extrinsic' must be 4 rows of 4"),
-    "nonnumeric_cam": (lambda d: _edit(d / "cams" / "00000001_cam.txt", lambda t: t.replace("intrinsic\n", "intrinsic\nfx ")),
-                       "cams/00000001_cam.txt", "non-numeric 'intrinsic'"),
-    "reflected_cam": (lambda d: _edit(d / "cams" / "00000002_cam.txt", _negate_first_row),
-                      "cams/00000002_cam.txt", "not a rotation"),
-    "truncated_pfm": (lambda d: truncate(d / "rendered_depth_maps" / "00000004.pfm"),
-                      "rendered_depth_maps/00000004.pfm",
-                      "truncated PFM"),
-    "missing_depth": (lambda d: (d / "rendered_depth_maps" / "00000005.pfm").unlink(), "rendered_depth_maps/00000005.pfm",
-                      "missing depth file of view 5"),
-    "truncated_jpg": (lambda d: truncate(d / "blended_images" / "00000001.jpg"), "blended_images/00000001.jpg",
-                      "truncated"),
-    "bad_pair": (lambda d: _edit(d / "cams" / "pair.txt", lambda t: t.replace("6\n", "7\n", 1)), "cams/pair.txt",
-                 "header says 7 views"),
+    "malformed_cam": (
+        lambda d: _edit(d / "cams" / "00000003_cam.txt", _drop_extrinsic_row),
+        "cams/00000003_cam.txt",
+        "'extrinsic' must be 4 rows of 4",
+    ),
+    "nonnumeric_cam": (
+        lambda d: _edit(d / "cams" / "00000001_cam.txt", lambda t: t.replace("intrinsic\n", "intrinsic\nfx ")),
+        "cams/00000001_cam.txt",
+        "non-numeric 'intrinsic'",
+    ),
+    "reflected_cam": (
+        lambda d: _edit(d / "cams" / "00000002_cam.txt", _negate_first_row),
+        "cams/00000002_cam.txt",
+        "not a rotation",
+    ),
+    "truncated_pfm": (
+        lambda d: truncate(d / "rendered_depth_maps" / "00000004.pfm"),
+        "rendered_depth_maps/00000004.pfm",
+        "truncated PFM",
+    ),
+    "missing_depth": (
+        lambda d: (d / "rendered_depth_maps" / "00000005.pfm").unlink(),
+        "rendered_depth_maps/00000005.pfm",
+        "missing depth file of view 5",
+    ),
+    "truncated_jpg": (
+        lambda d: truncate(d / "blended_images" / "00000001.jpg"),
+        "blended_images/00000001.jpg",
+        "truncated",
+    ),
+    "bad_pair": (
+        lambda d: _edit(d / "cams" / "pair.txt", lambda t: t.replace("6\n", "7\n", 1)),
+        "cams/pair.txt",
+        "header says 7 views",
+    ),
 }
 _FAIL_PIDS = {name: f"{k:x}".rjust(24, "a") for k, name in enumerate(sorted(FAILURES))}
 

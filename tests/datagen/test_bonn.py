@@ -7,13 +7,13 @@ import json
 
 import numpy as np
 import pytest
+from convert_testlib import iter_frames, read_clips, run_convert
 
 from datagen import geometry, validate
 from datagen.converters.bonn import BonnOptions, associate, pose_at, read_groundtruth
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.bonn import write_bonn
-from convert_testlib import iter_frames, read_clips, run_convert
 
 W, H, T, L = 64, 48, 6, 3
 SPREAD = (0.03, -0.02, 0.01)
@@ -25,7 +25,16 @@ def scene():
 
 
 def _k_args(K):
-    return ["--fx", repr(float(K[0, 0])), "--fy", repr(float(K[1, 1])), "--cx", repr(float(K[0, 2])), "--cy", repr(float(K[1, 2]))]
+    return [
+        "--fx",
+        repr(float(K[0, 0])),
+        "--fy",
+        repr(float(K[1, 1])),
+        "--cx",
+        repr(float(K[0, 2])),
+        "--cy",
+        repr(float(K[1, 2])),
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -35,11 +44,30 @@ def conv(scene, tmp_path_factory):
     spread = write_bonn(scene, base / "spread", "rgbd_bonn_crowd2", gt_spread=SPREAD)
     K = _k_args(truth["K"])
     assert run_convert("bonn", base / "root", base / "out", "--max-side", "0", *K, clip_length=L) == 0
-    assert run_convert("bonn", base / "spread", base / "interp", "--max-side", "0", "--pose-lookup", "interpolate", *K,
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "bonn",
+            base / "spread",
+            base / "interp",
+            "--max-side",
+            "0",
+            "--pose-lookup",
+            "interpolate",
+            *K,
+            clip_length=L,
+        )
+        == 0
+    )
     assert run_convert("bonn", base / "spread", base / "nearest", "--max-side", "0", *K, clip_length=L) == 0
-    return {"base": base, "truth": truth, "spread": spread, "out": base / "out", "clips": read_clips(base / "out"),
-            "interp": read_clips(base / "interp"), "nearest": read_clips(base / "nearest")}
+    return {
+        "base": base,
+        "truth": truth,
+        "spread": spread,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "interp": read_clips(base / "interp"),
+        "nearest": read_clips(base / "nearest"),
+    }
 
 
 def test_associate_is_tum_greedy():
@@ -55,8 +83,11 @@ def test_native_layout(conv):
     gt = [ln.split() for ln in (d / "groundtruth.txt").read_text().splitlines() if not ln.startswith("#")]
     assert len(gt) == 2 * T and all(len(r) == 8 for r in gt)
     import cv2
-    raw = cv2.imread(str(d / [ln for ln in (d / "depth.txt").read_text().splitlines() if not ln.startswith("#")][0].split()[1]),
-                     cv2.IMREAD_UNCHANGED)
+
+    raw = cv2.imread(
+        str(d / [ln for ln in (d / "depth.txt").read_text().splitlines() if not ln.startswith("#")][0].split()[1]),
+        cv2.IMREAD_UNCHANGED,
+    )
     assert raw.dtype == np.uint16 and raw.shape == (H, W)
 
 
@@ -70,12 +101,16 @@ def test_geometry_matches_truth(scene, conv, which):
         assert m["timestamp"] == pytest.approx(truth["rgb_stamps"][t], abs=1e-6)
         assert m["depth_timestamp"] == pytest.approx(truth["depth_stamps"][t], abs=1e-6)
         # interpolate: stamps printed to 1 us over a 10 ms gap give a 1e-4 fraction error x SPREAD (3e-6 m)
-        assert np.abs(np.asarray(m["cam2world"]) - scene.world_from_cam[t]).max() <= (1e-6 if which == "clips" else 1e-5)
+        assert np.abs(np.asarray(m["cam2world"]) - scene.world_from_cam[t]).max() <= (
+            1e-6 if which == "clips" else 1e-5
+        )
         np.testing.assert_allclose(m["K"], truth["K"], atol=1e-9)
         depth = c.frame(i, ["depth"])["depth"]
         np.testing.assert_array_equal(depth, truth["depth"][t])
         ok = truth["depth"][t] > 0
-        assert ok.mean() > 0.3 and np.abs(depth[ok] - scene.depth_z[t][ok]).max() <= 1e-4 + 2e-6  # quantisation 1/5000 m (+ float32)
+        assert (
+            ok.mean() > 0.3 and np.abs(depth[ok] - scene.depth_z[t][ok]).max() <= 1e-4 + 2e-6
+        )  # quantisation 1/5000 m (+ float32)
     if which == "interp":
         assert len(frames[0][0].meta(frames[0][1])["pose_timestamp"]) == 2
 
@@ -88,11 +123,16 @@ def test_nearest_pose_is_the_nearest_row(scene, conv):
 
 
 def test_pose_lookup_units(scene):
-    gt = (np.array([0.0, 1.0]), np.array([[0.0, 0, 0], [2.0, 0, 0]]),
-          np.array([[0, 0, 0, 1.0], [0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]]))
+    gt = (
+        np.array([0.0, 1.0]),
+        np.array([[0.0, 0, 0], [2.0, 0, 0]]),
+        np.array([[0, 0, 0, 1.0], [0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]]),
+    )
     T, used = pose_at(0.5, gt, "interpolate", 0.6)
     np.testing.assert_allclose(T[:3, 3], [1, 0, 0])
-    np.testing.assert_allclose(T[:3, :3], geometry.quat_to_rotmat([0, 0, np.sin(np.pi / 8), np.cos(np.pi / 8)]), atol=1e-12)
+    np.testing.assert_allclose(
+        T[:3, :3], geometry.quat_to_rotmat([0, 0, np.sin(np.pi / 8), np.cos(np.pi / 8)]), atol=1e-12
+    )
     assert used == [0.0, 1.0] and pose_at(0.5, gt, "interpolate", 0.4) is None
     assert pose_at(0.7, gt, "nearest", 0.4)[1] == [1.0] and pose_at(0.5, gt, "nearest", 0.4) is None
     with pytest.raises(ValueError, match="pose_lookup"):
@@ -101,8 +141,20 @@ def test_pose_lookup_units(scene):
 
 def test_frame_selection(scene, conv, tmp_path):
     K = _k_args(conv["truth"]["K"])
-    assert run_convert("bonn", conv["base"] / "root", tmp_path / "sel", "--frame-start", "2", "--frame-stop", "5", *K,
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "bonn",
+            conv["base"] / "root",
+            tmp_path / "sel",
+            "--frame-start",
+            "2",
+            "--frame-stop",
+            "5",
+            *K,
+            clip_length=L,
+        )
+        == 0
+    )
     frames = list(iter_frames(read_clips(tmp_path / "sel")))
     assert [c.meta(i)["frame_index"] for c, i in frames] == [2, 3, 4]
     assert frames[0][0].meta(frames[0][1])["timestamp"] == pytest.approx(conv["truth"]["rgb_stamps"][2], abs=1e-6)
@@ -125,8 +177,10 @@ def test_missing_groundtruth_fails_its_scene_alone(scene, tmp_path):
     (bad / "groundtruth.txt").unlink()
     far = write_bonn(scene, root, "rgbd_bonn_farposes")["dir"]  # poses 0.5 s away from every image
     gt = far / "groundtruth.txt"
-    lines = [ln if ln.startswith("#") else f"{float(ln.split()[0]) + 0.5:.6f} " + " ".join(ln.split()[1:])
-             for ln in gt.read_text().splitlines()]
+    lines = [
+        ln if ln.startswith("#") else f"{float(ln.split()[0]) + 0.5:.6f} " + " ".join(ln.split()[1:])
+        for ln in gt.read_text().splitlines()
+    ]
     gt.write_text("\n".join(lines) + "\n")
     assert run_convert("bonn", root, tmp_path / "out", *K, clip_length=L) == 1
     rep = json.loads((tmp_path / "out" / "report.json").read_text())

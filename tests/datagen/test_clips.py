@@ -15,10 +15,10 @@ import pytest
 from datagen import clips
 from datagen.format.sample import Tracks
 
-
 # ---------------------------------------------------------------------------------------------------------
 # select_tracks
 # ---------------------------------------------------------------------------------------------------------
+
 
 def _ten_tracks():
     """L = 4 frames, N = 10 tracks, with the displacement range (over valid frames) of each track set by hand.
@@ -98,10 +98,13 @@ def test_select_cap4_half_moving_keeps_the_two_most_moving_plus_two_seeded_other
         assert len(others) == 2 and others <= {0, 2, 3, 7, 8, 9}, (seed, rows)
 
 
-@pytest.mark.parametrize("fraction, forced, pool", [
-    (0.25, {1}, {0, 2, 3, 6, 7, 8, 9}),
-    (0.75, {1, 6, 3}, {0, 2, 7, 8, 9}),
-])
+@pytest.mark.parametrize(
+    "fraction, forced, pool",
+    [
+        (0.25, {1}, {0, 2, 3, 6, 7, 8, 9}),
+        (0.75, {1, 6, 3}, {0, 2, 7, 8, 9}),
+    ],
+)
 def test_select_moving_fraction_sets_how_many_are_forced(fraction, forced, pool):
     """round(cap * moving_fraction) of the cap goes to the top movers, and the rest is drawn from the others."""
     xyz, vis, val = _ten_tracks()
@@ -256,29 +259,33 @@ def test_select_ignores_tracks_visible_only_where_invalid(cap):
 # clip_windows
 # ---------------------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("args, kwargs, want", [
-    # stride 1: consecutive blocks; a tail of >= min_length (2) frames is kept
-    ((10, 4), {}, [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]),
-    ((8, 4), {}, [[0, 1, 2, 3], [4, 5, 6, 7]]),
-    # tail of 1 frame < min_length 2: dropped; kept with min_length 1
-    ((9, 4), {}, [[0, 1, 2, 3], [4, 5, 6, 7]]),
-    ((9, 4), {"min_length": 1}, [[0, 1, 2, 3], [4, 5, 6, 7], [8]]),
-    # tail of 2 < min_length 3: dropped
-    ((10, 4), {"min_length": 3}, [[0, 1, 2, 3], [4, 5, 6, 7]]),
-    ((11, 4), {"min_length": 3}, [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10]]),
-    # fewer frames than one clip: the whole (short) sequence is the tail
-    ((3, 8), {}, [[0, 1, 2]]),
-    ((1, 8), {}, []),
-    ((0, 4), {}, []),
-    # length 1 (< min_length): full one-frame clips are not a 'shorter tail', so they are all kept
-    ((3, 1), {}, [[0], [1], [2]]),
-    # stride 2: clip k, phase p holds k*8 + p + 2j; every frame is in exactly one clip
-    ((16, 4, 2), {}, [[0, 2, 4, 6], [1, 3, 5, 7], [8, 10, 12, 14], [9, 11, 13, 15]]),
-    # stride 2, 11 frames: the tail block 8..10 splits into phases [8, 10] (kept) and [9] (1 frame, dropped)
-    ((11, 4, 2), {}, [[0, 2, 4, 6], [1, 3, 5, 7], [8, 10]]),
-    # stride 3, length 2: span 6
-    ((12, 2, 3), {}, [[0, 3], [1, 4], [2, 5], [6, 9], [7, 10], [8, 11]]),
-])
+
+@pytest.mark.parametrize(
+    "args, kwargs, want",
+    [
+        # stride 1: consecutive blocks; a tail of >= min_length (2) frames is kept
+        ((10, 4), {}, [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]),
+        ((8, 4), {}, [[0, 1, 2, 3], [4, 5, 6, 7]]),
+        # tail of 1 frame < min_length 2: dropped; kept with min_length 1
+        ((9, 4), {}, [[0, 1, 2, 3], [4, 5, 6, 7]]),
+        ((9, 4), {"min_length": 1}, [[0, 1, 2, 3], [4, 5, 6, 7], [8]]),
+        # tail of 2 < min_length 3: dropped
+        ((10, 4), {"min_length": 3}, [[0, 1, 2, 3], [4, 5, 6, 7]]),
+        ((11, 4), {"min_length": 3}, [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10]]),
+        # fewer frames than one clip: the whole (short) sequence is the tail
+        ((3, 8), {}, [[0, 1, 2]]),
+        ((1, 8), {}, []),
+        ((0, 4), {}, []),
+        # length 1 (< min_length): full one-frame clips are not a 'shorter tail', so they are all kept
+        ((3, 1), {}, [[0], [1], [2]]),
+        # stride 2: clip k, phase p holds k*8 + p + 2j; every frame is in exactly one clip
+        ((16, 4, 2), {}, [[0, 2, 4, 6], [1, 3, 5, 7], [8, 10, 12, 14], [9, 11, 13, 15]]),
+        # stride 2, 11 frames: the tail block 8..10 splits into phases [8, 10] (kept) and [9] (1 frame, dropped)
+        ((11, 4, 2), {}, [[0, 2, 4, 6], [1, 3, 5, 7], [8, 10]]),
+        # stride 3, length 2: span 6
+        ((12, 2, 3), {}, [[0, 3], [1, 4], [2, 5], [6, 9], [7, 10], [8, 11]]),
+    ],
+)
 def test_clip_windows_hand_computed(args, kwargs, want):
     assert clips.clip_windows(*args, **kwargs) == want
 
@@ -305,6 +312,7 @@ def test_clip_windows_rejects_non_positive_length_or_stride(length, stride):
 # ---------------------------------------------------------------------------------------------------------
 # clip_tracks
 # ---------------------------------------------------------------------------------------------------------
+
 
 def test_clip_tracks_slices_rows_casts_and_masks():
     L, N = 2, 4
@@ -337,8 +345,9 @@ def test_clip_tracks_slices_rows_casts_and_masks():
 
 
 def test_clip_tracks_with_no_rows():
-    out = clips.clip_tracks(np.zeros((3, 5, 3)), np.zeros((3, 5, 2)), np.ones((3, 5), bool), np.ones((3, 5), bool),
-                            np.array([], np.int64))
+    out = clips.clip_tracks(
+        np.zeros((3, 5, 3)), np.zeros((3, 5, 2)), np.ones((3, 5), bool), np.ones((3, 5), bool), np.array([], np.int64)
+    )
     assert len(out) == 3
     for t in out:
         assert t.xyz.shape == (0, 3) and t.uv.shape == (0, 2) and t.visible.shape == (0,) and t.valid.shape == (0,)
@@ -347,6 +356,7 @@ def test_clip_tracks_with_no_rows():
 # ---------------------------------------------------------------------------------------------------------
 # stable_seed
 # ---------------------------------------------------------------------------------------------------------
+
 
 def test_stable_seed_is_63_bit_and_separates_inputs():
     seeds = [clips.stable_seed(0, "scene", c) for c in range(200)]
@@ -373,7 +383,10 @@ def test_stable_seed_does_not_depend_on_python_hash_randomisation():
     outs = set()
     for hs in ("0", "1", "12345"):
         env = dict(os.environ, PYTHONHASHSEED=hs, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        outs.add(subprocess.run([sys.executable, "-c", code], env=env, cwd=root, check=True,
-                                capture_output=True, text=True).stdout)
+        outs.add(
+            subprocess.run(
+                [sys.executable, "-c", code], env=env, cwd=root, check=True, capture_output=True, text=True
+            ).stdout
+        )
     assert len(outs) == 1
     assert outs == {f"{clips.stable_seed(3, 'scene_x', 11)} {clips.stable_seed('a', 'b')}\n"}

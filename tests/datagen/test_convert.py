@@ -6,11 +6,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
+from toy_dataset import ToyConverter, write_toy_root
 
 import datagen.converters as registry
 from datagen import convert, validate
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
-from toy_dataset import ToyConverter, write_toy_root
 
 
 @pytest.fixture
@@ -23,7 +23,10 @@ def toy(monkeypatch, tmp_path):
 
 def test_clean_run_index_report_and_validation(toy, tmp_path):
     out = tmp_path / "out"
-    assert convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out), "--clip-length", "2", "--no-progress"]) == 0
+    assert (
+        convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out), "--clip-length", "2", "--no-progress"])
+        == 0
+    )
     idx = json.loads((out / "index.json").read_text())
     assert idx["num_scenes"] == 3 and idx["num_frames"] == 12 and idx["num_clips"] == 6
     assert sorted(Path(s["path"]).name for s in idx["shards"]) == [f"toy-scene-{i}-00000.tar" for i in range(3)]
@@ -78,7 +81,11 @@ def test_a_scene_yielding_no_frames_from_source_frames_fails(toy, tmp_path, monk
     assert f["scene"] == "scene.1" and "0 frames from 4 source frames" in f["error"] and f["file"] is None
     assert "FAILED scene.1" in capsys.readouterr().out
     rec = json.loads((out / "scenes" / "scene-1.json").read_text())
-    assert rec["status"] == "failed" and rec["exc_type"] == "EmptyScene" and rec["stats"] == {"clips": 0, "source_frames": 4}
+    assert (
+        rec["status"] == "failed"
+        and rec["exc_type"] == "EmptyScene"
+        and rec["stats"] == {"clips": 0, "source_frames": 4}
+    )
     assert json.loads((out / "index.json").read_text())["num_scenes"] == 2
     # without a source count in the stats: still a failure, saying so
     EmptySceneToy.report_source = False
@@ -154,7 +161,12 @@ def test_redoing_a_scene_keeps_the_shards_of_a_scene_whose_name_extends_it(toy, 
 def test_parts_compose_into_one_index(toy, tmp_path):
     out_a, out_b = tmp_path / "parts", tmp_path / "whole"
     for i in range(2):
-        assert convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out_a), "--part", f"{i}/2", "--no-progress"]) == 0
+        assert (
+            convert.run(
+                ["--dataset", "toy", "--root", str(toy), "--out", str(out_a), "--part", f"{i}/2", "--no-progress"]
+            )
+            == 0
+        )
     assert json.loads((out_a / "report-part0of2.json").read_text())["converted"][0]["scene"] == "scene.0"
     assert convert.run(["--dataset", "toy", "--root", str(toy), "--out", str(out_b), "--no-progress"]) == 0
     assert shard_hashes(out_a) == shard_hashes(out_b)
@@ -211,9 +223,15 @@ def test_cli_unwritable_out_is_one_line_exit_2(tmp_path):
     """--out under a regular file cannot be created: one stderr line naming it, status 2, no traceback."""
     (tmp_path / "afile").write_text("")
     out = tmp_path / "afile" / "out"
-    r = subprocess.run([sys.executable, "-m", "datagen.convert", "--dataset", "synthetic", "--out", str(out),
-                        "--no-progress"], capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2],
-                       timeout=120, check=False)
+    r = subprocess.run(
+        [sys.executable, "-m", "datagen.convert", "--dataset", "synthetic", "--out", str(out), "--no-progress"],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[2],
+        timeout=120,
+        check=False,
+    )
     assert r.returncode == 2, r.stderr
     assert r.stderr.splitlines() == [
-        f"python -m datagen.convert: error: --out {out}: cannot create the output folder (Not a directory)"]
+        f"python -m datagen.convert: error: --out {out}: cannot create the output folder (Not a directory)"
+    ]

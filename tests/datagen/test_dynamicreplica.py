@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes, truncate
 from PIL import Image
 
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes, truncate
 from datagen import convert, geometry, validate
 from datagen.converters.base import ConversionError
 from datagen.converters.common import resize_nearest
@@ -36,8 +36,10 @@ def native(tmp_path_factory):
     root = tmp_path_factory.mktemp("dr") / "root"
     out = {}
     for seed, seq in ((5, SEQ_A), (6, SEQ_B)):
-        sc = generate_scene(SceneConfig(seed=seed, width=W, height=H, num_frames=T, fps=FPS,
-                                        tracks_per_object=120, static_tracks=120), name=seq)
+        sc = generate_scene(
+            SceneConfig(seed=seed, width=W, height=H, num_frames=T, fps=FPS, tracks_per_object=120, static_tracks=120),
+            name=seq,
+        )
         out[seq] = (sc, write_dynamic_replica(sc, root, split="valid"))
     return root, out
 
@@ -46,8 +48,21 @@ def native(tmp_path_factory):
 def converted(native, tmp_path_factory):
     root, _ = native
     out = tmp_path_factory.mktemp("dr_out") / "out"
-    rc = convert.run(["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", str(OUT_W),
-                      "--clip-length", "4", "--no-progress"])
+    rc = convert.run(
+        [
+            "--dataset",
+            "dynamicreplica",
+            "--root",
+            str(root),
+            "--out",
+            str(out),
+            "--max-side",
+            str(OUT_W),
+            "--clip-length",
+            "4",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     clips = [c for s in sorted((out / "shards").glob("*.tar")) for c in iter_clips(s)]
     return out, clips
@@ -115,7 +130,11 @@ def test_written_depth_and_flow_encodings(native):
     bits = np.array(Image.open(written.split_dir / d / "depths" / f"{d}_{t:04d}.geometric.png"))
     assert bits.dtype == np.uint16 and bits.shape == (H, W)
     np.testing.assert_array_equal(bits.view(np.float16), truth.depth_z[t].astype(np.float16))
-    flow = np.array(Image.open(written.split_dir / d / "flow_forward" / f"{d}_{t:04d}.png")).view(np.float16).astype(np.float64)
+    flow = (
+        np.array(Image.open(written.split_dir / d / "flow_forward" / f"{d}_{t:04d}.png"))
+        .view(np.float16)
+        .astype(np.float64)
+    )
     assert flow.shape == (H, 2 * W)
     mask = np.array(Image.open(written.split_dir / d / "flow_forward_mask" / f"{d}_{t:04d}.png")) > 0
     static = (truth.inst[t] == 0) & (truth.depth_z[t] > 0)
@@ -168,7 +187,7 @@ def test_round_trip_cameras_depth_inst_and_masks(native, converted):
             want = resize_nearest(truth.depth_z[t], (OUT_W, OUT_H))
             ok = want >= 1e-5
             np.testing.assert_array_equal(d["depth"] > 0, ok)
-            np.testing.assert_allclose(d["depth"][ok], want[ok], rtol=2.0 ** -11, atol=0)
+            np.testing.assert_allclose(d["depth"][ok], want[ok], rtol=2.0**-11, atol=0)
             inst = resize_nearest(truth.inst[t], (OUT_W, OUT_H))
             np.testing.assert_array_equal(d["inst"], np.where(ok, inst, 0))
             moving = sc.model.moving_ids(t)
@@ -214,7 +233,9 @@ def test_round_trip_tracks_scene_flow_and_doppler(native, converted):
             flow, fvalid = clip.scene_flow(0, len(clip) - 1)
             t0, t1 = ts[0], ts[-1]
             tr0 = frames[0]["tracks"]
-            _, _, winner = geometry.track_scene_flow(tr0["uv"], tr0["xyz"], frames[-1]["tracks"]["xyz"], tr0["visible"], OUT_H, OUT_W)
+            _, _, winner = geometry.track_scene_flow(
+                tr0["uv"], tr0["xyz"], frames[-1]["tracks"]["xyz"], tr0["visible"], OUT_H, OUT_W
+            )
             for r, c in zip(*np.nonzero(winner >= 0)):
                 n = rows[winner[r, c]]
                 assert fvalid[r, c]
@@ -278,8 +299,26 @@ def test_traj_2d_in_opencv_convention_is_detected(native, converted, tmp_path):
     for p in (root / "valid" / f"{SEQ_A}_source_left" / "trajectories").glob("*.pth"):
         _rewrite_traj(p, traj_2d=lambda a: torch.cat([a[:, :2] - 0.5, a[:, 2:]], 1))
     out = tmp_path / "out"
-    assert convert.run(["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", str(OUT_W),
-                        "--clip-length", "4", "--scenes", f"valid/{SEQ_A}", "--no-progress"]) == 0
+    assert (
+        convert.run(
+            [
+                "--dataset",
+                "dynamicreplica",
+                "--root",
+                str(root),
+                "--out",
+                str(out),
+                "--max-side",
+                str(OUT_W),
+                "--clip-length",
+                "4",
+                "--scenes",
+                f"valid/{SEQ_A}",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     stats = json.loads((out / "scenes" / f"valid-{SEQ_A}.json").read_text())["stats"]
     assert stats["traj_2d_pixel_center"] == 0.0
     ref = {c.keys[0]: c for c in converted[1] if c.scene == f"valid-{SEQ_A}"}
@@ -313,13 +352,20 @@ def test_options_and_splits_are_validated(native, tmp_path):
     conv = DynamicReplicaConverter(root, DynamicReplicaOptions(split="valid", cameras="left"))
     assert conv.scenes() == [f"valid/{SEQ_A}", f"valid/{SEQ_B}"]
     n_clips = []
-    conv.convert_scene(f"valid/{SEQ_A}", type("W", (), {"add_clip": lambda self, c: n_clips.append(c.frames[0].extra["camera"])})())
+    conv.convert_scene(
+        f"valid/{SEQ_A}", type("W", (), {"add_clip": lambda self, c: n_clips.append(c.frames[0].extra["camera"])})()
+    )
     assert set(n_clips) == {"left"}
 
 
 def _drop_record(cam, frame):
     def f(recs):
-        return [r for r in recs if not (r["sequence_name"] == SEQ_B and r["camera_name"] == cam and r["frame_number"] == frame)]
+        return [
+            r
+            for r in recs
+            if not (r["sequence_name"] == SEQ_B and r["camera_name"] == cam and r["frame_number"] == frame)
+        ]
+
     return f
 
 
@@ -329,30 +375,73 @@ def _edit_record(cam, frame, fn):
             if r["sequence_name"] == SEQ_B and r["camera_name"] == cam and r["frame_number"] == frame:
                 fn(r)
         return recs
+
     return f
 
 
 # case: (what to damage: "files" (a function of the root) or "records" (a function of the record list),
 #        the file the report must name (relative to the root), a phrase of the reason)
 FAILURES = {
-    "truncated_image": ("files", lambda root: truncate(root / _left(SEQ_B, 3, "images", "{d}-{t:04d}.png")),
-                        _left(SEQ_B, 3, "images", "{d}-{t:04d}.png"), "truncated"),
-    "corrupt_depth": ("files", lambda root: (root / _left(SEQ_B, 1, "depths", "{d}_{t:04d}.geometric.png")).write_bytes(b"\x89PNG garbage"),
-                      _left(SEQ_B, 1, "depths", "{d}_{t:04d}.geometric.png"), "unreadable"),
-    "missing_image_file": ("files", lambda root: (root / _left(SEQ_B, 5, "images", "{d}-{t:04d}.png")).unlink(),
-                           _left(SEQ_B, 5, "images", "{d}-{t:04d}.png"), "missing image"),
-    "missing_frame_record": ("records", _drop_record("left", 4), Path("valid/frame_annotations_valid.jgz"), "missing frame(s) [4]"),
-    "mismatched_camera_counts": ("records", _drop_record("right", T - 1), Path("valid/frame_annotations_valid.jgz"), "mismatched frame counts"),
-    "unknown_intrinsics_format": ("records", _edit_record("right", 2, lambda r: r["viewpoint"].update(intrinsics_format="screen")),
-                                  Path("valid/frame_annotations_valid.jgz"), "unknown intrinsics_format"),
-    "unknown_record_version": ("records", _edit_record("left", 0, lambda r: r.pop("viewpoint")),
-                               Path("valid/frame_annotations_valid.jgz"), "unknown annotation version"),
-    "nan_trajectories": ("files", lambda root: _rewrite_traj(root / _left(SEQ_B, 6, "trajectories", "{t:06d}.pth"),
-                                                    traj_3d_world=lambda a: a.index_fill(0, torch.tensor([3]), float("nan"))),
-                         _left(SEQ_B, 6, "trajectories", "{t:06d}.pth"), "non-finite"),
-    "mismatched_track_counts": ("files", lambda root: _rewrite_traj(root / _left(SEQ_B, 2, "trajectories", "{t:06d}.pth"),
-                                                           **{k: (lambda a: a[:-1]) for k in ("traj_2d", "traj_3d_world", "verts_inds_vis", "instances")}),
-                                _left(SEQ_B, 2, "trajectories", "{t:06d}.pth"), "N must be fixed"),
+    "truncated_image": (
+        "files",
+        lambda root: truncate(root / _left(SEQ_B, 3, "images", "{d}-{t:04d}.png")),
+        _left(SEQ_B, 3, "images", "{d}-{t:04d}.png"),
+        "truncated",
+    ),
+    "corrupt_depth": (
+        "files",
+        lambda root: (root / _left(SEQ_B, 1, "depths", "{d}_{t:04d}.geometric.png")).write_bytes(b"\x89PNG garbage"),
+        _left(SEQ_B, 1, "depths", "{d}_{t:04d}.geometric.png"),
+        "unreadable",
+    ),
+    "missing_image_file": (
+        "files",
+        lambda root: (root / _left(SEQ_B, 5, "images", "{d}-{t:04d}.png")).unlink(),
+        _left(SEQ_B, 5, "images", "{d}-{t:04d}.png"),
+        "missing image",
+    ),
+    "missing_frame_record": (
+        "records",
+        _drop_record("left", 4),
+        Path("valid/frame_annotations_valid.jgz"),
+        "missing frame(s) [4]",
+    ),
+    "mismatched_camera_counts": (
+        "records",
+        _drop_record("right", T - 1),
+        Path("valid/frame_annotations_valid.jgz"),
+        "mismatched frame counts",
+    ),
+    "unknown_intrinsics_format": (
+        "records",
+        _edit_record("right", 2, lambda r: r["viewpoint"].update(intrinsics_format="screen")),
+        Path("valid/frame_annotations_valid.jgz"),
+        "unknown intrinsics_format",
+    ),
+    "unknown_record_version": (
+        "records",
+        _edit_record("left", 0, lambda r: r.pop("viewpoint")),
+        Path("valid/frame_annotations_valid.jgz"),
+        "unknown annotation version",
+    ),
+    "nan_trajectories": (
+        "files",
+        lambda root: _rewrite_traj(
+            root / _left(SEQ_B, 6, "trajectories", "{t:06d}.pth"),
+            traj_3d_world=lambda a: a.index_fill(0, torch.tensor([3]), float("nan")),
+        ),
+        _left(SEQ_B, 6, "trajectories", "{t:06d}.pth"),
+        "non-finite",
+    ),
+    "mismatched_track_counts": (
+        "files",
+        lambda root: _rewrite_traj(
+            root / _left(SEQ_B, 2, "trajectories", "{t:06d}.pth"),
+            **{k: (lambda a: a[:-1]) for k in ("traj_2d", "traj_3d_world", "verts_inds_vis", "instances")},
+        ),
+        _left(SEQ_B, 2, "trajectories", "{t:06d}.pth"),
+        "N must be fixed",
+    ),
 }
 
 
@@ -365,7 +454,9 @@ def test_failure_names_the_file_and_the_other_scene_finishes(native, tmp_path, c
     else:
         damage(root)
     out = tmp_path / "out"
-    rc = convert.run(["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", "32", "--no-progress"])
+    rc = convert.run(
+        ["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", "32", "--no-progress"]
+    )
     assert rc == 1
     rep = json.loads((out / "report.json").read_text())
     assert [c["scene"] for c in rep["converted"]] == [f"valid/{SEQ_A}"]
@@ -396,7 +487,12 @@ def test_malicious_trajectory_pickle_is_refused_and_never_runs(native, tmp_path)
         DynamicReplicaConverter(root, DynamicReplicaOptions(max_side=32)).convert_scene(f"valid/{SEQ_B}", _NullWriter())
     assert e.value.path == str(bad) and "weights_only" in e.value.reason
     out = tmp_path / "out"
-    assert convert.run(["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", "32", "--no-progress"]) == 1
+    assert (
+        convert.run(
+            ["--dataset", "dynamicreplica", "--root", str(root), "--out", str(out), "--max-side", "32", "--no-progress"]
+        )
+        == 1
+    )
     assert json.loads((out / "report.json").read_text())["failed"][0]["file"] == str(bad)
     assert not marker.exists()
 
@@ -442,5 +538,6 @@ def test_pickled_instance_map_path_is_never_unpickled(native, tmp_path):
     _write_records(root, recs)
     got = []
     DynamicReplicaConverter(root, DynamicReplicaOptions(max_side=32, cameras="left")).convert_scene(
-        f"valid/{SEQ_A}", type("W", (), {"add_clip": lambda self, c: got.extend(f.inst for f in c.frames)})())
+        f"valid/{SEQ_A}", type("W", (), {"add_clip": lambda self, c: got.extend(f.inst for f in c.frames)})()
+    )
     assert not marker.exists() and any((g > 0).any() for g in got)

@@ -8,8 +8,17 @@ import numpy as np
 import pytest
 
 from datagen import geometry as g
-from datagen.format import (ClipSample, Coverage, FormatError, FrameSample, SampleError, SceneWriter, Tracks,
-                            iter_clips, make_key)
+from datagen.format import (
+    ClipSample,
+    Coverage,
+    FormatError,
+    FrameSample,
+    SampleError,
+    SceneWriter,
+    Tracks,
+    iter_clips,
+    make_key,
+)
 from datagen.format.codecs import decode_exr, encode_exr
 
 FIELDS = ("frame.json", "rgb.png", "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr")
@@ -28,11 +37,23 @@ def frame(t=0, H=12, W=16, seed=0):
     obj[:3, 3] = [0, 0.2 * t, 3]
     n = 5
     return FrameSample(
-        rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8), K_pix=g.make_K(20, 20, 7.5, 5.5), world_from_cam=T,
-        frame_index=t, timestamp=0.1 * t, depth_z=depth, inst=inst, instance_poses={7: obj},
-        tracks=Tracks(xyz=rng.normal(size=(n, 3)).astype(np.float32), uv=rng.uniform(0, 10, (n, 2)).astype(np.float32),
-                      visible=np.array([1, 1, 0, 1, 0], bool), valid=np.array([1, 1, 1, 1, 0], bool)),
-        doppler=np.full((H, W), np.nan, np.float32), covisibility={})
+        rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+        K_pix=g.make_K(20, 20, 7.5, 5.5),
+        world_from_cam=T,
+        frame_index=t,
+        timestamp=0.1 * t,
+        depth_z=depth,
+        inst=inst,
+        instance_poses={7: obj},
+        tracks=Tracks(
+            xyz=rng.normal(size=(n, 3)).astype(np.float32),
+            uv=rng.uniform(0, 10, (n, 2)).astype(np.float32),
+            visible=np.array([1, 1, 0, 1, 0], bool),
+            valid=np.array([1, 1, 1, 1, 0], bool),
+        ),
+        doppler=np.full((H, W), np.nan, np.float32),
+        covisibility={},
+    )
 
 
 def write(tmp_path, clips, fields=FIELDS, **kw):
@@ -90,21 +111,24 @@ def test_scene_flow_from_shards_rigid_and_tracks(tmp_path):
     np.testing.assert_array_equal(flow[0, 1], t1.xyz[0].astype(np.float64) - t0.xyz[0])
 
 
-@pytest.mark.parametrize("mutate, field", [
-    (lambda f: f.depth_z.__setitem__((2, 2), np.nan), "depth_z"),
-    (lambda f: setattr(f, "depth_z", f.depth_z[:-1]), "depth_z"),
-    (lambda f: setattr(f, "depth_z", f.depth_z.astype(np.float16)), "depth_z"),
-    (lambda f: setattr(f, "rgb", f.rgb[..., :2]), "rgb"),
-    (lambda f: f.world_from_cam.__setitem__((0, 1), 0.3), "world_from_cam"),
-    (lambda f: setattr(f, "world_from_cam", np.diag([1.0, 1, -1, 1])), "world_from_cam"),
-    (lambda f: f.instance_poses[7].__setitem__((1, 1), 2.0), "instance_poses"),
-    (lambda f: setattr(f, "inst", f.inst.astype(np.int32)), "inst"),
-    (lambda f: setattr(f.tracks, "xyz", f.tracks.xyz.astype(np.float64)), "tracks"),
-    (lambda f: setattr(f, "K_pix", np.eye(2)), "K_pix"),
-    (lambda f: f.K_pix.__setitem__((1, 0), 0.5), "K_pix"),
-    (lambda f: setattr(f, "mask", np.full(f.depth_z.shape, 16, np.uint8)), "mask"),
-    (lambda f: setattr(f, "doppler", np.full(f.depth_z.shape, np.inf, np.float32)), "doppler"),
-])
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda f: f.depth_z.__setitem__((2, 2), np.nan), "depth_z"),
+        (lambda f: setattr(f, "depth_z", f.depth_z[:-1]), "depth_z"),
+        (lambda f: setattr(f, "depth_z", f.depth_z.astype(np.float16)), "depth_z"),
+        (lambda f: setattr(f, "rgb", f.rgb[..., :2]), "rgb"),
+        (lambda f: f.world_from_cam.__setitem__((0, 1), 0.3), "world_from_cam"),
+        (lambda f: setattr(f, "world_from_cam", np.diag([1.0, 1, -1, 1])), "world_from_cam"),
+        (lambda f: f.instance_poses[7].__setitem__((1, 1), 2.0), "instance_poses"),
+        (lambda f: setattr(f, "inst", f.inst.astype(np.int32)), "inst"),
+        (lambda f: setattr(f.tracks, "xyz", f.tracks.xyz.astype(np.float64)), "tracks"),
+        (lambda f: setattr(f, "K_pix", np.eye(2)), "K_pix"),
+        (lambda f: f.K_pix.__setitem__((1, 0), 0.5), "K_pix"),
+        (lambda f: setattr(f, "mask", np.full(f.depth_z.shape, 16, np.uint8)), "mask"),
+        (lambda f: setattr(f, "doppler", np.full(f.depth_z.shape, np.inf, np.float32)), "doppler"),
+    ],
+)
 def test_writer_refuses_bad_samples_naming_the_field(tmp_path, mutate, field):
     f = frame()
     mutate(f)
@@ -139,8 +163,10 @@ def test_problems_lists_every_violation_and_validate_raises_the_first():
     g1 = frame(1)
     g1.tracks = Tracks(**{k: a[:3] for k, a in g1.tracks.arrays().items()})
     clip = ClipSample(0, [frame(0), g1], kind="sequence")
-    assert clip.problems() == [(None, None, "clip kind 'sequence' not in ('video', 'multiview')"),
-                               (1, "tracks", "3 rows, frame 0 has 5 (tracks must be clip-aligned)")]
+    assert clip.problems() == [
+        (None, None, "clip kind 'sequence' not in ('video', 'multiview')"),
+        (1, "tracks", "3 rows, frame 0 has 5 (tracks must be clip-aligned)"),
+    ]
     with pytest.raises(SampleError, match="^c: clip kind 'sequence'"):
         clip.validate("c")
     clip.kind = "video"

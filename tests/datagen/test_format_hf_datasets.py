@@ -39,18 +39,32 @@ def _frame(seed, t, ids, covis, n_frames, clip=0):
     depth[0, :2] = 0
     inst = np.zeros((H, W), np.uint16)
     for n, k in enumerate(ids):
-        inst[2 + 3 * n:4 + 3 * n, 3:7] = k
-    tracks = Tracks(xyz=rng.normal(size=(4, 3)).astype(np.float32), uv=rng.uniform(0, 10, (4, 2)).astype(np.float32),
-                    visible=np.array([1, 0, 1, 0], bool), valid=np.array([1, 1, 1, 0], bool))
+        inst[2 + 3 * n : 4 + 3 * n, 3:7] = k
+    tracks = Tracks(
+        xyz=rng.normal(size=(4, 3)).astype(np.float32),
+        uv=rng.uniform(0, 10, (4, 2)).astype(np.float32),
+        visible=np.array([1, 0, 1, 0], bool),
+        valid=np.array([1, 1, 1, 0], bool),
+    )
     cov = None
     if covis:  # every other frame of the clip but one, so the set of frames scored differs frame to frame
         others = [j for j in range(n_frames) if j != t]
         cov = {j: float(rng.uniform()) for j in others if j != others[(t + seed) % len(others)] or len(others) == 1}
-    return FrameSample(rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8), K_pix=g.make_K(20, 21, 7.5, 5.5),
-                       world_from_cam=np.eye(4), frame_index=t, timestamp=0.1 * t + seed, depth_z=depth, inst=inst,
-                       instance_poses={k: _pose(rng) for k in ids}, tracks=tracks, covisibility=cov,
-                       doppler=np.where(rng.uniform(size=(H, W)) < 0.2, np.nan, rng.normal(size=(H, W))).astype(np.float32),
-                       source_files=[f"seq{seed}/{t:06d}.png"], extra={"camera": f"cam{seed}"})
+    return FrameSample(
+        rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+        K_pix=g.make_K(20, 21, 7.5, 5.5),
+        world_from_cam=np.eye(4),
+        frame_index=t,
+        timestamp=0.1 * t + seed,
+        depth_z=depth,
+        inst=inst,
+        instance_poses={k: _pose(rng) for k in ids},
+        tracks=tracks,
+        covisibility=cov,
+        doppler=np.where(rng.uniform(size=(H, W)) < 0.2, np.nan, rng.normal(size=(H, W))).astype(np.float32),
+        source_files=[f"seq{seed}/{t:06d}.png"],
+        extra={"camera": f"cam{seed}"},
+    )
 
 
 #: scene -> clips -> per frame (instance ids, has covisibility)
@@ -74,9 +88,15 @@ def write_dataset(out: Path, scenes: list[str], dataset: str = "toy") -> dict[st
                 w.add_clip(ClipSample(c, frames, kind="multiview"))
                 for t, f in enumerate(frames):
                     inputs[f"{dataset}/{scene}/c{c:05d}_f{t:05d}"] = f
-        write_json_atomic(scene_record_path(out, scene), {"scene": scene, "status": "done",
-                                                          "shards": [s.to_json() for s in w.shards],
-                                                          "bytes_per_frame": w.bytes_per_frame()})
+        write_json_atomic(
+            scene_record_path(out, scene),
+            {
+                "scene": scene,
+                "status": "done",
+                "shards": [s.to_json() for s in w.shards],
+                "bytes_per_frame": w.bytes_per_frame(),
+            },
+        )
     write_json_atomic(out / "index.json", build_index(out, dataset, None, list(FIELDS), COV.to_json()))
     return inputs
 
@@ -99,9 +119,9 @@ def ds_empty_first(tmp_path_factory):
 def recipes():
     """The code blocks of docs/format.md's "Reading the shards from other projects", run in order."""
     text = DOC.read_text()
-    section = text[text.index("## Reading the shards from other projects"):]
+    section = text[text.index("## Reading the shards from other projects") :]
     nxt = re.search(r"^## ", section[3:], re.M)
-    section = section[:nxt.start() + 3] if nxt else section
+    section = section[: nxt.start() + 3] if nxt else section
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
     assert len(blocks) == 3, "expected the tarfile, webdataset and datasets recipes"
     ns: dict = {}
@@ -138,7 +158,9 @@ def assert_same_poses_and_scores(got_poses, got_covis, want_poses, want_covis, w
     if want_covis is None:
         assert got_covis is None, where
         return
-    assert got_covis is not None and sorted(map(int, got_covis)) == sorted(want_covis), f"{where}: covisibility {got_covis}"
+    assert got_covis is not None and sorted(map(int, got_covis)) == sorted(want_covis), (
+        f"{where}: covisibility {got_covis}"
+    )
     for j, s in want_covis.items():
         assert got_covis[j] == s and type(got_covis[j]) is float, (where, j)
 
@@ -240,8 +262,12 @@ def test_hf_datasets_returns_every_instance_pose_and_covisibility_score_exactly(
         want = raw[key]
         got_poses, got_covis = _hf_poses_and_scores(m)
         # == what tarfile + json read from the same shard, == the project's reader, == what was written
-        assert_same_poses_and_scores(got_poses, got_covis, recipes["instance_poses"](want), recipes["covisibility"](want), key)
-        assert_same_poses_and_scores(got_poses, got_covis, metas[key]["instance_poses"], metas[key]["covisibility"], key)
+        assert_same_poses_and_scores(
+            got_poses, got_covis, recipes["instance_poses"](want), recipes["covisibility"](want), key
+        )
+        assert_same_poses_and_scores(
+            got_poses, got_covis, metas[key]["instance_poses"], metas[key]["covisibility"], key
+        )
         assert_same_poses_and_scores(got_poses, got_covis, inputs[key].instance_poses, inputs[key].covisibility, key)
     # the case of the issue: instance 7 appears in scene A (1 gone), scene B has only 2 and 3
     by_key = {r["__key__"]: r["frame.json"] for r in rows}
@@ -262,7 +288,9 @@ def test_hf_recipe_equals_tarfile_recipe_and_reader_on_every_field(ds, recipes, 
     assert n == len(tar_samples)
 
 
-def test_hf_recipe_when_the_first_frames_have_no_instance_and_no_covisibility(ds_empty_first, recipes, tmp_path, hf_offline):
+def test_hf_recipe_when_the_first_frames_have_no_instance_and_no_covisibility(
+    ds_empty_first, recipes, tmp_path, hf_offline
+):
     """Keys that are empty or null in the samples datasets infers its schema from (here all of the first 5):
     the recipe's declared types load every later pose and score exactly."""
     out, inputs = ds_empty_first
@@ -272,8 +300,9 @@ def test_hf_recipe_when_the_first_frames_have_no_instance_and_no_covisibility(ds
     for row in rows:
         m = recipes["from_hf"](row)["frame.json"]
         f = inputs[row["__key__"]]
-        assert_same_poses_and_scores(recipes["instance_poses"](m), recipes["covisibility"](m), f.instance_poses,
-                                     f.covisibility, row["__key__"])
+        assert_same_poses_and_scores(
+            recipes["instance_poses"](m), recipes["covisibility"](m), f.instance_poses, f.covisibility, row["__key__"]
+        )
         seen += bool(f.instance_poses)
     assert seen == 2
 
@@ -321,8 +350,13 @@ def test_tarfile_and_webdataset_recipes_equal_the_reader(ds, recipes):
                 _assert_equals_reader(s, clip, i)
                 _assert_sample_equal(s, wds_samples[key])
                 m = clip.meta(i)
-                assert_same_poses_and_scores(recipes["instance_poses"](s["frame.json"]), recipes["covisibility"](s["frame.json"]),
-                                             m["instance_poses"], m["covisibility"], key)
+                assert_same_poses_and_scores(
+                    recipes["instance_poses"](s["frame.json"]),
+                    recipes["covisibility"](s["frame.json"]),
+                    m["instance_poses"],
+                    m["covisibility"],
+                    key,
+                )
                 n += 1
     assert n == len(inputs) == len(wds_samples)
 
@@ -371,11 +405,19 @@ def test_v1_frame_json_reads_into_the_same_objects_and_validates(tmp_path, recip
     for key in m1:
         a, b = m1[key], m2[key]
         assert list(a["instance_poses"]) == list(b["instance_poses"])  # int ids in increasing order, both versions
-        assert_same_poses_and_scores(a["instance_poses"], a["covisibility"], b["instance_poses"], b["covisibility"], key)
-        assert_same_poses_and_scores(a["instance_poses"], a["covisibility"], inputs[key].instance_poses,
-                                     inputs[key].covisibility, key)
-        assert_same_poses_and_scores(recipes["instance_poses"](raw[key]), recipes["covisibility"](raw[key]),
-                                     b["instance_poses"], b["covisibility"], key)
+        assert_same_poses_and_scores(
+            a["instance_poses"], a["covisibility"], b["instance_poses"], b["covisibility"], key
+        )
+        assert_same_poses_and_scores(
+            a["instance_poses"], a["covisibility"], inputs[key].instance_poses, inputs[key].covisibility, key
+        )
+        assert_same_poses_and_scores(
+            recipes["instance_poses"](raw[key]),
+            recipes["covisibility"](raw[key]),
+            b["instance_poses"],
+            b["covisibility"],
+            key,
+        )
     for root in (v1, v2):
         rep = validate.validate_dataset(root)
         assert rep.ok and rep.frames == len(inputs), rep.errors
@@ -388,19 +430,31 @@ def test_validate_reports_a_frame_whose_version_differs_from_the_index(tmp_path)
     write_dataset(out, ["a"])
     rewrite(out, lambda key, m: to_v1(m) if key.endswith("_f00002") else m)
     rep = validate.validate_dataset(out)
-    assert any("c00000_f00002: frame.json format_version 1 differs from index.json's 2" in e for e in rep.errors), rep.errors
+    assert any("c00000_f00002: frame.json format_version 1 differs from index.json's 2" in e for e in rep.errors), (
+        rep.errors
+    )
 
 
 # -- the reader stays strict on malformed v2 entries -------------------------------------------------------------
 EYE = np.eye(4).tolist()
 BAD = [
-    (lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": EYE}, {"id": 1, "world_from_object": EYE}]),
-     r"instance_poses\[1\]: duplicate id 1"),
-    (lambda m: dict(m, instance_poses=[{"id": 3, "world_from_object": EYE}, {"id": 2, "world_from_object": EYE}]),
-     r"instance_poses\[1\]: id 2 after 3: entries must be sorted"),
-    (lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": EYE[:3]}]), r"instance_poses\[0\] \(id 1\) world_from_object: expected a 4x4"),
+    (
+        lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": EYE}, {"id": 1, "world_from_object": EYE}]),
+        r"instance_poses\[1\]: duplicate id 1",
+    ),
+    (
+        lambda m: dict(m, instance_poses=[{"id": 3, "world_from_object": EYE}, {"id": 2, "world_from_object": EYE}]),
+        r"instance_poses\[1\]: id 2 after 3: entries must be sorted",
+    ),
+    (
+        lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": EYE[:3]}]),
+        r"instance_poses\[0\] \(id 1\) world_from_object: expected a 4x4",
+    ),
     (lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": [r[:3] for r in EYE]}]), "expected a 4x4"),
-    (lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": [["1", 0, 0, 0]] + EYE[1:]}]), "expected a 4x4 list of numbers"),
+    (
+        lambda m: dict(m, instance_poses=[{"id": 1, "world_from_object": [["1", 0, 0, 0]] + EYE[1:]}]),
+        "expected a 4x4 list of numbers",
+    ),
     (lambda m: dict(m, instance_poses=[{"id": 0, "world_from_object": EYE}]), r"id 0 is not a positive int"),
     (lambda m: dict(m, instance_poses=[{"id": "1", "world_from_object": EYE}]), r"id '1' is not a positive int"),
     (lambda m: dict(m, instance_poses=[{"id": True, "world_from_object": EYE}]), r"id True is not a positive int"),
@@ -408,10 +462,22 @@ BAD = [
     (lambda m: dict(m, instance_poses={"1": EYE}), r"instance_poses: expected a list \(format v2\), got dict"),
     (lambda m: dict(m, covisibility={"1": 0.5}), r"covisibility: expected null or a list \(format v2\), got dict"),
     (lambda m: dict(m, covisibility=[[1, 0.5], [1, 0.25]]), r"covisibility\[1\]: duplicate frame 1"),
-    (lambda m: dict(m, covisibility=[[2, 0.5], [1, 0.25]]), r"covisibility\[1\]: frame 1 after 2: pairs must be sorted"),
-    (lambda m: dict(m, covisibility=[[1, 0.5, 0.1]]), r"covisibility\[0\]: expected a \[frame_in_clip \(int\), score\] pair"),
-    (lambda m: dict(m, covisibility=[[1.0, 0.5]]), r"covisibility\[0\]: expected a \[frame_in_clip \(int\), score\] pair"),
-    (lambda m: dict(m, covisibility=[[6, 0.5]]), r"covisibility\[0\] \(frame 6\): frame 6 is not a position of this 6-frame clip"),
+    (
+        lambda m: dict(m, covisibility=[[2, 0.5], [1, 0.25]]),
+        r"covisibility\[1\]: frame 1 after 2: pairs must be sorted",
+    ),
+    (
+        lambda m: dict(m, covisibility=[[1, 0.5, 0.1]]),
+        r"covisibility\[0\]: expected a \[frame_in_clip \(int\), score\] pair",
+    ),
+    (
+        lambda m: dict(m, covisibility=[[1.0, 0.5]]),
+        r"covisibility\[0\]: expected a \[frame_in_clip \(int\), score\] pair",
+    ),
+    (
+        lambda m: dict(m, covisibility=[[6, 0.5]]),
+        r"covisibility\[0\] \(frame 6\): frame 6 is not a position of this 6-frame clip",
+    ),
     (lambda m: dict(m, covisibility=[[1, 1.5]]), r"score 1.5 is not a number in \[0, 1\]"),
     (lambda m: dict(m, format_version=3), r"format_version 3, this reader reads \[1, 2\]"),
     (lambda m: dict(to_v1(m), instance_poses={"x": EYE}), r"instance_poses: key 'x' is not a positive instance id"),

@@ -28,6 +28,7 @@ K = g.make_K(100.0, 110.0, 31.5, 23.5)  # 64 x 48 image, principal point at the 
 
 # -- Doppler --------------------------------------------------------------------------------------
 
+
 def test_doppler_radial_motion_is_one_metre_per_frame():
     p = np.array([[1.0, -2.0, 5.0]])
     v = p / np.linalg.norm(p)  # 1 m per frame straight away from the radar
@@ -72,6 +73,7 @@ def test_doppler_vector_is_radial():
 
 
 # -- frames ---------------------------------------------------------------------------------------
+
 
 def test_invert_rigid_round_trip_and_hand_case():
     T = rigid(rot_z(90), (1, 2, 3))
@@ -119,6 +121,7 @@ def test_check_rigid_rejects_reflection_and_shear():
 
 # -- intrinsics -----------------------------------------------------------------------------------
 
+
 def test_ndc_intrinsics_hand_case_and_round_trip():
     K_pix = g.ndc_to_pixel_intrinsics(2.0, (0.0, 0.0), 200, 100)
     np.testing.assert_allclose(K_pix, g.make_K(100, 100, 99.5, 49.5))
@@ -152,6 +155,7 @@ def test_resize_K_projects_the_same_scene_point():
 
 # -- quaternions ----------------------------------------------------------------------------------
 
+
 def test_quaternion_hand_case_orders_and_canonical_sign():
     q = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])  # 90 deg about z, xyzw
     np.testing.assert_allclose(g.quat_to_rotmat(q), rot_z(90), atol=1e-12)
@@ -168,7 +172,10 @@ def test_quaternion_hand_case_orders_and_canonical_sign():
 
 def test_quaternion_round_trip_including_near_180_degrees():
     rng = np.random.default_rng(2)
-    Rs = np.stack([random_rotation(rng) for _ in range(50)] + [np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])])
+    Rs = np.stack(
+        [random_rotation(rng) for _ in range(50)]
+        + [np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])]
+    )
     q = g.rotmat_to_quat(Rs)
     assert np.all(q[:, 3] >= 0)
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
@@ -176,6 +183,7 @@ def test_quaternion_round_trip_including_near_180_degrees():
 
 
 # -- rays, depth, projection ----------------------------------------------------------------------
+
 
 def test_tilted_plane_depths_and_unprojection():
     H, W = 48, 64
@@ -207,21 +215,23 @@ def test_project_behind_camera_is_nan():
 
 def test_nearest_pixels_hand_cases():
     H, W = 48, 64
-    uv = np.array([
-        [3.0, 2.0],          # exactly a pixel centre: col 3, row 2
-        [2.5, 0.5],          # half-pixel ties round half to even: col 2, row 0
-        [3.5, 1.5],          # ... col 4, row 2
-        [-0.5, 0.0],         # rint(-0.5) = -0: col 0, inside
-        [-0.5000001, 0.0],   # col -1: outside
-        [62.5, 46.5],        # col 62, row 46 (even): inside
-        [63.5, 47.0],        # col 64 (even): outside on the right
-        [10.0, 47.5],        # row 48 (even): outside at the bottom
-        [10.0, 10.0],        # behind the camera (z < 0)
-        [10.0, 10.0],        # on the camera plane (z = 0)
-        [np.nan, 1.0],       # not finite
-        [np.inf, 1.0],
-        [1e300, 2.0],        # finite but far outside: never cast to int
-    ])
+    uv = np.array(
+        [
+            [3.0, 2.0],  # exactly a pixel centre: col 3, row 2
+            [2.5, 0.5],  # half-pixel ties round half to even: col 2, row 0
+            [3.5, 1.5],  # ... col 4, row 2
+            [-0.5, 0.0],  # rint(-0.5) = -0: col 0, inside
+            [-0.5000001, 0.0],  # col -1: outside
+            [62.5, 46.5],  # col 62, row 46 (even): inside
+            [63.5, 47.0],  # col 64 (even): outside on the right
+            [10.0, 47.5],  # row 48 (even): outside at the bottom
+            [10.0, 10.0],  # behind the camera (z < 0)
+            [10.0, 10.0],  # on the camera plane (z = 0)
+            [np.nan, 1.0],  # not finite
+            [np.inf, 1.0],
+            [1e300, 2.0],  # finite but far outside: never cast to int
+        ]
+    )
     z = np.array([1.0] * 8 + [-1.0, 0.0] + [1.0] * 3)
     with np.errstate(all="raise"):
         ok, row, col = g.nearest_pixels(uv, z, H, W)
@@ -239,13 +249,15 @@ def test_reproject_hand_cases():
     H, W = 48, 64
     Kb = g.make_K(100.0, 100.0, 31.5, 23.5)
     world_from_cam = rigid(t=(1.0, 0.0, 0.0))  # camera b at x = 1 m, axes as the world's
-    X = np.array([
-        [1.25, 0.25, 2.0],   # camera (0.25, 0.25, 2): u = 12.5 + 31.5 = 44, v = 12.5 + 23.5 = 36 exactly
-        [1.0, 0.0, 2.0],     # on the axis: (31.5, 23.5), a tie both ways: col 32, row 24
-        [1.5, 0.0, 2.0],     # u = 25 + 31.5 = 56.5: col 56 (even)
-        [1.0, 0.0, -2.0],    # behind the camera
-        [3.0, 0.0, 2.0],     # u = 100 + 31.5: outside the image
-    ])
+    X = np.array(
+        [
+            [1.25, 0.25, 2.0],  # camera (0.25, 0.25, 2): u = 12.5 + 31.5 = 44, v = 12.5 + 23.5 = 36 exactly
+            [1.0, 0.0, 2.0],  # on the axis: (31.5, 23.5), a tie both ways: col 32, row 24
+            [1.5, 0.0, 2.0],  # u = 25 + 31.5 = 56.5: col 56 (even)
+            [1.0, 0.0, -2.0],  # behind the camera
+            [3.0, 0.0, 2.0],  # u = 100 + 31.5: outside the image
+        ]
+    )
     ok, row, col, z = g.reproject(X, Kb, world_from_cam, H, W)
     assert ok.tolist() == [True, True, True, False, False]
     assert row.tolist() == [36, 24, 24, -1, -1] and col.tolist() == [44, 32, 56, -1, -1]
@@ -253,6 +265,7 @@ def test_reproject_hand_cases():
 
 
 # -- scene flow -----------------------------------------------------------------------------------
+
 
 def test_rigid_scene_flow_hand_case():
     X = np.array([[[1.0, 0.0, 5.0], [0.0, 0.0, 5.0]], [[2.0, 0.0, 5.0], [9.0, 9.0, 9.0]]])
@@ -311,7 +324,8 @@ def test_covisible_fraction_of_unprojected_points_equals_covisibility_score():
         assert P.shape == (int(((depth_a > 0) & (True if st is None else st)).sum()), 3)
         for tol in (0.02, 0.3):
             assert g.covisible_fraction(P, depth_b, K, pose_b, tol) == g.covisibility_score(
-                depth_a, K, np.eye(4), depth_b, K, pose_b, rel_tol=tol, static_a=st)
+                depth_a, K, np.eye(4), depth_b, K, pose_b, rel_tol=tol, static_a=st
+            )
     # a hand case: the same view sees every point, a point 1 m off the surface is not covisible
     depth = np.full((H, W), 4.0)
     P = g.covisibility_points(depth, K, np.eye(4))
@@ -364,8 +378,9 @@ def test_world_from_rounded_cam_from_world():
     wfc[:, :3, 3] = rng.normal(size=(3, 3)) * 5
     cfw = np.linalg.inv(wfc).astype(np.float16).astype(np.float64)  # stored rounded, as PointOdyssey does
     got = g.world_from_rounded_cam_from_world(cfw, rot_tol=1e-2)
-    np.testing.assert_allclose(got[:, :3, :3] @ np.swapaxes(got[:, :3, :3], -1, -2), np.broadcast_to(np.eye(3), (3, 3, 3)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        got[:, :3, :3] @ np.swapaxes(got[:, :3, :3], -1, -2), np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12
+    )
     assert np.abs(got - wfc).max() < 2e-2  # float16 rounding of the stored values, nothing more
     bad = cfw.copy()
     bad[1, :3, 0] *= -1  # a reflection at index 1

@@ -26,8 +26,16 @@ K = g.make_K(30.0, 28.0, 15.5, 11.5)
 UP = 7
 MOVING, STILL = 7, 9  # instance 7 moves +0.1 m in y per frame, instance 9 stays put
 FIELDS = ("frame.json", "rgb.png", "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr")
-COV = Coverage.of(rgb="dense", depth="dense", intrinsics="dense", pose="dense", scene_flow="dense",
-                  doppler="dense", dynamic_mask="dense", tracks="sparse")
+COV = Coverage.of(
+    rgb="dense",
+    depth="dense",
+    intrinsics="dense",
+    pose="dense",
+    scene_flow="dense",
+    doppler="dense",
+    dynamic_mask="dense",
+    tracks="sparse",
+)
 TRACK_UV = np.array([[5, 6], [20, 3], [30, 20], [-3, 4]], np.float32)
 TRACK_VIS = np.array([1, 1, 0, 0], bool)
 
@@ -58,11 +66,23 @@ def frame(t, seed=0, full=True):
     if not full:
         return FrameSample(rgb=rgb, K_pix=K, world_from_cam=world_from_cam(t), frame_index=t, timestamp=0.1 * t)
     return FrameSample(
-        rgb=rgb, K_pix=K, world_from_cam=world_from_cam(t), frame_index=t, timestamp=0.1 * t, depth_z=depth,
-        mask=mask, inst=inst, instance_poses={MOVING: obj7, STILL: obj9},
-        tracks=Tracks(xyz=rng.normal(size=(4, 3)).astype(np.float32), uv=TRACK_UV.copy(), visible=TRACK_VIS.copy(),
-                      valid=np.ones(4, bool)),
-        doppler=doppler)
+        rgb=rgb,
+        K_pix=K,
+        world_from_cam=world_from_cam(t),
+        frame_index=t,
+        timestamp=0.1 * t,
+        depth_z=depth,
+        mask=mask,
+        inst=inst,
+        instance_poses={MOVING: obj7, STILL: obj9},
+        tracks=Tracks(
+            xyz=rng.normal(size=(4, 3)).astype(np.float32),
+            uv=TRACK_UV.copy(),
+            visible=TRACK_VIS.copy(),
+            valid=np.ones(4, bool),
+        ),
+        doppler=doppler,
+    )
 
 
 def write_shard(out, frames_by_clip, fields=FIELDS, coverage=COV):
@@ -104,8 +124,11 @@ def test_sheet_layout_and_tiles(toy, tmp_path, capsys):
     np.testing.assert_array_equal(sheet[..., :3], img)  # the CLI writes what render_sheet draws
     th, tw = H * UP, W * UP
     assert (lay.tile_h, lay.tile_w, lay.rows) == (th, tw, T)
-    assert img.shape == (lay.header_h + T * (LABEL_H + th) + (T - 1) * GAP + lay.footer_h,
-                         lay.row_label_w + 6 * tw + 5 * GAP, 3) and img.shape[1] <= MAX_WIDTH
+    assert (
+        img.shape
+        == (lay.header_h + T * (LABEL_H + th) + (T - 1) * GAP + lay.footer_h, lay.row_label_w + 6 * tw + 5 * GAP, 3)
+        and img.shape[1] <= MAX_WIDTH
+    )
     assert lay.size == img.shape[:2]
 
     f0 = frames[0]
@@ -149,7 +172,7 @@ def assert_text_inside(lay, shape):
         assert 0 <= t.x0 and t.x1 <= shape[1] and 0 <= t.y0 and t.y1 <= shape[0], t
         assert not t.truncated, t
     for i, a in enumerate(lay.texts):
-        for b in lay.texts[i + 1:]:
+        for b in lay.texts[i + 1 :]:
             assert min(a.x1, b.x1) <= max(a.x0, b.x0) or min(a.y1, b.y1) <= max(a.y0, b.y0), (a, b)
 
 
@@ -178,7 +201,9 @@ def test_sheet_labels_colour_bars_and_text_inside(toy):
     x_depth = lay.image_origin(0, 1)[1]
     depth_texts = [t.text for t in foot if x_depth <= t.x0 and t.x1 <= x_depth + lay.tile_w]
     assert depth_texts == [f"{lo:.3g}", f"{hi:.3g} m", "depth [m]"], depth_texts
-    assert any(t.text.endswith(" units undeclared") for t in foot)  # the toy declares no doppler_units and any(t.text.startswith("|flow| f1->f2") for t in foot)
+    assert any(
+        t.text.endswith(" units undeclared") for t in foot
+    )  # the toy declares no doppler_units and any(t.text.startswith("|flow| f1->f2") for t in foot)
     y_bar = lay.size[0] - lay.footer_h + GAP + 2 + CBAR_BAR_H // 2
     x0, w = x_depth + 2, lay.tile_w - 4  # the bar: linear in the value from lo (left end) to hi (right end)
     for px in (x0 + 1, x0 + w // 2, x0 + w - 2):
@@ -238,8 +263,22 @@ def test_flow_vector_from_a_track_on_a_depthless_pixel_starts_at_the_track_point
 def test_point_cap_subsamples(toy, tmp_path):
     _, shard, _, _ = toy
     glb = tmp_path / "c.glb"
-    assert main([str(shard), "--out", str(tmp_path / "s.png"), "--glb", str(glb), "--max-points", "100",
-                 "--max-vectors", "10"]) == 0
+    assert (
+        main(
+            [
+                str(shard),
+                "--out",
+                str(tmp_path / "s.png"),
+                "--glb",
+                str(glb),
+                "--max-points",
+                "100",
+                "--max-vectors",
+                "10",
+            ]
+        )
+        == 0
+    )
     scene = trimesh.load(str(glb), force="scene")
     assert len(scene.geometry["points"].vertices) == 100
     assert 0 < len(np.asarray(scene.geometry["scene_flow"].vertices)) // 2 <= 10
@@ -250,8 +289,27 @@ def test_subprocess_dataset_folder_clip_and_pair(toy, tmp_path):
     write_json_atomic(scene_record_path(d, "scene-a"), {"status": "done", "shards": [s.to_json() for s in shards]})
     write_json_atomic(d / "index.json", build_index(d, "toy", None, list(FIELDS), COV.to_json()))
     out = tmp_path / "sub" / "sheet.png"
-    r = subprocess.run([sys.executable, "-m", "datagen.inspect", str(d), "--out", str(out), "--clip", "1",
-                        "--pair", "1", "0", "--max-frames", "1"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "datagen.inspect",
+            str(d),
+            "--out",
+            str(out),
+            "--clip",
+            "1",
+            "--pair",
+            "1",
+            "0",
+            "--max-frames",
+            "1",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     assert "wrote" in r.stdout and str(out) in r.stdout
     img = read_png(out)
@@ -261,8 +319,9 @@ def test_subprocess_dataset_folder_clip_and_pair(toy, tmp_path):
 
 def test_dataset_without_optional_fields(tmp_path, capsys):
     cov = Coverage.of(rgb="dense", intrinsics="dense", pose="dense")
-    shard, _ = write_shard(tmp_path, [[frame(t, full=False) for t in range(2)]],
-                           fields=("frame.json", "rgb.jpg", "mask.png"), coverage=cov)
+    shard, _ = write_shard(
+        tmp_path, [[frame(t, full=False) for t in range(2)]], fields=("frame.json", "rgb.jpg", "mask.png"), coverage=cov
+    )
     out = tmp_path / "sheet.png"
     assert main([str(shard), "--out", str(out), "--tile-width", "64"]) == 0
     img = read_png(out)
@@ -303,16 +362,25 @@ def test_errors_exit_nonzero_naming_the_path(toy, tmp_path, capsys):
         assert e.value.code == 2 and len(err) == 1 and err[0].startswith("python -m datagen.inspect: error: "), err
         assert msg in err[0] and name in err[0], err
     assert not Path(out).exists()
-    for argv, msg in (([str(shard)], "nothing to write"), ([str(shard), "--video", "t.avi"], ".mp4"),
-                      ([str(shard), "--video", "t.mp4", "--fps", "0"], "--fps")):
+    for argv, msg in (
+        ([str(shard)], "nothing to write"),
+        ([str(shard), "--video", "t.avi"], ".mp4"),
+        ([str(shard), "--video", "t.mp4", "--fps", "0"], "--fps"),
+    ):
         with pytest.raises(SystemExit) as e:
             main(argv)
         err = capsys.readouterr().err.splitlines()
         assert e.value.code == 2 and err[-1].startswith("python -m datagen.inspect: error: ") and msg in err[-1]
-    r = subprocess.run([sys.executable, "-m", "datagen.inspect", str(tmp_path / "missing.tar"), "--out", out],
-                       cwd=REPO, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "datagen.inspect", str(tmp_path / "missing.tar"), "--out", out],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and r.stderr.splitlines() == [
-        f"python -m datagen.inspect: error: {tmp_path / 'missing.tar'}: no such file or directory"], r.stderr
+        f"python -m datagen.inspect: error: {tmp_path / 'missing.tar'}: no such file or directory"
+    ], r.stderr
 
 
 def test_track_video_decodes_with_tracks_drawn(toy, tmp_path):
@@ -334,8 +402,8 @@ def test_track_video_decodes_with_tracks_drawn(toy, tmp_path):
         for n in range(len(TRACK_UV)):
             u, v = (TRACK_UV[n] + 0.5) * k - 0.5
             if TRACK_VIS[n]:
-                got = img[int(round(v)) - 1:int(round(v)) + 2, int(round(u)) - 1:int(round(u)) + 2].reshape(-1, 3)
+                got = img[int(round(v)) - 1 : int(round(v)) + 2, int(round(u)) - 1 : int(round(u)) + 2].reshape(-1, 3)
                 assert np.abs(np.median(got, 0) - C.id_color(np.array([n]))[0]).max() < 40, (t, n)
-                far[max(0, int(v) - 3 * k):int(v) + 3 * k, max(0, int(u) - 3 * k):int(u) + 3 * k] = False
+                far[max(0, int(v) - 3 * k) : int(v) + 3 * k, max(0, int(u) - 3 * k) : int(u) + 3 * k] = False
         # 20 px blocks of one colour survive H.264 at high quality: the image is there, not a blank frame
         assert np.median(np.abs(img.astype(int) - rgb)[far]) < 12, t

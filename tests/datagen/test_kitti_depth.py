@@ -33,10 +33,17 @@ def scene():
 def fx(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("kitti")
     w = write_kitti_depth(scene, base / "root", "val", number=2, first_frame=FIRST, gt_skip=SKIP)
-    assert run_convert("kitti_depth", base / "root", base / "out", "--max-side", "0", "--rgb-lossless", clip_length=L) == 0
+    assert (
+        run_convert("kitti_depth", base / "root", base / "out", "--max-side", "0", "--rgb-lossless", clip_length=L) == 0
+    )
     assert run_convert("kitti_depth", base / "root", base / "small", "--max-side", "80", clip_length=L) == 0
-    return {"root": base / "root", "w": w, "out": base / "out", "clips": read_clips(base / "out"),
-            "small": base / "small"}
+    return {
+        "root": base / "root",
+        "w": w,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "small": base / "small",
+    }
 
 
 def test_native_layout(scene, fx):
@@ -89,7 +96,10 @@ def test_output_validates_and_declares_coverage(fx):
 
 
 def test_max_frames_and_split(fx, tmp_path):
-    assert run_convert("kitti_depth", fx["root"], tmp_path / "o", "--max-frames", "3", "--split", "val", clip_length=L) == 0
+    assert (
+        run_convert("kitti_depth", fx["root"], tmp_path / "o", "--max-frames", "3", "--split", "val", clip_length=L)
+        == 0
+    )
     frames = [c.meta(i)["frame_index"] for c, i in iter_frames(read_clips(tmp_path / "o"))]
     assert frames == [FIRST + SKIP + k for k in range(3)]
     with pytest.raises(ValueError):
@@ -115,12 +125,22 @@ def failures(scene, tmp_path_factory):
     no_calib["calib"].write_text("calib_time: x\nP_rect_00: 1 0 0 0 0 1 0 0 0 0 1 0\n")
     rc = run_convert("kitti_depth", root, base / "out", clip_length=L)
     report = json.loads((base / "out" / "report.json").read_text())
-    return rc, report, {"depth8": (bad_depth, p8), "missing_image": (no_img, no_img["img_dir"] / f"{2:010d}.png"),
-                        "no_P_rect_02": (no_calib, no_calib["calib"])}
+    return (
+        rc,
+        report,
+        {
+            "depth8": (bad_depth, p8),
+            "missing_image": (no_img, no_img["img_dir"] / f"{2:010d}.png"),
+            "no_P_rect_02": (no_calib, no_calib["calib"]),
+        },
+    )
 
 
-EXPECTED = {"depth8": "16-bit PNG", "missing_image": "missing raw image of ground-truth frame 2",
-            "no_P_rect_02": "lacks a numeric P_rect_02"}
+EXPECTED = {
+    "depth8": "16-bit PNG",
+    "missing_image": "missing raw image of ground-truth frame 2",
+    "no_P_rect_02": "lacks a numeric P_rect_02",
+}
 
 
 def test_failures_are_isolated(failures):

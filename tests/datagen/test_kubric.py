@@ -12,25 +12,36 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from convert_testlib import (
+    convert_cmd,
+    iter_frames,
+    kill_after_first_scene_then_resume,
+    read_clips,
+    run_cli,
+    run_convert,
+    shard_hashes,
+    truncate,
+)
 from PIL import Image
 
 import manifests
 from datagen import geometry, validate
 from datagen.clips import select_tracks
 from datagen.converters.base import ConversionError
-from datagen.converters.kubric import KubricConverter, KubricOptions, load_restricted_npy
 from datagen.converters.common import resize_nearest, resize_uv
+from datagen.converters.kubric import KubricConverter, KubricOptions, load_restricted_npy
 from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.kubric import segment_ids, write_cotracker, write_gcd, write_kubric
-from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
-                             run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=2, width=64, height=48, num_frames=6, fps=10.0, num_rigid=2, num_nonrigid=0)
 L = 3  # clip length: two clips per video
 V = 3  # GCD fixture cameras
-GCD_W, GCD_H = 96, 72  # wide-baseline views: at 64x48 silhouette rounding alone gives ~6% free-space "violations" in validate
+GCD_W, GCD_H = (
+    96,
+    72,
+)  # wide-baseline views: at 64x48 silhouette rounding alone gives ~6% free-space "violations" in validate
 
 
 @pytest.fixture(scope="module")
@@ -44,16 +55,25 @@ def raw(scene, tmp_path_factory):
     d = write_kubric(scene, base / "root")
     assert run_convert("kubric", base / "root", base / "out", "--max-side", "0", clip_length=L) == 0
     assert run_convert("kubric", base / "root", base / "small", "--max-side", "40", clip_length=L) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
-            "small": read_clips(base / "small")}
+    return {
+        "root": base / "root",
+        "dir": d,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "small": read_clips(base / "small"),
+    }
 
 
 @pytest.fixture(scope="module")
 def gcd(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("gcd")
     d, truth = write_gcd(scene.model, base / "root", 3, V, GCD_W, GCD_H, CFG.num_frames)
-    assert run_convert("kubric", base / "root", base / "out", "--max-side", "0", "--gcd-multiview-stride", "3",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "kubric", base / "root", base / "out", "--max-side", "0", "--gcd-multiview-stride", "3", clip_length=L
+        )
+        == 0
+    )
     return {"root": base / "root", "dir": d, "truth": truth, "out": base / "out", "clips": read_clips(base / "out")}
 
 
@@ -61,8 +81,21 @@ def gcd(scene, tmp_path_factory):
 def cot(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("cot")
     d = write_cotracker(scene, base / "root")
-    assert run_convert("kubric", base / "root", base / "out", "--max-side", "0", "--track-cap", "0", "--cotracker-fps",
-                       str(CFG.fps), clip_length=L) == 0
+    assert (
+        run_convert(
+            "kubric",
+            base / "root",
+            base / "out",
+            "--max-side",
+            "0",
+            "--track-cap",
+            "0",
+            "--cotracker-fps",
+            str(CFG.fps),
+            clip_length=L,
+        )
+        == 0
+    )
     return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out")}
 
 
@@ -78,14 +111,24 @@ def _world_from_object(model, kubric_id, t):
 def test_native_layout_raw(scene, raw):
     d = raw["dir"]
     T = CFG.num_frames
-    for kind, ext in (("rgba", "png"), ("depth", "tiff"), ("segmentation", "png"), ("forward_flow", "png"),
-                      ("backward_flow", "png"), ("object_coordinates", "png"), ("normal", "png")):
+    for kind, ext in (
+        ("rgba", "png"),
+        ("depth", "tiff"),
+        ("segmentation", "png"),
+        ("forward_flow", "png"),
+        ("backward_flow", "png"),
+        ("object_coordinates", "png"),
+        ("normal", "png"),
+    ):
         assert sorted(p.name for p in d.glob(f"{kind}_*.{ext}")) == [f"{kind}_{t:05d}.{ext}" for t in range(T)]
     meta = json.loads((d / "metadata.json").read_text())
     assert meta["metadata"]["resolution"] == [CFG.width, CFG.height] and meta["metadata"]["num_frames"] == T
     assert len(meta["instances"]) == len(scene.model.rigid_ids) and np.shape(meta["camera"]["quaternions"]) == (T, 4)
     ranges = json.loads((d / "data_ranges.json").read_text())
-    assert set(ranges) == {"forward_flow", "backward_flow"} and ranges["forward_flow"]["max"] > ranges["forward_flow"]["min"]
+    assert (
+        set(ranges) == {"forward_flow", "backward_flow"}
+        and ranges["forward_flow"]["max"] > ranges["forward_flow"]["min"]
+    )
     # depth: float32 TIFF of the distance along the ray (larger than z off-centre)
     with Image.open(d / "depth_00002.tiff") as im:
         assert im.mode == "F"
@@ -98,7 +141,9 @@ def test_native_layout_raw(scene, raw):
         assert im.mode == "P"
         np.testing.assert_array_equal(np.asarray(im), segment_ids(scene.model, scene.inst[2], z))
     flow = cv2.imread(str(d / "forward_flow_00000.png"), cv2.IMREAD_UNCHANGED)
-    assert flow.dtype == np.uint16 and flow.shape == (CFG.height, CFG.width, 3) and np.all(flow[..., 0] == 0)  # BGR: padding channel
+    assert (
+        flow.dtype == np.uint16 and flow.shape == (CFG.height, CFG.width, 3) and np.all(flow[..., 0] == 0)
+    )  # BGR: padding channel
 
 
 def test_native_layout_gcd_uses_gcds_own_keys(gcd):
@@ -159,7 +204,9 @@ def test_depth_ray_to_z_and_masks(scene, raw):
             np.testing.assert_array_equal((d["mask"] & MASK_SKY) > 0, ~has)
             inst = resize_nearest(segment_ids(scene.model, scene.inst[t], scene.depth_z[t]), size)
             np.testing.assert_array_equal(d["inst"], inst)
-            np.testing.assert_array_equal((d["mask"] & MASK_DYNAMIC) > 0, resize_nearest(scene.dynamic[t].astype(np.uint8), size) > 0)
+            np.testing.assert_array_equal(
+                (d["mask"] & MASK_DYNAMIC) > 0, resize_nearest(scene.dynamic[t].astype(np.uint8), size) > 0
+            )
     assert scene.dynamic.any()
 
 
@@ -187,13 +234,17 @@ def test_scene_flow_from_shards_vs_analytic(scene, raw):
     n, moving = 0, 0.0
     for c in raw["clips"]:
         idx = [c.meta(i)["frame_index"] for i in range(len(c))]
-        n += _check_flow_vs_analytic(c, scene.model, scene.world_from_cam[idx], scene.K_pix[0], scene.depth_z[idx], scene.inst[idx])
+        n += _check_flow_vs_analytic(
+            c, scene.model, scene.world_from_cam[idx], scene.K_pix[0], scene.depth_z[idx], scene.inst[idx]
+        )
         moving = max(moving, np.abs(c.scene_flow(0, len(c) - 1)[0]).max())
     assert n > 0 and moving > 0.01  # the objects really move
 
 
 def _decode_flow(path, rng):
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[..., ::-1][..., :2].astype(np.float64)  # RGB order: ch0 = d-row, ch1 = d-col
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[..., ::-1][..., :2].astype(
+        np.float64
+    )  # RGB order: ch0 = d-row, ch1 = d-col
     return img / 65535 * (rng["max"] - rng["min"]) + rng["min"]
 
 
@@ -210,7 +261,9 @@ def test_optical_flow_pngs_match_projected_shard_flow(raw):
                 flow, valid = c.scene_flow(i, j)
                 depth = c.frame(i, ["depth"])["depth"]
                 X = geometry.unproject_depth_z(depth, ms["K"], ms["cam2world"])
-                uv, z = geometry.project(geometry.transform_points(geometry.invert_rigid(mt["cam2world"]), X + flow), mt["K"])
+                uv, z = geometry.project(
+                    geometry.transform_points(geometry.invert_rigid(mt["cam2world"]), X + flow), mt["K"]
+                )
                 d_uv = uv - geometry.pixel_grid(ms["height"], ms["width"])
                 png = _decode_flow(d / f"{name}_{ms['frame_index']:05d}.png", ranges[name])
                 step = (ranges[name]["max"] - ranges[name]["min"]) / 65535
@@ -246,8 +299,16 @@ def test_doppler_vs_independent_computation(scene, raw):
             assert np.all(np.isnan(d["doppler"])) and m["doppler_next_frame_index"] is None
             continue
         has = scene.depth_z[t] > 0
-        want = _doppler_truth(scene.model, scene.depth_z[t].astype(np.float64), scene.K_pix[0], scene.world_from_cam[t],
-                              scene.world_from_cam[t + 1], d["inst"], t, 1 / CFG.fps)
+        want = _doppler_truth(
+            scene.model,
+            scene.depth_z[t].astype(np.float64),
+            scene.K_pix[0],
+            scene.world_from_cam[t],
+            scene.world_from_cam[t + 1],
+            d["inst"],
+            t,
+            1 / CFG.fps,
+        )
         np.testing.assert_allclose(d["doppler"][has], want[has], rtol=1e-3, atol=1e-3)
         assert np.all(np.isnan(d["doppler"][~has]))
     assert raw["clips"][0].meta(0)["doppler_units"] == "m/s"
@@ -257,7 +318,9 @@ def test_validate_and_index(raw, gcd, cot):
     for f in (raw, gcd, cot):
         assert validate.main([str(f["out"])]) == 0
     idx = read_index(raw["out"])
-    assert sorted(idx["fields"]) == sorted(["frame.json", "rgb.jpg", "depth.exr", "mask.png", "inst.png", "doppler.exr"])
+    assert sorted(idx["fields"]) == sorted(
+        ["frame.json", "rgb.jpg", "depth.exr", "mask.png", "inst.png", "doppler.exr"]
+    )
     assert idx["coverage"]["scene_flow"]["kind"] == "dense" and idx["coverage"]["depth"]["metric"] is True
     assert idx["coverage"]["tracks"]["kind"] == "absent"
     ci = read_index(cot["out"])
@@ -289,8 +352,17 @@ def test_gcd_cameras_clips_depth_and_flow(scene, gcd):
             v = c.meta(0)["camera"]
             assert {c.meta(i)["camera"] for i in range(len(c))} == {v}
             idx = [c.meta(i)["frame_index"] for i in range(len(c))]
-            assert _check_flow_vs_analytic(c, scene.model, truth[v]["world_from_cam"][idx], truth[v]["K"],
-                                           truth[v]["depth_z"][idx], truth[v]["inst"][idx]) > 0
+            assert (
+                _check_flow_vs_analytic(
+                    c,
+                    scene.model,
+                    truth[v]["world_from_cam"][idx],
+                    truth[v]["K"],
+                    truth[v]["depth_z"][idx],
+                    truth[v]["inst"][idx],
+                )
+                > 0
+            )
         else:
             assert sorted(c.meta(i)["camera"] for i in range(len(c))) == list(range(V))
             assert len({c.meta(i)["frame_index"] for i in range(len(c))}) == 1
@@ -305,9 +377,13 @@ def test_gcd_split_filter(scene, gcd, tmp_path):
     for p in (root / "data" / "scn02850").glob("scn00003_*"):
         p.rename(p.with_name(p.name.replace("scn00003", "scn02850")))
     shutil.copytree(gcd["root"] / "data" / "scn00003", root / "data" / "scn00003")
-    assert run_convert("kubric", root, tmp_path / "val", "--split", "val", "--gcd-multiview-stride", "0",
-                       clip_length=L) == 0
-    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["data/scn02850"]
+    assert (
+        run_convert("kubric", root, tmp_path / "val", "--split", "val", "--gcd-multiview-stride", "0", clip_length=L)
+        == 0
+    )
+    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == [
+        "data/scn02850"
+    ]
     with pytest.raises(SystemExit):
         run_convert("kubric", root, tmp_path / "x", "--split", "nonexistent", clip_length=L)
     man = manifests.load_manifest("kubric")
@@ -323,7 +399,11 @@ def test_gcd_split_filter(scene, gcd, tmp_path):
 def test_cotracker_tracks_match_truth(scene, cot):
     tr = scene.tracks
     stats = json.loads((cot["out"] / "scenes" / "scene_a.json").read_text())["stats"]
-    assert stats["depth_kind"] == "ray" and stats["pixel_offset"] == 0.5 and stats["convention_decision"].startswith("detected")
+    assert (
+        stats["depth_kind"] == "ray"
+        and stats["pixel_offset"] == 0.5
+        and stats["convention_decision"].startswith("detected")
+    )
     assert stats["depth_map_kind"] == "z"  # depths/ are z although coords_depth is ray distance
     annot = np.load(cot["dir"] / "scene_a.npy", allow_pickle=True).item()
     for c in cot["clips"]:
@@ -338,7 +418,9 @@ def test_cotracker_tracks_match_truth(scene, cot):
             assert np.abs(got["xyz"][v] - tr.xyz[t, rows][v]).max() <= 1e-4
             assert np.abs(got["uv"][v] - tr.uv[t, rows][v]).max() <= 1e-4
             # and uv is exactly the file's coords minus the raster offset
-            np.testing.assert_array_equal(got["uv"][v], (annot["coords"][rows, t].astype(np.float64) - 0.5).astype(np.float32)[v])
+            np.testing.assert_array_equal(
+                got["uv"][v], (annot["coords"][rows, t].astype(np.float64) - 0.5).astype(np.float32)[v]
+            )
 
 
 def _rel_depth_error(scene, clips):
@@ -382,8 +464,21 @@ def test_cotracker_depth_maps_are_z_whatever_coords_depth(scene, cot, tmp_path):
     annot = np.load(tmp_path / "root" / "nodepths" / "nodepths.npy", allow_pickle=True).item()
     lo, hi = (float(x) for x in annot["metadata"]["depth_range"])
     # the fixture's "dome" (no surface) sits at the top of the range: --max-depth below it marks it sky
-    assert run_convert("kubric", tmp_path / "root", tmp_path / "o", "--max-side", "0", "--track-cap", "0",
-                       "--max-depth", str(0.75 * hi), clip_length=L) == 0
+    assert (
+        run_convert(
+            "kubric",
+            tmp_path / "root",
+            tmp_path / "o",
+            "--max-side",
+            "0",
+            "--track-cap",
+            "0",
+            "--max-depth",
+            str(0.75 * hi),
+            clip_length=L,
+        )
+        == 0
+    )
     stats = json.loads((tmp_path / "o" / "scenes" / "nodepths.json").read_text())["stats"]
     assert (stats["depth_kind"], stats["depth_map_kind"]) == ("ray", "ray")
     clips = read_clips(tmp_path / "o")
@@ -394,8 +489,10 @@ def test_cotracker_depth_maps_are_z_whatever_coords_depth(scene, cot, tmp_path):
         z = scene.depth_z[d["meta"]["frame_index"]]
         assert np.abs(d["depth"] - z)[z > 0].max() <= step / 2 * 1.001 + 1e-6
         np.testing.assert_array_equal((d["mask"] & MASK_SKY) > 0, z == 0)
-    print(f"\nCoTracker depth vs truth: depths/ median {np.median(_rel_depth_error(scene, cot['clips'])):.2g}; "
-          f"dict uint16 median {np.median(rel):.2g}, p90 {np.percentile(rel, 90):.2g} (step {step * 1e3:.3f} mm)")
+    print(
+        f"\nCoTracker depth vs truth: depths/ median {np.median(_rel_depth_error(scene, cot['clips'])):.2g}; "
+        f"dict uint16 median {np.median(rel):.2g}, p90 {np.percentile(rel, 90):.2g} (step {step * 1e3:.3f} mm)"
+    )
     assert validate.main([str(tmp_path / "o")]) == 0
 
 
@@ -406,8 +503,16 @@ def test_cotracker_depth_scene_flow_and_doppler(scene, cot):
         np.testing.assert_allclose(d["depth"][z > 0], z[z > 0], rtol=1e-5)
         np.testing.assert_array_equal((d["mask"] & MASK_DYNAMIC) > 0, scene.dynamic[t])
         if t + 1 < CFG.num_frames:
-            want = _doppler_truth(scene.model, z.astype(np.float64), scene.K_pix[0], scene.world_from_cam[t],
-                                  scene.world_from_cam[t + 1], d["inst"], t, 1 / CFG.fps)
+            want = _doppler_truth(
+                scene.model,
+                z.astype(np.float64),
+                scene.K_pix[0],
+                scene.world_from_cam[t],
+                scene.world_from_cam[t + 1],
+                d["inst"],
+                t,
+                1 / CFG.fps,
+            )
             known = ~np.isnan(d["doppler"])
             bg = (z > 0) & (d["inst"] == 0)
             assert known[bg].all() and known.sum() > bg.sum()  # background + track pixels
@@ -415,12 +520,17 @@ def test_cotracker_depth_scene_flow_and_doppler(scene, cot):
             # elsewhere, the pixels a track wins (the format's sparse rule): the pixel's point moved by the
             # truth track's displacement to t + 1
             tr = scene.tracks
-            winners, pix = geometry.track_pixel_winners(tr.uv[t], tr.visible[t] & tr.valid[t + 1], CFG.height, CFG.width)
+            winners, pix = geometry.track_pixel_winners(
+                tr.uv[t], tr.visible[t] & tr.valid[t + 1], CFG.height, CFG.width
+            )
             row, col = np.divmod(pix, CFG.width)
             keep = (z[row, col] > 0) & ~bg[row, col]
             winners, row, col = winners[keep], row[keep], col[keep]
             K = scene.K_pix[0]
-            p = np.stack([(col - K[0, 2]) / K[0, 0], (row - K[1, 2]) / K[1, 1], np.ones(len(col))], -1) * z[row, col, None]
+            p = (
+                np.stack([(col - K[0, 2]) / K[0, 0], (row - K[1, 2]) / K[1, 1], np.ones(len(col))], -1)
+                * z[row, col, None]
+            )
             W0, W1 = scene.world_from_cam[t], scene.world_from_cam[t + 1]
             X1 = p @ W0[:3, :3].T + W0[:3, 3] + (tr.xyz[t + 1, winners] - tr.xyz[t, winners])
             p1 = (X1 - W1[:3, 3]) @ W1[:3, :3]
@@ -437,8 +547,21 @@ def test_cotracker_depth_scene_flow_and_doppler(scene, cot):
 
 
 def test_cotracker_resized(scene, cot, tmp_path):
-    assert run_convert("kubric", cot["root"], tmp_path / "o", "--max-side", "40", "--track-cap", "0", "--cotracker-fps",
-                       str(CFG.fps), clip_length=L) == 0
+    assert (
+        run_convert(
+            "kubric",
+            cot["root"],
+            tmp_path / "o",
+            "--max-side",
+            "40",
+            "--track-cap",
+            "0",
+            "--cotracker-fps",
+            str(CFG.fps),
+            clip_length=L,
+        )
+        == 0
+    )
     tr = scene.tracks
     for c in read_clips(tmp_path / "o"):
         frames = [c.meta(i)["frame_index"] for i in range(len(c))]
@@ -458,8 +581,10 @@ def test_cotracker_resized(scene, cot, tmp_path):
 
 def test_cotracker_detects_z_depth_and_opencv_pixels(scene, tmp_path):
     write_cotracker(scene, tmp_path / "root", "zseq", coords_depth_kind="z", pixel_offset=0.0)
-    assert run_convert("kubric", tmp_path / "root", tmp_path / "o", "--max-side", "0", "--track-cap", "0",
-                       clip_length=L) == 0
+    assert (
+        run_convert("kubric", tmp_path / "root", tmp_path / "o", "--max-side", "0", "--track-cap", "0", clip_length=L)
+        == 0
+    )
     stats = json.loads((tmp_path / "o" / "scenes" / "zseq.json").read_text())["stats"]
     assert (stats["depth_kind"], stats["pixel_offset"], stats["depth_map_kind"]) == ("z", 0.0, "z")
     c = read_clips(tmp_path / "o")[0]
@@ -548,22 +673,39 @@ def _swap_flow_channels(d: Path):
 RAW_FAILURES = {
     "truncated_rgba": (lambda d: truncate(d / "rgba_00003.png"), "rgba_00003.png", "truncated"),
     "missing_depth": (lambda d: (d / "depth_00004.tiff").unlink(), "depth_00004.tiff", "missing frame 4"),
-    "extra_frame": (lambda d: shutil.copy(d / "rgba_00000.png", d / "rgba_00006.png"), "extra_frame", "mismatched counts"),
+    "extra_frame": (
+        lambda d: shutil.copy(d / "rgba_00000.png", d / "rgba_00006.png"),
+        "extra_frame",
+        "mismatched counts",
+    ),
     "corrupt_depth": (lambda d: truncate(d / "depth_00002.tiff"), "depth_00002.tiff", "corrupt TIFF"),
     "uint8_depth": (_uint8_depth, "depth_00000.tiff", "float32"),
     "nan_depth": (_nan_depth, "depth_00001.tiff", "NaN or negative"),
     "rgb_segmentation": (_rgb_seg, "segmentation_00002.png", "palette"),
     "unknown_segment": (_big_seg, "segmentation_00002.png", "segment id 9"),
     "corrupt_metadata": (lambda d: truncate(d / "metadata.json"), "metadata.json", "corrupt JSON"),
-    "no_instances_key": (lambda d: _edit_meta(d, lambda m: m.pop("instances")), "metadata.json", "missing key 'instances'"),
-    "short_camera": (lambda d: _edit_meta(d, lambda m: m["camera"].update(positions=m["camera"]["positions"][:-1])),
-                     "metadata.json", "camera has 5 positions"),
-    "non_unit_quaternion": (lambda d: _edit_meta(d, lambda m: m["instances"][0]["quaternions"][2].__setitem__(0, 3.0)),
-                            "metadata.json", "not unit quaternions"),
+    "no_instances_key": (
+        lambda d: _edit_meta(d, lambda m: m.pop("instances")),
+        "metadata.json",
+        "missing key 'instances'",
+    ),
+    "short_camera": (
+        lambda d: _edit_meta(d, lambda m: m["camera"].update(positions=m["camera"]["positions"][:-1])),
+        "metadata.json",
+        "camera has 5 positions",
+    ),
+    "non_unit_quaternion": (
+        lambda d: _edit_meta(d, lambda m: m["instances"][0]["quaternions"][2].__setitem__(0, 3.0)),
+        "metadata.json",
+        "not unit quaternions",
+    ),
     "swapped_flow_channels": (_swap_flow_channels, "forward_flow_00000.png", "optical flow disagrees"),
     "no_data_ranges": (lambda d: (d / "data_ranges.json").unlink(), "data_ranges.json", "missing"),
-    "inconsistent_K": (lambda d: _edit_meta(d, lambda m: m["camera"]["K"][0].__setitem__(0, 2.0)), "metadata.json",
-                       "disagrees with focal_length"),
+    "inconsistent_K": (
+        lambda d: _edit_meta(d, lambda m: m["camera"]["K"][0].__setitem__(0, 2.0)),
+        "metadata.json",
+        "disagrees with focal_length",
+    ),
 }
 
 
@@ -624,7 +766,10 @@ def test_gcd_and_cotracker_failures(scene, gcd, tmp_path):
     np.save(croot / "float_depth" / "float_depth.npy", np.array(a, dtype=object), allow_pickle=True)
     assert run_convert("kubric", croot, tmp_path / "co", clip_length=L) == 1
     failed = {r["scene"]: r for r in json.loads((tmp_path / "co" / "report.json").read_text())["failed"]}
-    assert failed["short_frames"]["file"].endswith("short_frames/frames") and "mismatched counts" in failed["short_frames"]["error"]
+    assert (
+        failed["short_frames"]["file"].endswith("short_frames/frames")
+        and "mismatched counts" in failed["short_frames"]["error"]
+    )
     assert failed["no_coords"]["file"].endswith("no_coords.npy") and "coords_depth" in failed["no_coords"]["error"]
     assert failed["no_range"]["file"].endswith("no_range.npy") and "metadata.depth_range" in failed["no_range"]["error"]
     assert failed["float_depth"]["file"].endswith("float_depth.npy") and "uint16" in failed["float_depth"]["error"]
@@ -641,14 +786,20 @@ def test_gcd_json_needs_scene_and_raw_needs_metadata(scene, gcd, raw, tmp_path):
     p.write_text(json.dumps(meta))
     assert run_convert("kubric", groot, tmp_path / "go", clip_length=L) == 1
     rec = json.loads((tmp_path / "go" / "report.json").read_text())["failed"][0]
-    assert rec["file"].endswith("scn00003_p0_v1.json") and "missing key 'scene'" in rec["error"] and "GCD" in rec["error"]
+    assert (
+        rec["file"].endswith("scn00003_p0_v1.json") and "missing key 'scene'" in rec["error"] and "GCD" in rec["error"]
+    )
     meta_raw = json.loads((raw["dir"] / "metadata.json").read_text())
     assert "metadata" in meta_raw and "scene" not in meta_raw and len(raw["clips"]) == 2
 
 
 def test_moving_threshold_is_effective(raw, tmp_path):
-    assert run_convert("kubric", raw["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "100",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "kubric", raw["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "100", clip_length=L
+        )
+        == 0
+    )
     assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in iter_frames(read_clips(tmp_path / "o"), ("mask",)))
 
 

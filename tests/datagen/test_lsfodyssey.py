@@ -26,12 +26,22 @@ def scene():
 def fx(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("lsf")
     d = write_lsfodyssey(scene, base / "root", "test", "seq_a", "000003")
-    assert run_convert("lsfodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
-                       clip_length=L) == 0
-    assert run_convert("lsfodyssey", base / "root", base / "small", "--max-side", "100", "--track-cap", "0",
-                       clip_length=L) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "small": base / "small",
-            "clips": read_clips(base / "out"), "small_clips": read_clips(base / "small")}
+    assert (
+        run_convert("lsfodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0", clip_length=L)
+        == 0
+    )
+    assert (
+        run_convert("lsfodyssey", base / "root", base / "small", "--max-side", "100", "--track-cap", "0", clip_length=L)
+        == 0
+    )
+    return {
+        "root": base / "root",
+        "dir": d,
+        "out": base / "out",
+        "small": base / "small",
+        "clips": read_clips(base / "out"),
+        "small_clips": read_clips(base / "small"),
+    }
 
 
 def test_native_layout(scene, fx):
@@ -86,7 +96,9 @@ def test_output_validates_and_declares_coverage(fx):
     assert validate.main([str(fx["out"])]) == 0
     assert validate.main([str(fx["small"])]) == 0
     cov = json.loads((fx["out"] / "index.json").read_text())["coverage"]
-    assert cov["tracks"]["kind"] == "sparse" and cov["pose"]["kind"] == "dense" and cov["dynamic_mask"]["kind"] == "absent"
+    assert (
+        cov["tracks"]["kind"] == "sparse" and cov["pose"]["kind"] == "dense" and cov["dynamic_mask"]["kind"] == "absent"
+    )
     with pytest.raises(ValueError):
         LSFOdysseyOptions(pixel_centres="centre")
 

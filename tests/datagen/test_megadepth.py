@@ -13,6 +13,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from convert_testlib import (
+    convert_cmd,
+    iter_frames,
+    kill_after_first_scene_then_resume,
+    read_clips,
+    run_cli,
+    run_convert,
+    shard_hashes,
+)
 
 import manifests
 from datagen import geometry, validate
@@ -23,8 +32,6 @@ from datagen.converters.multiview import covisible_groups, neighbours_from_score
 from datagen.format import MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.megadepth import SfMCameraSpec, image_name, render_views, write_megadepth
-from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
-                             run_convert, shard_hashes)
 
 CFG = SceneConfig(seed=3, width=128, height=96, num_frames=7, num_rigid=0, num_nonrigid=0)
 SCALE = 2.5  # SfM units
@@ -75,6 +82,7 @@ def _model_distortion(cam: SfMCameraSpec):
         def radial(u, v):
             r2 = u * u + v * v
             return u * (k1 * r2 + k2 * r2 * r2), v * (k1 * r2 + k2 * r2 * r2)
+
         return p[0], p[0], p[1], p[2], radial
     if cam.model == "OPENCV":
         k1, k2, p1, p2 = p[4:]
@@ -83,6 +91,7 @@ def _model_distortion(cam: SfMCameraSpec):
             r2 = u * u + v * v
             rad = k1 * r2 + k2 * r2 * r2
             return u * rad + 2 * p1 * u * v + p2 * (r2 + 2 * u * u), v * rad + 2 * p2 * u * v + p1 * (r2 + 2 * v * v)
+
         return p[0], p[1], p[2], p[3], opencv
     raise ValueError(cam.model)
 
@@ -164,32 +173,58 @@ def views(scene, dense_cams):
 def truth(scene, views):
     w2c = scene.world_from_cam.copy()
     w2c[:, :3, 3] *= SCALE
-    return {"world_from_cam": w2c, "depth": [(v.depth_z * np.float32(SCALE)).astype(np.float32) for v in views],
-            "K": [v.K for v in views]}
+    return {
+        "world_from_cam": w2c,
+        "depth": [(v.depth_z * np.float32(SCALE)).astype(np.float32) for v in views],
+        "K": [v.K for v in views],
+    }
 
 
 @pytest.fixture(scope="module")
 def conv(scene, views, tmp_path_factory):
     base = tmp_path_factory.mktemp("mega")
-    d = write_megadepth(scene, base / "root", "0015", scale=SCALE, sfm_cameras=SFM_CAMERAS, views=views,
-                        ordinal_view=ORDINAL)
+    d = write_megadepth(
+        scene, base / "root", "0015", scale=SCALE, sfm_cameras=SFM_CAMERAS, views=views, ordinal_view=ORDINAL
+    )
     assert run_convert("megadepth", base / "root", base / "native", "--max-side", "0", clip_length=L) == 0
     assert run_convert("megadepth", base / "root", base / "small", "--max-side", "112", clip_length=L) == 0
     stats = json.loads((base / "native" / "scenes" / "0015-dense0.json").read_text())["stats"]
-    return {"root": base / "root", "dir": d, "native": read_clips(base / "native"), "small": read_clips(base / "small"),
-            "out_native": base / "native", "out_small": base / "small", "stats": stats}
+    return {
+        "root": base / "root",
+        "dir": d,
+        "native": read_clips(base / "native"),
+        "small": read_clips(base / "small"),
+        "out_native": base / "native",
+        "out_small": base / "small",
+        "stats": stats,
+    }
 
 
 @pytest.fixture(scope="module")
 def noobs(scene, views, tmp_path_factory):
     """The same views with an images.txt without any 2D-3D observation (and no 3D points)."""
     base = tmp_path_factory.mktemp("mega_noobs")
-    d = write_megadepth(scene, base / "root", "0016", scale=SCALE, sfm_cameras=SFM_CAMERAS, views=views,
-                        ordinal_view=ORDINAL, observations=False)
+    d = write_megadepth(
+        scene,
+        base / "root",
+        "0016",
+        scale=SCALE,
+        sfm_cameras=SFM_CAMERAS,
+        views=views,
+        ordinal_view=ORDINAL,
+        observations=False,
+    )
     rc = run_convert("megadepth", base / "root", base / "out", "--max-side", "0", clip_length=L)
     rec = json.loads((base / "out" / "scenes" / "0016-dense0.json").read_text())
-    return {"rc": rc, "root": base / "root", "dir": d, "out": base / "out", "rec": rec, "clips": read_clips(base / "out"),
-            "report": json.loads((base / "out" / "report.json").read_text())}
+    return {
+        "rc": rc,
+        "root": base / "root",
+        "dir": d,
+        "out": base / "out",
+        "rec": rec,
+        "clips": read_clips(base / "out"),
+        "report": json.loads((base / "out" / "report.json").read_text()),
+    }
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -201,7 +236,9 @@ def test_native_layout(conv, dense_cams):
     d = conv["dir"]
     T = CFG.num_frames
     assert sorted(p.name for p in (d / "dense0" / "imgs").iterdir()) == sorted(image_name(t) for t in range(T))
-    assert sorted(p.name for p in (d / "dense0" / "depths").iterdir()) == sorted(Path(image_name(t)).stem + ".h5" for t in range(T))
+    assert sorted(p.name for p in (d / "dense0" / "depths").iterdir()) == sorted(
+        Path(image_name(t)).stem + ".h5" for t in range(T)
+    )
     model = d / "sparse" / "manhattan" / "0"
     cams = (model / "cameras.txt").read_text().splitlines()
     assert cams[0].startswith("# Camera list") and cams[2] == f"# Number of cameras: {T}" and len(cams) == 3 + T
@@ -268,7 +305,9 @@ def test_intrinsics_are_colmaps_undistorted_camera_after_resize(conv, truth, den
             m = c.meta(i)
             t = _view(m)
             _, W, H = dense_cams[t]
-            np.testing.assert_allclose(m["K"], geometry.resize_K(truth["K"][t], m["width"] / W, m["height"] / H), rtol=0, atol=1e-9)
+            np.testing.assert_allclose(
+                m["K"], geometry.resize_K(truth["K"][t], m["width"] / W, m["height"] / H), rtol=0, atol=1e-9
+            )
             cam = SFM_CAMERAS[t]
             assert m["sfm_camera_model"] == cam.model
             n_pinhole = {"SIMPLE_PINHOLE": 3, "PINHOLE": 4, "SIMPLE_RADIAL": 3, "RADIAL": 3, "OPENCV": 4}[cam.model]
@@ -312,10 +351,33 @@ def test_depth_reprojects_across_views_as_the_truth(conv, truth, dense_cams):
                 if a == b:
                     continue
                 tb = _view(mb)
-                want = _land(depths[a], ys, xs, truth["K"][ta], truth["world_from_cam"][ta], truth["K"][tb], truth["world_from_cam"][tb])
-                got = _land(depths[a], ys, xs, np.array(ma["K"]), np.array(ma["cam2world"]), np.array(mb["K"]), np.array(mb["cam2world"]))
-                old = _land(depths[a], ys, xs, old_rule_K(SFM_CAMERAS[ta], *dense_cams[ta][1:]), truth["world_from_cam"][ta],
-                            old_rule_K(SFM_CAMERAS[tb], *dense_cams[tb][1:]), truth["world_from_cam"][tb])
+                want = _land(
+                    depths[a],
+                    ys,
+                    xs,
+                    truth["K"][ta],
+                    truth["world_from_cam"][ta],
+                    truth["K"][tb],
+                    truth["world_from_cam"][tb],
+                )
+                got = _land(
+                    depths[a],
+                    ys,
+                    xs,
+                    np.array(ma["K"]),
+                    np.array(ma["cam2world"]),
+                    np.array(mb["K"]),
+                    np.array(mb["cam2world"]),
+                )
+                old = _land(
+                    depths[a],
+                    ys,
+                    xs,
+                    old_rule_K(SFM_CAMERAS[ta], *dense_cams[ta][1:]),
+                    truth["world_from_cam"][ta],
+                    old_rule_K(SFM_CAMERAS[tb], *dense_cams[tb][1:]),
+                    truth["world_from_cam"][tb],
+                )
                 inside = np.isfinite(want).all(axis=1) & (np.abs(want).max(axis=1) < 1e3)
                 worst_new = max(worst_new, float(np.abs(got - want)[inside].max()))
                 worst_old = max(worst_old, float(np.abs(old - want)[inside].max()))
@@ -365,7 +427,9 @@ def test_ordinal_reason():
 def _points_by_image(model: Path) -> dict[int, set[int]]:
     """Independent read of images.txt's POINT3D_IDs (every third number of the 2D-point lines)."""
     lines = [ln for ln in (model / "images.txt").read_text().splitlines() if not ln.startswith("#")]
-    return {int(a.split()[0]): {int(float(x)) for x in b.split()[2::3]} - {-1} for a, b in zip(lines[0::2], lines[1::2])}
+    return {
+        int(a.split()[0]): {int(float(x)) for x in b.split()[2::3]} - {-1} for a, b in zip(lines[0::2], lines[1::2])
+    }
 
 
 def test_covisibility_is_shared_point_fraction(conv):
@@ -384,8 +448,17 @@ def test_covisibility_is_shared_point_fraction(conv):
 
 def test_clips_are_best_neighbours_without_the_ordinal_view(conv):
     pts = _points_by_image(conv["dir"] / "sparse" / "manhattan" / "0")
-    nb = {v: sorted(((j, len(pts[v] & pts[j]) / len(pts[v])) for j in pts if j != v and len(pts[v] & pts[j]) / len(pts[v]) > 0.01),
-                    key=lambda t: (-t[1], t[0])) for v in pts}
+    nb = {
+        v: sorted(
+            (
+                (j, len(pts[v] & pts[j]) / len(pts[v]))
+                for j in pts
+                if j != v and len(pts[v] & pts[j]) / len(pts[v]) > 0.01
+            ),
+            key=lambda t: (-t[1], t[0]),
+        )
+        for v in pts
+    }
     bad = 10 + 2 * ORDINAL
     groups = [[v for v in g if v != bad] for g in covisible_groups(nb, L)]
     got = [[c.meta(i)["frame_index"] for i in range(len(c))] for c in conv["native"]]
@@ -396,7 +469,9 @@ def test_clips_are_best_neighbours_without_the_ordinal_view(conv):
 def test_scene_flow_static_zero_and_not_metric(conv):
     for c in conv["small"]:
         cov = c.meta(0)["coverage"]
-        assert cov.get("scene_flow").kind == "static_zero" and not cov.get("depth").metric and not cov.get("pose").metric
+        assert (
+            cov.get("scene_flow").kind == "static_zero" and not cov.get("depth").metric and not cov.get("pose").metric
+        )
         for s in range(len(c)):
             flow, valid = c.scene_flow(s, (s + 1) % len(c))
             assert np.all(flow == 0) and valid.any()
@@ -416,7 +491,9 @@ def test_no_observations_falls_back_to_depth_reprojection(noobs, truth):
     assert noobs["rc"] == 0, noobs["report"]
     stats = noobs["rec"]["stats"]
     assert stats["covisibility_source"] == "depth_reprojection" and stats["sfm_covisible_views"] == 0
-    assert stats["source_frames"] == CFG.num_frames and stats["views_written"] == CFG.num_frames - 1  # all but the ordinal map
+    assert (
+        stats["source_frames"] == CFG.num_frames and stats["views_written"] == CFG.num_frames - 1
+    )  # all but the ordinal map
     assert list(stats["ordinal_maps_skipped"]) == [f"0016/dense0/depths/{Path(image_name(ORDINAL)).stem}.h5"]
     frames = noobs["report"]["converted"][0]["frames"]
     assert frames > 0 and frames == sum(len(c) for c in noobs["clips"])
@@ -431,8 +508,14 @@ def test_no_observations_falls_back_to_depth_reprojection(noobs, truth):
             assert set(m["covisibility"]) == set(range(len(c))) - {i}
             for k, score in m["covisibility"].items():
                 b = views[k]
-                want = geometry.covisibility_score(truth["depth"][a], truth["K"][a], truth["world_from_cam"][a],
-                                                   truth["depth"][b], truth["K"][b], truth["world_from_cam"][b])
+                want = geometry.covisibility_score(
+                    truth["depth"][a],
+                    truth["K"][a],
+                    truth["world_from_cam"][a],
+                    truth["depth"][b],
+                    truth["K"][b],
+                    truth["world_from_cam"][b],
+                )
                 assert score == pytest.approx(want, abs=1e-6)
                 n_pairs += 1
         # the reference's neighbours are covisible with it
@@ -467,7 +550,9 @@ def test_no_observations_with_sfm_points_forced_is_a_failure_not_an_empty_succes
     assert "0 frames from 7 source frames" in rep["failed"][0]["error"]
     assert "FAILED 0016/dense0" in capsys.readouterr().out
     rec = json.loads((tmp_path / "o" / "scenes" / "0016-dense0.json").read_text())
-    assert rec["status"] == "failed" and rec["stats"]["covisibility_source"] == "sfm_points" and rec["stats"]["clips"] == 0
+    assert (
+        rec["status"] == "failed" and rec["stats"]["covisibility_source"] == "sfm_points" and rec["stats"]["clips"] == 0
+    )
 
 
 def test_validate_passes_with_reprojection(conv):
@@ -492,11 +577,16 @@ def test_split_and_manifest(conv, tmp_path):
     root = tmp_path / "root"
     shutil.copytree(conv["dir"], root / "0015")
     shutil.copytree(conv["dir"], root / "0100")
-    assert run_convert("megadepth", root, tmp_path / "val", "--split", "val",
-                       clip_length=L) == 0  # the ordinal view is skipped, not a failure
-    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["0015/dense0"]
+    assert (
+        run_convert("megadepth", root, tmp_path / "val", "--split", "val", clip_length=L) == 0
+    )  # the ordinal view is skipped, not a failure
+    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == [
+        "0015/dense0"
+    ]
     assert run_convert("megadepth", root, tmp_path / "train", "--split", "train", clip_length=L) == 0
-    assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == ["0100/dense0"]
+    assert [r["scene"] for r in json.loads((tmp_path / "train" / "report.json").read_text())["converted"]] == [
+        "0100/dense0"
+    ]
     man = manifests.load_manifest("megadepth")
     assert man["splits"]["val"]["scenes"] == ["0015", "0022"] and man["source"]["metric"] is False
 
@@ -531,20 +621,41 @@ def _model(d):
 
 
 FAILURES = {
-    "header_count": (lambda d: _edit(_model(d) / "images.txt", _drop_last_image), "sparse/manhattan/0/images.txt",
-                     "COLMAP header mismatch: header says 7 records, the file holds 6"),
-    "header_columns": (lambda d: _edit(_model(d) / "cameras.txt", lambda t: t.replace("PARAMS[]", "FOCAL, PP")),
-                       "sparse/manhattan/0/cameras.txt", "COLMAP header mismatch: column lines"),
-    "points_header": (lambda d: _edit(_model(d) / "points3D.txt", lambda t: t.replace("Number of points: ", "Number of points: 9")),
-                      "sparse/manhattan/0/points3D.txt", "COLMAP header mismatch"),
-    "missing_depth": (lambda d: (d / "dense0" / "depths" / (Path(image_name(2)).stem + ".h5")).unlink(),
-                      f"dense0/depths/{Path(image_name(2)).stem}.h5", "missing depth of image"),
-    "truncated_h5": (lambda d: (d / "dense0" / "depths" / (Path(image_name(1)).stem + ".h5")).write_bytes(b"\x89HDF\r\n"),
-                     f"dense0/depths/{Path(image_name(1)).stem}.h5", "unreadable depth .h5"),
-    "unknown_model": (lambda d: _edit(_model(d) / "cameras.txt", lambda t: t.replace("SIMPLE_RADIAL", "FOV", 1)),
-                      "sparse/manhattan/0/cameras.txt", "model FOV not supported"),
-    "bad_points": (lambda d: _edit(_model(d) / "images.txt", lambda t: t.replace(" -1\n", " \n", 1)),
-                   "sparse/manhattan/0/images.txt", "not in triplets"),
+    "header_count": (
+        lambda d: _edit(_model(d) / "images.txt", _drop_last_image),
+        "sparse/manhattan/0/images.txt",
+        "COLMAP header mismatch: header says 7 records, the file holds 6",
+    ),
+    "header_columns": (
+        lambda d: _edit(_model(d) / "cameras.txt", lambda t: t.replace("PARAMS[]", "FOCAL, PP")),
+        "sparse/manhattan/0/cameras.txt",
+        "COLMAP header mismatch: column lines",
+    ),
+    "points_header": (
+        lambda d: _edit(_model(d) / "points3D.txt", lambda t: t.replace("Number of points: ", "Number of points: 9")),
+        "sparse/manhattan/0/points3D.txt",
+        "COLMAP header mismatch",
+    ),
+    "missing_depth": (
+        lambda d: (d / "dense0" / "depths" / (Path(image_name(2)).stem + ".h5")).unlink(),
+        f"dense0/depths/{Path(image_name(2)).stem}.h5",
+        "missing depth of image",
+    ),
+    "truncated_h5": (
+        lambda d: (d / "dense0" / "depths" / (Path(image_name(1)).stem + ".h5")).write_bytes(b"\x89HDF\r\n"),
+        f"dense0/depths/{Path(image_name(1)).stem}.h5",
+        "unreadable depth .h5",
+    ),
+    "unknown_model": (
+        lambda d: _edit(_model(d) / "cameras.txt", lambda t: t.replace("SIMPLE_RADIAL", "FOV", 1)),
+        "sparse/manhattan/0/cameras.txt",
+        "model FOV not supported",
+    ),
+    "bad_points": (
+        lambda d: _edit(_model(d) / "images.txt", lambda t: t.replace(" -1\n", " \n", 1)),
+        "sparse/manhattan/0/images.txt",
+        "not in triplets",
+    ),
 }
 
 
@@ -578,16 +689,22 @@ def test_failure_names_file_and_reason(failures, case):
 
 
 def test_images_txt_reader_keeps_empty_point_lines(tmp_path):
-    hdr = ("# Image list with two lines of data per image:\n#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
-           "#   POINTS2D[] as (X, Y, POINT3D_ID)\n# Number of images: 2, mean observations per image: 0.5\n")
+    hdr = (
+        "# Image list with two lines of data per image:\n#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
+        "#   POINTS2D[] as (X, Y, POINT3D_ID)\n# Number of images: 2, mean observations per image: 0.5\n"
+    )
     (tmp_path / "images.txt").write_text(hdr + "1 1 0 0 0 0 0 0 1 a.jpg\n\n2 1 0 0 0 1 2 3 1 b c.jpg\n1.5 2.5 7\n")
     im = read_images(tmp_path / "images.txt")
     assert im[1].point3d_ids.tolist() == [] and im[2].point3d_ids.tolist() == [7] and im[2].name == "b c.jpg"
     np.testing.assert_allclose(im[2].cam_from_world[:3, 3], [1, 2, 3])
-    (tmp_path / "images.txt").write_text(hdr.replace("Number of images: 2", "Number of images: 3") + "1 1 0 0 0 0 0 0 1 a.jpg\n\n")
+    (tmp_path / "images.txt").write_text(
+        hdr.replace("Number of images: 2", "Number of images: 3") + "1 1 0 0 0 0 0 0 1 a.jpg\n\n"
+    )
     with pytest.raises(ConversionError, match="header says 3 records"):
         read_images(tmp_path / "images.txt")
-    (tmp_path / "images.txt").write_text("\n".join(hdr.split("\n")[:3]) + "\n1 1 0 0 0 0 0 0 1 a.jpg\n\n")  # no count line
+    (tmp_path / "images.txt").write_text(
+        "\n".join(hdr.split("\n")[:3]) + "\n1 1 0 0 0 0 0 0 1 a.jpg\n\n"
+    )  # no count line
     assert list(read_images(tmp_path / "images.txt")) == [1]
 
 
@@ -607,13 +724,16 @@ def test_kill_then_resume_gives_the_same_shards(conv, tmp_path):
     assert shard_hashes(killed) == shard_hashes(clean) and len(shard_hashes(clean)) == 24
 
 
-@pytest.mark.parametrize("model, params, dropped", [
-    ("SIMPLE_PINHOLE", [500.0, 320.0, 240.0], []),
-    ("PINHOLE", [500.0, 510.0, 320.0, 240.0], []),
-    ("SIMPLE_RADIAL", [500.0, 320.0, 240.0, 1e-3], [1e-3]),
-    ("RADIAL", [500.0, 320.0, 240.0, 1e-3, -2e-4], [1e-3, -2e-4]),
-    ("OPENCV", [500.0, 510.0, 320.0, 240.0, 0.1, -0.02, 1e-3, 2e-3], [0.1, -0.02, 1e-3, 2e-3]),  # k1 k2 p1 p2
-])
+@pytest.mark.parametrize(
+    "model, params, dropped",
+    [
+        ("SIMPLE_PINHOLE", [500.0, 320.0, 240.0], []),
+        ("PINHOLE", [500.0, 510.0, 320.0, 240.0], []),
+        ("SIMPLE_RADIAL", [500.0, 320.0, 240.0, 1e-3], [1e-3]),
+        ("RADIAL", [500.0, 320.0, 240.0, 1e-3, -2e-4], [1e-3, -2e-4]),
+        ("OPENCV", [500.0, 510.0, 320.0, 240.0, 0.1, -0.02, 1e-3, 2e-3], [0.1, -0.02, 1e-3, 2e-3]),  # k1 k2 p1 p2
+    ],
+)
 def test_dropped_distortion_is_what_follows_the_pinhole_parameters(model, params, dropped):
     from datagen.converters.megadepth import SfMCamera
 

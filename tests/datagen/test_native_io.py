@@ -10,12 +10,22 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from convert_testlib import truncate
 from PIL import Image
 
 from datagen.converters.base import ConversionError
-from datagen.converters.native_io import (UnexpectedLayout, check_png, decode_jpg, read_bytes, read_jpg, read_json,
-                                          read_palette_indices, read_pil, read_png, read_png_rgb)
-from convert_testlib import truncate
+from datagen.converters.native_io import (
+    UnexpectedLayout,
+    check_png,
+    decode_jpg,
+    read_bytes,
+    read_jpg,
+    read_json,
+    read_palette_indices,
+    read_pil,
+    read_png,
+    read_png_rgb,
+)
 
 H, W = 12, 16
 
@@ -41,7 +51,7 @@ def _corrupt(p: Path, head: int, tail: int) -> Path:
     """Keep the first ``head`` and last ``tail`` bytes (the markers), scramble the rest."""
     data = p.read_bytes()
     noise = np.random.default_rng(0).integers(0, 256, len(data) - head - tail, dtype=np.uint8).tobytes()
-    p.write_bytes(data[:head] + noise + data[len(data) - tail:])
+    p.write_bytes(data[:head] + noise + data[len(data) - tail :])
     return p
 
 

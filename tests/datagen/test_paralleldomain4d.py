@@ -9,13 +9,13 @@ import json
 
 import numpy as np
 import pytest
+from convert_testlib import iter_frames, read_clips, run_convert
 
 from datagen import validate
 from datagen.format import MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.paralleldomain4d import frame_number, write_paralleldomain4d
-from convert_testlib import iter_frames, read_clips, run_convert
 
 W, H, T, L = 64, 48, 4, 2
 DROP = (1, 2)  # camera1's frame 2 has no rgb file

@@ -16,6 +16,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from convert_testlib import (
+    convert_cmd,
+    iter_frames,
+    kill_after_first_scene_then_resume,
+    read_clips,
+    run_cli,
+    run_convert,
+    shard_hashes,
+    truncate,
+)
 from PIL import Image
 
 import manifests
@@ -27,8 +37,6 @@ from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.pointodyssey import encode_depth, mask_ids, write_pointodyssey
-from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
-                             run_convert, shard_hashes, truncate)
 
 CFG = SceneConfig(seed=1, width=160, height=90, num_frames=10, fps=30.0)
 FPS = 30.0
@@ -51,22 +59,41 @@ def f16(scene, tmp_path_factory):
     """Native layout (float16 annotations, as released) and its conversion at native size, no track cap."""
     base = tmp_path_factory.mktemp("f16")
     d = write_pointodyssey(scene, base / "root", "train")
-    assert run_convert("pointodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
-                       clip_length=L) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
-            "anno": dict(np.load(d / "anno.npz"))}
+    assert (
+        run_convert("pointodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0", clip_length=L)
+        == 0
+    )
+    return {
+        "root": base / "root",
+        "dir": d,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "anno": dict(np.load(d / "anno.npz")),
+    }
 
 
 @pytest.fixture(scope="module")
 def f32(scene, tmp_path_factory):
     base = tmp_path_factory.mktemp("f32")
     d = write_pointodyssey(scene, base / "root", "train", anno_dtype=np.float32)
-    assert run_convert("pointodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
-                       clip_length=L) == 0
-    assert run_convert("pointodyssey", base / "root", base / "small", "--max-side", "100", "--track-cap", "0",
-                       clip_length=L) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
-            "small": read_clips(base / "small"), "anno": dict(np.load(d / "anno.npz"))}
+    assert (
+        run_convert("pointodyssey", base / "root", base / "out", "--max-side", "0", "--track-cap", "0", clip_length=L)
+        == 0
+    )
+    assert (
+        run_convert(
+            "pointodyssey", base / "root", base / "small", "--max-side", "100", "--track-cap", "0", clip_length=L
+        )
+        == 0
+    )
+    return {
+        "root": base / "root",
+        "dir": d,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "small": read_clips(base / "small"),
+        "anno": dict(np.load(d / "anno.npz")),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -90,8 +117,12 @@ def _rows(scene, frames):
 def test_native_layout_is_pointodyssey_v12(scene, f16):
     d, anno = f16["dir"], f16["anno"]
     T, H, W = scene.depth_z.shape
-    for sub, pat in (("rgbs", "rgb_{:05d}.jpg"), ("depths", "depth_{:05d}.png"), ("masks", "mask_{:05d}.png"),
-                     ("normals", "normal_{:05d}.jpg")):
+    for sub, pat in (
+        ("rgbs", "rgb_{:05d}.jpg"),
+        ("depths", "depth_{:05d}.png"),
+        ("masks", "mask_{:05d}.png"),
+        ("normals", "normal_{:05d}.jpg"),
+    ):
         assert sorted(p.name for p in (d / sub).iterdir()) == [pat.format(t) for t in range(T)]
     assert set(anno) == {"trajs_2d", "trajs_3d", "visibs", "valids", "intrinsics", "extrinsics"}
     assert all(a.dtype == np.float16 for a in anno.values())
@@ -102,11 +133,14 @@ def test_native_layout_is_pointodyssey_v12(scene, f16):
     # raster convention: cx = OpenCV cx + 0.5 = W / 2 (point_odyssey render_animal.py get_calibration_matrix_K_from_blender,
     # and gen_tracking.py tracking projects trajs_2d with that K and floors it to the pixel index); extrinsics world-to-camera
     np.testing.assert_array_equal(anno["intrinsics"][:, 0, 2], np.float16(W / 2))
-    np.testing.assert_allclose(anno["extrinsics"].astype(np.float64) @ scene.world_from_cam, np.broadcast_to(np.eye(4), (T, 4, 4)),
-                               atol=3e-3)
+    np.testing.assert_allclose(
+        anno["extrinsics"].astype(np.float64) @ scene.world_from_cam, np.broadcast_to(np.eye(4), (T, 4, 4)), atol=3e-3
+    )
     tr = scene.tracks
     vis = tr.valid[..., None]
-    np.testing.assert_array_equal(anno["trajs_2d"][vis.repeat(2, -1)], (tr.uv + 0.5).astype(np.float16)[vis.repeat(2, -1)])
+    np.testing.assert_array_equal(
+        anno["trajs_2d"][vis.repeat(2, -1)], (tr.uv + 0.5).astype(np.float16)[vis.repeat(2, -1)]
+    )
     assert np.all(np.isinf(anno["trajs_2d"][~tr.valid]))
     # depth: uint16, floor(z * 65535 / 1000), no surface -> 65535; masks: palette indices = instance + 1
     raw = cv2.imread(str(d / "depths" / "depth_00003.png"), cv2.IMREAD_UNCHANGED)
@@ -151,7 +185,9 @@ def test_poses_through_float16_measured_and_bounded(scene, f16):
         t_true = geometry.invert_rigid(G)[:3, 3]
         assert rot_err[-1] <= 2 * 2.0**-12
         assert pos_err[-1] <= np.sqrt(3) * ulp16(t_true).max() / 2 + 3 * 2 * 2.0**-12 * np.linalg.norm(t_true)
-    print(f"\nPointOdyssey float16 extrinsics: max |dR| = {max(rot_err):.2e}, max camera centre error = {max(pos_err):.2e} m")
+    print(
+        f"\nPointOdyssey float16 extrinsics: max |dR| = {max(rot_err):.2e}, max camera centre error = {max(pos_err):.2e} m"
+    )
     assert max(rot_err) > 1e-6  # the fixture really went through float16
 
 
@@ -164,8 +200,12 @@ def test_poses_exact_with_float32_annotations(scene, f32):
 
 
 def test_intrinsics_after_resize(scene, f16, f16_small, f32):
-    for clips, anno, sw, tol in ((f16["clips"], f16["anno"], 1.0, None), (f16_small, f16["anno"], 100 / 160, None),
-                                 (f32["clips"], f32["anno"], 1.0, 1e-4), (f32["small"], f32["anno"], 100 / 160, 1e-4)):
+    for clips, anno, sw, tol in (
+        (f16["clips"], f16["anno"], 1.0, None),
+        (f16_small, f16["anno"], 100 / 160, None),
+        (f32["clips"], f32["anno"], 1.0, 1e-4),
+        (f32["small"], f32["anno"], 100 / 160, 1e-4),
+    ):
         for c, i, _ in iter_frames(clips, ()):
             m = c.meta(i)
             t, w, h = m["frame_index"], m["width"], m["height"]
@@ -221,8 +261,12 @@ def test_dynamic_mask_matches_truth(scene, f16):
 
 
 def test_dynamic_threshold_is_effective(f16, tmp_path):
-    assert run_convert("pointodyssey", f16["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "5.0",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "pointodyssey", f16["root"], tmp_path / "o", "--max-side", "0", "--moving-threshold", "5.0", clip_length=L
+        )
+        == 0
+    )
     assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in iter_frames(read_clips(tmp_path / "o"), ("mask",)))
 
 
@@ -254,13 +298,17 @@ def test_tracks_equal_the_written_ones(scene, f16, f16_small):
 
 
 def test_track_cap_keeps_a_seeded_moving_biased_subset(scene, f16, tmp_path):
-    assert run_convert("pointodyssey", f16["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "60",
-                       clip_length=L) == 0
+    assert (
+        run_convert("pointodyssey", f16["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "60", clip_length=L)
+        == 0
+    )
     for c in read_clips(tmp_path / "o"):
         frames = [c.meta(i)["frame_index"] for i in range(len(c))]
         tr = scene.tracks
         xyz16 = f16["anno"]["trajs_3d"][frames]
-        rows = select_tracks(xyz16, tr.visible[frames], tr.valid[frames], 60, stable_seed(0, "train-scene_a", c.clip_id))
+        rows = select_tracks(
+            xyz16, tr.visible[frames], tr.valid[frames], 60, stable_seed(0, "train-scene_a", c.clip_id)
+        )
         assert len(rows) == 60 and len(_rows(scene, frames)) > 60
         for i in range(len(c)):
             got = c.frame(i, ["tracks"])["tracks"]
@@ -323,7 +371,11 @@ def test_scene_flow_matches_truth_at_track_pixels(scene, f16, f32, which):
                     continue
                 Rrel = (P[tb] @ geometry.invert_rigid(P[ta]))[:3, :3]
                 gap = np.linalg.norm(X[pr[sel], pc[sel]] - tr.xyz[ta, j[sel]], axis=-1)
-                bound = np.linalg.norm(Rrel - np.eye(3), 2) * gap + np.linalg.norm(np.broadcast_to(tol, want.shape)[sel], axis=-1) + 1e-6
+                bound = (
+                    np.linalg.norm(Rrel - np.eye(3), 2) * gap
+                    + np.linalg.norm(np.broadcast_to(tol, want.shape)[sel], axis=-1)
+                    + 1e-6
+                )
                 err = np.linalg.norm(flow[pr[sel], pc[sel]] - F[pr[sel], pc[sel]], axis=-1)
                 assert np.all(err <= bound)
                 checked["rigid"] += int(sel.sum())
@@ -351,7 +403,9 @@ def test_doppler_matches_analytic_at_track_pixels(scene, f16, f32, which):
         # truth: true depth, K and cameras, the tracked point's true motion to frame t + 1, dt = 1 / fps
         P = geometry.unproject_depth_z(scene.depth_z[t], scene.K_pix[t])[pix]
         X = geometry.transform_points(scene.world_from_cam[t], P)
-        ego = geometry.egocentric_scene_flow(X, X + tr.xyz[t + 1, j] - tr.xyz[t, j], scene.world_from_cam[t], scene.world_from_cam[t + 1])
+        ego = geometry.egocentric_scene_flow(
+            X, X + tr.xyz[t + 1, j] - tr.xyz[t, j], scene.world_from_cam[t], scene.world_from_cam[t + 1]
+        )
         vr = geometry.doppler_radial_velocity(P, ego, 1.0 / FPS)
         np.testing.assert_array_equal(np.isfinite(d["doppler"]), pix)
         errs.append(np.abs(d["doppler"][pix] - vr))
@@ -364,7 +418,9 @@ def test_doppler_matches_analytic_at_track_pixels(scene, f16, f32, which):
         # (2 x sqrt(3) x half-ulp of the points + 2 x camera error) / dt, typical error far below it
         bound = (np.sqrt(3) * ulp16(np.abs(tr.xyz).max()) + 2 * 1e-3 + 2 * 2 * 2.0**-12 * 10) * FPS
         assert e.max() <= bound and np.median(e) <= 0.02
-        print(f"\nPointOdyssey float16 Doppler error: median {np.median(e):.4f} m/s, max {e.max():.4f} m/s (bound {bound:.3f})")
+        print(
+            f"\nPointOdyssey float16 Doppler error: median {np.median(e):.4f} m/s, max {e.max():.4f} m/s (bound {bound:.3f})"
+        )
 
 
 def test_sparse_doppler_equals_the_dense_geometry_composition():
@@ -400,10 +456,16 @@ def test_sparse_doppler_equals_the_dense_geometry_composition():
 def test_output_validates_and_declares_coverage(f16):
     assert validate.main([str(f16["out"])]) == 0
     idx = read_index(f16["out"])
-    assert sorted(idx["fields"]) == sorted(["frame.json", "rgb.jpg", "depth.exr", "mask.png", "tracks.npz", "doppler.exr"])
+    assert sorted(idx["fields"]) == sorted(
+        ["frame.json", "rgb.jpg", "depth.exr", "mask.png", "tracks.npz", "doppler.exr"]
+    )
     cov = idx["coverage"]
     assert cov["depth"] == {"kind": "dense", "metric": True}
-    assert cov["scene_flow"]["kind"] == "sparse" and cov["doppler"]["kind"] == "sparse" and cov["tracks"]["kind"] == "sparse"
+    assert (
+        cov["scene_flow"]["kind"] == "sparse"
+        and cov["doppler"]["kind"] == "sparse"
+        and cov["tracks"]["kind"] == "sparse"
+    )
     m = f16["clips"][0].meta(0)
     assert m["doppler_units"] == "m/s" and m["doppler_dt_s"] == pytest.approx(1 / 30) and m["timestamp"] is None
     assert m["source_files"][0] == "train/scene_a/rgbs/rgb_00000.jpg"
@@ -418,7 +480,9 @@ def test_split_option_filters_by_folder_and_manifest(scene, tmp_path):
     write_pointodyssey(scene, root, "train", "scene_a", write_normals=False)
     write_pointodyssey(scene, root, "val", "scene_b", write_normals=False)
     assert run_convert("pointodyssey", root, tmp_path / "val", "--split", "val", clip_length=L) == 0
-    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["val/scene_b"]
+    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == [
+        "val/scene_b"
+    ]
     assert run_convert("pointodyssey", root, tmp_path / "all", clip_length=L) == 0
     assert read_index(tmp_path / "all")["num_scenes"] == 2
     with pytest.raises(SystemExit):
@@ -446,7 +510,9 @@ def test_options_are_validated():
 
 def _corrupt_png(p: Path):
     data = p.read_bytes()
-    p.write_bytes(data[:8] + bytes(np.random.default_rng(0).integers(0, 256, len(data) - 20, dtype=np.uint8)) + data[-12:])
+    p.write_bytes(
+        data[:8] + bytes(np.random.default_rng(0).integers(0, 256, len(data) - 20, dtype=np.uint8)) + data[-12:]
+    )
 
 
 def _edit_anno(d: Path, fn):
@@ -467,8 +533,14 @@ def _rgb_mask(d: Path):
 
 def _v10_layout(d: Path):
     anno = dict(np.load(d / "anno.npz"))
-    np.savez(d / "annotations.npz", trajs_2d=anno["trajs_2d"], trajs_3d=anno["trajs_3d"], visibilities=anno["visibs"],
-             intrinsics=anno["intrinsics"], extrinsics=anno["extrinsics"])
+    np.savez(
+        d / "annotations.npz",
+        trajs_2d=anno["trajs_2d"],
+        trajs_3d=anno["trajs_3d"],
+        visibilities=anno["visibs"],
+        intrinsics=anno["intrinsics"],
+        extrinsics=anno["extrinsics"],
+    )
     (d / "anno.npz").unlink()
 
 
@@ -477,16 +549,38 @@ FAILURES = {
     "truncated_rgb": (lambda d: truncate(d / "rgbs" / "rgb_00003.jpg"), "rgbs/rgb_00003.jpg", "truncated"),
     "corrupt_depth": (lambda d: _corrupt_png(d / "depths" / "depth_00002.png"), "depths/depth_00002.png", "corrupt"),
     "truncated_depth": (lambda d: truncate(d / "depths" / "depth_00006.png"), "depths/depth_00006.png", "truncated"),
-    "missing_frame": (lambda d: (d / "depths" / "depth_00004.png").unlink(), "depths/depth_00004.png", "missing frame 4"),
-    "extra_frame": (lambda d: shutil.copy(d / "rgbs" / "rgb_00000.jpg", d / "rgbs" / "rgb_00010.jpg"), "rgbs", "mismatched counts"),
+    "missing_frame": (
+        lambda d: (d / "depths" / "depth_00004.png").unlink(),
+        "depths/depth_00004.png",
+        "missing frame 4",
+    ),
+    "extra_frame": (
+        lambda d: shutil.copy(d / "rgbs" / "rgb_00000.jpg", d / "rgbs" / "rgb_00010.jpg"),
+        "rgbs",
+        "mismatched counts",
+    ),
     "nan_trajectories": (lambda d: _edit_anno(d, _nan_track), "anno.npz", "non-finite trajectories"),
-    "short_extrinsics": (lambda d: _edit_anno(d, lambda a: a.update(extrinsics=a["extrinsics"][:-1])), "anno.npz",
-                         "extrinsics 9"),
-    "short_intrinsics": (lambda d: _edit_anno(d, lambda a: a.update(intrinsics=a["intrinsics"][:-2])), "anno.npz",
-                         "intrinsics 8"),
-    "missing_v12_keys": (lambda d: _edit_anno(d, lambda a: a.pop("valids")), "anno.npz", "unknown version: lacks v1.2 keys ['valids']"),
+    "short_extrinsics": (
+        lambda d: _edit_anno(d, lambda a: a.update(extrinsics=a["extrinsics"][:-1])),
+        "anno.npz",
+        "extrinsics 9",
+    ),
+    "short_intrinsics": (
+        lambda d: _edit_anno(d, lambda a: a.update(intrinsics=a["intrinsics"][:-2])),
+        "anno.npz",
+        "intrinsics 8",
+    ),
+    "missing_v12_keys": (
+        lambda d: _edit_anno(d, lambda a: a.pop("valids")),
+        "anno.npz",
+        "unknown version: lacks v1.2 keys ['valids']",
+    ),
     "v10_layout": (_v10_layout, "annotations.npz", "v1.0 layout"),
-    "reflected_extrinsics": (lambda d: _edit_anno(d, lambda a: a["extrinsics"][:, :, 0].__imul__(-1)), "anno.npz", "not a rotation"),
+    "reflected_extrinsics": (
+        lambda d: _edit_anno(d, lambda a: a["extrinsics"][:, :, 0].__imul__(-1)),
+        "anno.npz",
+        "not a rotation",
+    ),
     "rgb_colour_mask": (_rgb_mask, "masks/mask_00001.png", "palette"),
     "truncated_anno": (lambda d: truncate(d / "anno.npz"), "anno.npz", "unreadable npz"),
 }
@@ -527,7 +621,9 @@ def test_nonfinite_tracks_can_be_dropped(scene, tmp_path):
     d = write_pointodyssey(scene, root, "train", "nan", write_normals=False)
     _edit_anno(d, _nan_track)
     assert run_convert("pointodyssey", root, tmp_path / "o", "--nonfinite-tracks", "drop", clip_length=L) == 0
-    assert json.loads((tmp_path / "o" / "scenes" / "train-nan.json").read_text())["stats"]["tracks_nonfinite_dropped"] == 1
+    assert (
+        json.loads((tmp_path / "o" / "scenes" / "train-nan.json").read_text())["stats"]["tracks_nonfinite_dropped"] == 1
+    )
     assert validate.main([str(tmp_path / "o")]) == 0
 
 

@@ -29,7 +29,9 @@ def truth():
 @pytest.fixture(scope="module")
 def clips_jpg(tmp_path_factory):
     # at the training resolution: at 80x60 the checker textures alias into per-pixel noise
-    return _convert(tmp_path_factory.mktemp("jpg"), "--width", "518", "--height", "392", "--num-frames", "2", "--clip-length", "2")
+    return _convert(
+        tmp_path_factory.mktemp("jpg"), "--width", "518", "--height", "392", "--num-frames", "2", "--clip-length", "2"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +109,9 @@ def test_tracks_are_the_generators_tracks(clips_png, truth):
         d = clip.frame(i, ["tracks"])["tracks"]
         t = clip.meta(i)["frame_index"]
         sel = d0["valid"]
-        np.testing.assert_array_equal(d["xyz"][sel][d["valid"][sel]], truth.tracks.xyz[t][rows][d["valid"][sel]].astype(np.float32))
+        np.testing.assert_array_equal(
+            d["xyz"][sel][d["valid"][sel]], truth.tracks.xyz[t][rows][d["valid"][sel]].astype(np.float32)
+        )
         np.testing.assert_array_equal(d["visible"][sel], truth.tracks.visible[t][rows])
 
 

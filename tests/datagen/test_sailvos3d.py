@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from convert_testlib import iter_frames, read_clips, run_convert
 
 from datagen import validate
 from datagen.converters.sailvos3d import ndc_depth_to_z
@@ -15,7 +16,6 @@ from datagen.format import MASK_SKY, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.sailvos3d import NEAR, projection_row, write_sailvos3d
-from convert_testlib import iter_frames, read_clips, run_convert
 
 W, H, T, L = 64, 48, 5, 2
 DROP = 3  # frame 3 has no depth file

@@ -9,18 +9,30 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from convert_testlib import (
+    convert_cmd,
+    iter_frames,
+    kill_after_first_scene_then_resume,
+    read_clips,
+    run_cli,
+    run_convert,
+    shard_hashes,
+    truncate,
+)
 
 import manifests
 from datagen import geometry, validate
-from datagen.converters.scannetpp import (MeshDepthRenderer, ScanNetppOptions,
-                                          transforms_to_world_from_cam)
+from datagen.converters.scannetpp import MeshDepthRenderer, ScanNetppOptions, transforms_to_world_from_cam
 from datagen.format import MASK_IMAGE_INVALID, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
-from datagen.synthetic.native.scannetpp import (DEFAULT_MESH_FROM_WORLD, NS_WORLD_PERMUTATION, fisheye_K,
-                                                transform_matrix_from_c2w, write_scannetpp)
-from convert_testlib import (convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips, run_cli,
-                             run_convert, shard_hashes, truncate)
+from datagen.synthetic.native.scannetpp import (
+    DEFAULT_MESH_FROM_WORLD,
+    NS_WORLD_PERMUTATION,
+    fisheye_K,
+    transform_matrix_from_c2w,
+    write_scannetpp,
+)
 
 W, H = 120, 80  # native fisheye size (the release's 1752 x 1168 is 3:2 as well)
 T = 6
@@ -39,8 +51,13 @@ def conv(scene, tmp_path_factory):
     d = write_scannetpp(scene, base / "root", "0a1b2c3d4e", W, H)
     assert run_convert("scannetpp", base / "root", base / "out", "--max-side", "0", clip_length=L) == 0
     assert run_convert("scannetpp", base / "root", base / "small", "--max-side", str(SMALL), clip_length=L) == 0
-    return {"root": base / "root", "dir": d, "out": base / "out", "clips": read_clips(base / "out"),
-            "small": read_clips(base / "small")}
+    return {
+        "root": base / "root",
+        "dir": d,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "small": read_clips(base / "small"),
+    }
 
 
 def _true_K(w, h):
@@ -61,10 +78,22 @@ def _truth(scene, t, w, h):
 
 # A ScanNet++ frame (scene 56a0ec536c, DSC03534) as quoted in the nerfstudio PR #2498 thread: the COLMAP
 # camera-to-world (inverted images.txt pose) and the same frame's transforms.json matrix.
-_COLMAP_C2W = np.array([[-0.74302961, 0.32258907, -0.58638137, 3.327299], [0.66483297, 0.45637146, -0.59137312, 2.70114165],
-                        [0.07683719, -0.82925348, -0.55356532, 1.35660008], [0, 0, 0, 1.0]])
-_NS_MATRIX = np.array([[0.66483301, -0.45637144, 0.591373122, 2.70114157], [-0.74302967, -0.322589057, 0.586381441, 3.32729927],
-                       [-0.07683724, -0.829253521, -0.55356538, -1.35660021], [0, 0, 0, 1.0]])
+_COLMAP_C2W = np.array(
+    [
+        [-0.74302961, 0.32258907, -0.58638137, 3.327299],
+        [0.66483297, 0.45637146, -0.59137312, 2.70114165],
+        [0.07683719, -0.82925348, -0.55356532, 1.35660008],
+        [0, 0, 0, 1.0],
+    ]
+)
+_NS_MATRIX = np.array(
+    [
+        [0.66483301, -0.45637144, 0.591373122, 2.70114157],
+        [-0.74302967, -0.322589057, 0.586381441, 3.32729927],
+        [-0.07683724, -0.829253521, -0.55356538, -1.35660021],
+        [0, 0, 0, 1.0],
+    ]
+)
 
 
 def test_transforms_convention_matches_release_numbers():
@@ -96,7 +125,9 @@ def test_native_layout(conv, scene):
     assert mask.dtype == np.uint8 and set(np.unique(mask)) == {0, 255}
     # the mesh frame differs from the synthetic world; transform_matrix is P c2w_mesh diag(1,-1,-1,1)
     c2w_mesh = DEFAULT_MESH_FROM_WORLD @ scene.world_from_cam[0]
-    np.testing.assert_allclose(np.asarray(tr["frames"][0]["transform_matrix"]), transform_matrix_from_c2w(c2w_mesh), atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(tr["frames"][0]["transform_matrix"]), transform_matrix_from_c2w(c2w_mesh), atol=1e-12
+    )
     assert np.abs(DEFAULT_MESH_FROM_WORLD - np.eye(4)).max() > 0.5
 
 
@@ -185,7 +216,7 @@ def test_undistorted_images_match_a_direct_pinhole_render(scene, conv):
         off = scene.model.render(float(scene.timestamps[t]), scene.world_from_cam[t], K1, W, H).rgb
 
         def p(a, b):
-            return 10 * np.log10(255.0 ** 2 / ((a.astype(float) - b.astype(float)) ** 2)[ok].mean())
+            return 10 * np.log10(255.0**2 / ((a.astype(float) - b.astype(float)) ** 2)[ok].mean())
 
         psnr.append(p(f["rgb"], truth))
         assert p(f["rgb"], truth) > p(f["rgb"], off) + 3.0
@@ -206,11 +237,23 @@ def test_masks_honoured(conv):
         rays = geometry.ray_directions(np.asarray(m["K"]), H, W, normalize=False)
         xy = (rays[..., :2] / rays[..., 2:3]).reshape(-1, 1, 2)
         uv = cv2.fisheye.distortPoints(xy, K, D).reshape(H, W, 2)
-        near = fish[np.clip(np.rint(uv[..., 1]).astype(int), 0, H - 1), np.clip(np.rint(uv[..., 0]).astype(int), 0, W - 1)]
+        near = fish[
+            np.clip(np.rint(uv[..., 1]).astype(int), 0, H - 1), np.clip(np.rint(uv[..., 0]).astype(int), 0, W - 1)
+        ]
         anon_core = cv2.erode((fish == 0).astype(np.uint8), np.ones((3, 3), np.uint8))
         clear_core = cv2.erode((fish == 255).astype(np.uint8), np.ones((5, 5), np.uint8))
-        core = anon_core[np.clip(np.rint(uv[..., 1]).astype(int), 0, H - 1), np.clip(np.rint(uv[..., 0]).astype(int), 0, W - 1)] > 0
-        clear = clear_core[np.clip(np.rint(uv[..., 1]).astype(int), 0, H - 1), np.clip(np.rint(uv[..., 0]).astype(int), 0, W - 1)] > 0
+        core = (
+            anon_core[
+                np.clip(np.rint(uv[..., 1]).astype(int), 0, H - 1), np.clip(np.rint(uv[..., 0]).astype(int), 0, W - 1)
+            ]
+            > 0
+        )
+        clear = (
+            clear_core[
+                np.clip(np.rint(uv[..., 1]).astype(int), 0, H - 1), np.clip(np.rint(uv[..., 0]).astype(int), 0, W - 1)
+            ]
+            > 0
+        )
         inside = (uv[..., 0] > 1) & (uv[..., 0] < W - 2) & (uv[..., 1] > 1) & (uv[..., 1] < H - 2)
         invalid = (f["mask"] & MASK_IMAGE_INVALID) > 0
         assert core.sum() > 20 and np.all(invalid[core]), "anonymised pixels not flagged"
@@ -278,7 +321,9 @@ def test_split_option_and_manifest(scene, tmp_path):
     (root / "splits" / "nvs_sem_val.txt").write_text("bbbb000002\n")
     (root / "splits" / "nvs_sem_train.txt").write_text("aaaa000001\ncccc000003\n")
     assert run_convert("scannetpp", root, tmp_path / "val", "--split", "nvs_sem_val", clip_length=L) == 0
-    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == ["bbbb000002"]
+    assert [r["scene"] for r in json.loads((tmp_path / "val" / "report.json").read_text())["converted"]] == [
+        "bbbb000002"
+    ]
     for bad in ("nvs_sem_train", "sem_test", "nonexistent"):  # missing scene / missing split file / unknown split
         with pytest.raises(SystemExit):
             run_convert("scannetpp", root, tmp_path / "x", "--split", bad, clip_length=L)
@@ -328,19 +373,47 @@ def _unregistered(d: Path):
 TR = "dslr/nerfstudio/transforms.json"
 FAILURES = {
     # scene: (break it, expected file suffix, expected words in the reason)
-    "missing_mesh": (lambda d: (d / "scans/mesh_aligned_0.05.ply").unlink(), "scans/mesh_aligned_0.05.ply", "missing mesh"),
-    "unknown_camera_model": (lambda d: _edit_json(d / TR, lambda t: t.update(camera_model="OPENCV")), TR, "unknown camera_model 'OPENCV'"),
-    "poses_disagree": (lambda d: _edit_json(d / TR, _no_permutation), TR, "transforms.json and colmap/images.txt disagree"),
-    "missing_image": (lambda d: (d / "dslr/resized_images/DSC00103.JPG").unlink(), "dslr/resized_images/DSC00103.JPG", "missing image"),
-    "truncated_image": (lambda d: truncate(d / "dslr/resized_images/DSC00105.JPG"), "dslr/resized_images/DSC00105.JPG",
-                        "truncated"),
-    "missing_mask": (lambda d: (d / "dslr/resized_anon_masks/DSC00101.png").unlink(), "dslr/resized_anon_masks/DSC00101.png",
-                     "missing anonymisation mask"),
-    "intrinsics_disagree": (lambda d: _edit_json(d / TR, lambda t: t.update(fl_x=t["fl_x"] * 1.01)), "dslr/colmap/cameras.txt",
-                            "differs from transforms.json"),
+    "missing_mesh": (
+        lambda d: (d / "scans/mesh_aligned_0.05.ply").unlink(),
+        "scans/mesh_aligned_0.05.ply",
+        "missing mesh",
+    ),
+    "unknown_camera_model": (
+        lambda d: _edit_json(d / TR, lambda t: t.update(camera_model="OPENCV")),
+        TR,
+        "unknown camera_model 'OPENCV'",
+    ),
+    "poses_disagree": (
+        lambda d: _edit_json(d / TR, _no_permutation),
+        TR,
+        "transforms.json and colmap/images.txt disagree",
+    ),
+    "missing_image": (
+        lambda d: (d / "dslr/resized_images/DSC00103.JPG").unlink(),
+        "dslr/resized_images/DSC00103.JPG",
+        "missing image",
+    ),
+    "truncated_image": (
+        lambda d: truncate(d / "dslr/resized_images/DSC00105.JPG"),
+        "dslr/resized_images/DSC00105.JPG",
+        "truncated",
+    ),
+    "missing_mask": (
+        lambda d: (d / "dslr/resized_anon_masks/DSC00101.png").unlink(),
+        "dslr/resized_anon_masks/DSC00101.png",
+        "missing anonymisation mask",
+    ),
+    "intrinsics_disagree": (
+        lambda d: _edit_json(d / TR, lambda t: t.update(fl_x=t["fl_x"] * 1.01)),
+        "dslr/colmap/cameras.txt",
+        "differs from transforms.json",
+    ),
     "unregistered_image": (_unregistered, "dslr/colmap/images.txt", "not registered"),
-    "missing_test_image": (lambda d: (d / "dslr/resized_images/DSC00111.JPG").unlink(), "dslr/resized_images/DSC00111.JPG",
-                           "missing image of a test frame"),
+    "missing_test_image": (
+        lambda d: (d / "dslr/resized_images/DSC00111.JPG").unlink(),
+        "dslr/resized_images/DSC00111.JPG",
+        "missing image of a test frame",
+    ),
     "missing_transforms": (lambda d: (d / TR).unlink(), TR, "missing transforms.json"),
 }
 

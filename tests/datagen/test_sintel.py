@@ -7,6 +7,7 @@ import struct
 
 import numpy as np
 import pytest
+from convert_testlib import iter_frames, read_clips, run_convert
 
 from datagen import geometry, validate
 from datagen.converters.base import ConversionError
@@ -14,7 +15,6 @@ from datagen.converters.sintel import SintelOptions, read_cam, read_dpt
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.sintel import write_cam, write_dpt, write_sintel
-from convert_testlib import iter_frames, read_clips, run_convert
 
 W, H, T, L = 64, 48, 6, 3
 SCALE = 2.5  # Sintel stores scene units, not metres
@@ -31,8 +31,19 @@ def conv(scene, tmp_path_factory):
     write_sintel(scene, base / "root", "alley_1", scale=SCALE)
     write_sintel(scene, base / "root", "market_2", scale=SCALE)
     assert run_convert("sintel", base / "root", base / "out", "--max-side", "0", clip_length=L) == 0
-    assert run_convert("sintel", base / "root" / "training", base / "small", "--max-side", "32",
-                       "--image-pass", "clean", clip_length=L) == 0
+    assert (
+        run_convert(
+            "sintel",
+            base / "root" / "training",
+            base / "small",
+            "--max-side",
+            "32",
+            "--image-pass",
+            "clean",
+            clip_length=L,
+        )
+        == 0
+    )
     return {"base": base, "out": base / "out", "clips": read_clips(base / "out"), "small": read_clips(base / "small")}
 
 
@@ -88,8 +99,11 @@ def test_clips_and_sources(conv):
     clips = conv["clips"]
     assert [len(c) for c in clips] == [L] * 4 and all(c.meta(0)["clip_kind"] == "video" for c in clips)
     m = clips[0].meta(0)
-    assert m["source_files"] == ["final/alley_1/frame_0001.png", "depth/alley_1/frame_0001.dpt",
-                                 "camdata_left/alley_1/frame_0001.cam"]
+    assert m["source_files"] == [
+        "final/alley_1/frame_0001.png",
+        "depth/alley_1/frame_0001.dpt",
+        "camdata_left/alley_1/frame_0001.cam",
+    ]
     assert conv["small"][0].meta(0)["image_pass"] == "clean"
 
 
@@ -114,7 +128,10 @@ def test_failures_are_isolated(scene, tmp_path):
     assert [c["scene"] for c in rep["converted"]] == ["good"]
     failed = {f["scene"]: f for f in rep["failed"]}
     assert failed["badtag"]["file"].endswith("depth/badtag/frame_0002.dpt") and "wrong tag" in failed["badtag"]["error"]
-    assert failed["nocam"]["file"].endswith("camdata_left/nocam/frame_0003.cam") and "missing camera" in failed["nocam"]["error"]
+    assert (
+        failed["nocam"]["file"].endswith("camdata_left/nocam/frame_0003.cam")
+        and "missing camera" in failed["nocam"]["error"]
+    )
     assert validate.main([str(tmp_path / "out")]) == 0
 
 
@@ -122,4 +139,6 @@ def test_split_from_manifest(scene, tmp_path):
     root = tmp_path / "root"
     write_sintel(scene, root, "alley_2")
     with pytest.raises(SystemExit):
-        run_convert("sintel", root, tmp_path / "o", "--split", "video_depth", clip_length=L)  # 23 sequences listed, 1 present
+        run_convert(
+            "sintel", root, tmp_path / "o", "--split", "video_depth", clip_length=L
+        )  # 23 sequences listed, 1 present

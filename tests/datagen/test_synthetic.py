@@ -3,9 +3,9 @@ vertex positions, reprojection into other frames, and byte-level determinism."""
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
-import copy
 import subprocess
 import sys
 import textwrap
@@ -87,6 +87,7 @@ def _render_tilted_plane(K_render, tilt):
 
 
 # -- renderer: intrinsics mapping, depth, ids ----------------------------------------------------
+
 
 def test_tilted_plane_depth_matches_ray_plane_intersection():
     pairs = []
@@ -184,6 +185,7 @@ def test_render_rejects_bad_camera_and_K():
 
 # -- independent ray caster -----------------------------------------------------------------------
 
+
 def test_raycast_single_triangle_barycentrics_and_culling():
     V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
     F = np.array([[0, 1, 2]])  # normal +z
@@ -209,6 +211,7 @@ def _raycast_all(model, t, world_from_cam, K, uv):
 
 
 # -- scenes ----------------------------------------------------------------------------------------
+
 
 def test_scene_arrays_shapes_and_content(scene):
     T, H, W = SMALL.num_frames, SMALL.height, SMALL.width
@@ -390,7 +393,13 @@ def test_track_visibility_against_raycast_occlusion(scene):
         vis = tr.visible[t]
         np.testing.assert_allclose(tr.uv[t, vis], uv[vis], atol=1e-9)
         np.testing.assert_array_equal(tr.valid[t], Xc[:, 2] > 0)
-        inside = tr.valid[t] & (uv[:, 0] > -0.5) & (uv[:, 0] < SMALL.width - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < SMALL.height - 0.5)
+        inside = (
+            tr.valid[t]
+            & (uv[:, 0] > -0.5)
+            & (uv[:, 0] < SMALL.width - 0.5)
+            & (uv[:, 1] > -0.5)
+            & (uv[:, 1] < SMALL.height - 0.5)
+        )
         assert not np.any(vis & ~inside)
         idx = np.nonzero(inside)[0]
         t_first, k_first = _first_hits_brute_force(model, t, wfc, tr.xyz[t, idx])
@@ -434,6 +443,7 @@ def test_depth_visibility_unit():
 
 # -- determinism, config, static scenes -----------------------------------------------------------
 
+
 def _hash(s) -> str:
     h = hashlib.sha256()
     for a in (s.rgb, s.depth_z, s.inst):
@@ -461,8 +471,9 @@ def test_determinism_in_process_and_across_processes(scene):
     """)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root,
-                         timeout=120, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root, timeout=120, check=True
+    )
     assert out.stdout.strip().splitlines()[-1] == _hash(scene)
 
 
@@ -482,11 +493,24 @@ def test_render_cache_is_consistent_across_sizes_models_and_pickling(scene):
         assert np.array_equal(v.inst, first.inst)
 
 
-@pytest.mark.parametrize("field, value", [
-    ("seed", -1), ("seed", 1.5), ("width", 0), ("height", True), ("num_frames", 0), ("fps", 0.0),
-    ("fps", float("nan")), ("num_rigid", -1), ("num_nonrigid", 17), ("fov_deg", 180.0),
-    ("tracks_per_object", -5), ("static_tracks", 2.0), ("static_camera", "yes"),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("seed", -1),
+        ("seed", 1.5),
+        ("width", 0),
+        ("height", True),
+        ("num_frames", 0),
+        ("fps", 0.0),
+        ("fps", float("nan")),
+        ("num_rigid", -1),
+        ("num_nonrigid", 17),
+        ("fov_deg", 180.0),
+        ("tracks_per_object", -5),
+        ("static_tracks", 2.0),
+        ("static_camera", "yes"),
+    ],
+)
 def test_config_validation_names_the_field(field, value):
     with pytest.raises(ValueError, match=rf"SceneConfig\.{field}"):
         SceneConfig(**{field: value})

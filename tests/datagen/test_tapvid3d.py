@@ -49,7 +49,9 @@ class Truth:
         self.c2w = W[None] @ C
         self.xyz = np.stack([geometry.transform_points(W, x) for x in scene.tracks.xyz[:, self.rows]])
         self.visible = scene.tracks.visible[:, self.rows]
-        self.cam = np.stack([geometry.transform_points(geometry.invert_rigid(self.c2w[t]), self.xyz[t]) for t in range(len(C))])
+        self.cam = np.stack(
+            [geometry.transform_points(geometry.invert_rigid(self.c2w[t]), self.xyz[t]) for t in range(len(C))]
+        )
 
     def K(self, w, h):
         return geometry.resize_K(self.scene.K_pix[0], w / CFG.width, h / CFG.height)
@@ -60,7 +62,10 @@ class Truth:
 
 @pytest.fixture(scope="module")
 def scenes():
-    return {"moving": generate_scene(CFG, "moving"), "static": generate_scene(dataclasses.replace(CFG, static_camera=True), "static")}
+    return {
+        "moving": generate_scene(CFG, "moving"),
+        "static": generate_scene(dataclasses.replace(CFG, static_camera=True), "static"),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -69,15 +74,27 @@ def fx(scenes, tmp_path_factory):
     moving camera, PStudio (no extrinsics) from the static one; converted at native size and max side 100."""
     base = tmp_path_factory.mktemp("tv3d")
     root = base / "tapvid3d_dataset"
-    paths = {"drivetrack": write_tapvid3d(scenes["moving"], root / "drivetrack", "drivetrack"),
-             "pstudio": write_tapvid3d(scenes["static"], root / "pstudio", "pstudio"),
-             "adt": write_tapvid3d(scenes["moving"], root / "adt", "adt", extrinsics=True)}
-    truth = {"drivetrack": Truth(scenes["moving"], "drivetrack"), "pstudio": Truth(scenes["static"], "pstudio"),
-             "adt": Truth(scenes["moving"], "adt")}
+    paths = {
+        "drivetrack": write_tapvid3d(scenes["moving"], root / "drivetrack", "drivetrack"),
+        "pstudio": write_tapvid3d(scenes["static"], root / "pstudio", "pstudio"),
+        "adt": write_tapvid3d(scenes["moving"], root / "adt", "adt", extrinsics=True),
+    }
+    truth = {
+        "drivetrack": Truth(scenes["moving"], "drivetrack"),
+        "pstudio": Truth(scenes["static"], "pstudio"),
+        "adt": Truth(scenes["moving"], "adt"),
+    }
     for out, side in (("out", "0"), ("small", "100")):
         assert run_convert("tapvid3d", root, base / out, "--max-side", side, "--track-cap", "0", clip_length=L) == 0
-    return {"root": root, "paths": paths, "truth": truth, "out": base / "out", "small_out": base / "small",
-            "clips": read_clips(base / "out"), "small": read_clips(base / "small")}
+    return {
+        "root": root,
+        "paths": paths,
+        "truth": truth,
+        "out": base / "out",
+        "small_out": base / "small",
+        "clips": read_clips(base / "out"),
+        "small": read_clips(base / "small"),
+    }
 
 
 def _by_subset(clips):
@@ -184,8 +201,14 @@ def test_output_validates_and_declares_coverage(fx):
     assert sorted(idx["fields"]) == sorted(["frame.json", "rgb.jpg", "depth.exr", "mask.png", "tracks.npz"])
     cov = idx["coverage"]
     assert cov["depth"] == {"kind": "sparse", "metric": True}
-    for q, kind in (("rgb", "dense"), ("pose", "dense"), ("intrinsics", "dense"), ("tracks", "sparse"),
-                    ("doppler", "absent"), ("dynamic_mask", "absent")):
+    for q, kind in (
+        ("rgb", "dense"),
+        ("pose", "dense"),
+        ("intrinsics", "dense"),
+        ("tracks", "sparse"),
+        ("doppler", "absent"),
+        ("dynamic_mask", "absent"),
+    ):
         assert cov[q]["kind"] == kind, q
     assert idx["num_frames"] == 3 * CFG.num_frames
     assert fx["clips"][0].meta(0)["source_files"][0].split("/")[0] in SUBSETS
@@ -201,7 +224,10 @@ def test_subset_from_file_names_or_option(scenes, tmp_path):
     write_tapvid3d(scenes["static"], flat, "pstudio")
     write_tapvid3d(scenes["moving"], flat, "drivetrack")
     assert run_convert("tapvid3d", flat, tmp_path / "o", "--track-cap", "0", clip_length=L) == 0
-    assert {_stats(tmp_path / "o", _scene_id(s))["subset"] for s in ("pstudio", "drivetrack")} == {"pstudio", "drivetrack"}
+    assert {_stats(tmp_path / "o", _scene_id(s))["subset"] for s in ("pstudio", "drivetrack")} == {
+        "pstudio",
+        "drivetrack",
+    }
     # an unrecognised name: auto refuses to guess; --subset decides (and the subset's conventions apply)
     odd = tmp_path / "odd"
     write_tapvid3d(scenes["moving"], odd, "adt", filename="video_a.npz", extrinsics=True)
@@ -220,8 +246,12 @@ def test_subset_from_file_names_or_option(scenes, tmp_path):
 def test_forced_identity_for_a_static_adt_file(scenes, tmp_path):
     root = tmp_path / "adt"
     write_tapvid3d(scenes["static"], root, "adt")  # tapnet's layout: no extrinsics_w2c
-    assert run_convert("tapvid3d", root, tmp_path / "o", "--missing-extrinsics", "identity", "--max-side", "0",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "tapvid3d", root, tmp_path / "o", "--missing-extrinsics", "identity", "--max-side", "0", clip_length=L
+        )
+        == 0
+    )
     st = _stats(tmp_path / "o", _scene_id("adt"))
     assert st["pose_source"].startswith("assumed static camera (--missing-extrinsics identity")
     tr = Truth(scenes["static"], "adt")
@@ -259,10 +289,16 @@ def failures(scenes, tmp_path_factory):
     root = base / "root"
     good = write_tapvid3d(scenes["static"], root / "pstudio", "pstudio", tapvid3d_filename("pstudio", 1))
     names = {
-        "missing_tracks": write_tapvid3d(scenes["static"], root / "pstudio", "pstudio", tapvid3d_filename("pstudio", 2),
-                                         drop_keys=("tracks_XYZ",)),
-        "missing_intrinsics": write_tapvid3d(scenes["moving"], root / "drivetrack", "drivetrack",
-                                             tapvid3d_filename("drivetrack", 3), drop_keys=("fx_fy_cx_cy",)),
+        "missing_tracks": write_tapvid3d(
+            scenes["static"], root / "pstudio", "pstudio", tapvid3d_filename("pstudio", 2), drop_keys=("tracks_XYZ",)
+        ),
+        "missing_intrinsics": write_tapvid3d(
+            scenes["moving"],
+            root / "drivetrack",
+            "drivetrack",
+            tapvid3d_filename("drivetrack", 3),
+            drop_keys=("fx_fy_cx_cy",),
+        ),
         "adt_without_poses": write_tapvid3d(scenes["moving"], root / "adt", "adt", tapvid3d_filename("adt", 4)),
     }
     rc = run_convert("tapvid3d", root, base / "out", clip_length=L)
@@ -270,9 +306,11 @@ def failures(scenes, tmp_path_factory):
     return rc, report, names, good
 
 
-EXPECTED = {"missing_tracks": "lacks required keys ['tracks_XYZ']",
-            "missing_intrinsics": "lacks required keys ['fx_fy_cx_cy']",
-            "adt_without_poses": "lacks key 'extrinsics_w2c' (adt: its camera moves"}
+EXPECTED = {
+    "missing_tracks": "lacks required keys ['tracks_XYZ']",
+    "missing_intrinsics": "lacks required keys ['fx_fy_cx_cy']",
+    "adt_without_poses": "lacks key 'extrinsics_w2c' (adt: its camera moves",
+}
 
 
 def test_failures_are_isolated_and_exit_nonzero(failures):

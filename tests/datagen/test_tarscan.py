@@ -36,8 +36,11 @@ def _entries(fmt):
         # non-file entries with long names: their GNU 'L' / PAX 'path' must not leak into the next file
         ("d", "c" * 130 if fmt != tarfile.USTAR_FORMAT else "c" * 130 + "/" + "x" * 20, None),
         ("f", "scene/after_long_dir.bin", _payload(rng, 513)),
-        ("l", "s" * 70 + "/" + "t" * 70 if fmt != tarfile.USTAR_FORMAT else "s" * 120 + "/" + "t" * 20,
-         "l" * 150 if fmt != tarfile.USTAR_FORMAT else "target"),
+        (
+            "l",
+            "s" * 70 + "/" + "t" * 70 if fmt != tarfile.USTAR_FORMAT else "s" * 120 + "/" + "t" * 20,
+            "l" * 150 if fmt != tarfile.USTAR_FORMAT else "target",
+        ),
         ("f", "x", _payload(rng, 1)),
         ("f", "scene/last.bin", _payload(rng, 4096 + 17)),
     ]
@@ -74,8 +77,9 @@ def _tarfile_files(path):
         return [(m.name, tf.extractfile(m).read()) for m in tf.getmembers() if m.isfile()]
 
 
-FORMATS = pytest.mark.parametrize("fmt", [tarfile.USTAR_FORMAT, tarfile.GNU_FORMAT, tarfile.PAX_FORMAT],
-                                  ids=["ustar", "gnu", "pax"])
+FORMATS = pytest.mark.parametrize(
+    "fmt", [tarfile.USTAR_FORMAT, tarfile.GNU_FORMAT, tarfile.PAX_FORMAT], ids=["ustar", "gnu", "pax"]
+)
 
 
 # -- round trip ------------------------------------------------------------------------------------------
@@ -112,12 +116,15 @@ def test_gnu_long_name_header(tmp_path):
 
 def test_pax_path_record_and_global_header(tmp_path):
     rng = np.random.default_rng(RNG_SEED)
-    entries = [("f", LONG_NAME, _payload(rng, 900)), ("f", UTF8_NAME, _payload(rng, 10)),
-               ("f", "plain.bin", _payload(rng, 512))]
+    entries = [
+        ("f", LONG_NAME, _payload(rng, 900)),
+        ("f", UTF8_NAME, _payload(rng, 10)),
+        ("f", "plain.bin", _payload(rng, 512)),
+    ]
     p = _write_tar(tmp_path / "p.tar", entries, tarfile.PAX_FORMAT, pax_headers={"comment": "x"})
     raw = p.read_bytes()
     assert raw[156:157] == b"g"  # fixture: a global header comes first
-    assert raw[1024 + 156:1024 + 157] == b"x"  # then the extended header of the long name
+    assert raw[1024 + 156 : 1024 + 157] == b"x"  # then the extended header of the long name
     assert b"path=" + LONG_NAME.encode() in raw
     assert b"path=" + UTF8_NAME.encode("utf-8") in raw
     # the ustar name field of the long member is a truncated stand-in, so only the record gives the name
@@ -140,10 +147,10 @@ def test_pax_size_record_overrides_header_size(tmp_path):
     assert raw[156:157] == b"x" and b"size=1300" in raw
     # zero the ustar size field of the real header (as for a member > 8 GiB) and fix its checksum
     h = 1024
-    assert raw[h + 156:h + 157] == b"0"
-    raw[h + 124:h + 136] = b"00000000000\0"
-    raw[h + 148:h + 156] = b" " * 8
-    raw[h + 148:h + 156] = b"%06o\0 " % sum(raw[h:h + 512])
+    assert raw[h + 156 : h + 157] == b"0"
+    raw[h + 124 : h + 136] = b"00000000000\0"
+    raw[h + 148 : h + 156] = b" " * 8
+    raw[h + 148 : h + 156] = b"%06o\0 " % sum(raw[h : h + 512])
     p.write_bytes(bytes(raw))
     assert _tarfile_files(p) == [("sized.bin", data), ("next.bin", b"nxt")]
     assert [(n, bytes(v)) for n, v in iter_local_members(p)] == [("sized.bin", data), ("next.bin", b"nxt")]
@@ -191,7 +198,7 @@ def test_truncated_in_member_data(tmp_path):
 def test_truncated_at_header_boundary(tmp_path):
     p, files, members = _shard(tmp_path)
     m = members[2]
-    p.write_bytes(p.read_bytes()[:m.offset])  # right before member 2's header
+    p.write_bytes(p.read_bytes()[: m.offset])  # right before member 2's header
     got, msg = _collect(p)
     assert got == files[:2]
     assert "truncated" in msg
@@ -217,7 +224,7 @@ def test_flipped_name_byte_fails_checksum(tmp_path, fmt):
     raw[off + 1] ^= 0x01  # second character of member 1's name
     p.write_bytes(bytes(raw))
     with pytest.raises(tarfile.HeaderError, match="checksum"):  # fixture: tarfile's header parser rejects it too
-        tarfile.TarInfo.frombuf(bytes(raw[off:off + 512]), "utf-8", "surrogateescape")
+        tarfile.TarInfo.frombuf(bytes(raw[off : off + 512]), "utf-8", "surrogateescape")
     got, msg = _collect(p)
     assert got == files[:1]
     assert "checksum" in msg and f"offset {off}" in msg
@@ -281,8 +288,9 @@ def _pax_tar(tmp_path, pax_headers):
     return p
 
 
-@pytest.mark.parametrize("size, msg", [("-1536", "negative member size"), ("-512", "negative member size"),
-                                       ("abc", "not a number")])
+@pytest.mark.parametrize(
+    "size, msg", [("-1536", "negative member size"), ("-512", "negative member size"), ("abc", "not a number")]
+)
 def test_bad_pax_sizes_raise_instead_of_looping(tmp_path, size, msg):
     p = _pax_tar(tmp_path, {"size": size})
     with pytest.raises(TarScanError, match=msg):
@@ -293,7 +301,7 @@ def test_zero_length_pax_record_raises(tmp_path):
     p = _pax_tar(tmp_path, {"comment": "hello"})
     raw = bytearray(p.read_bytes())
     i = raw.index(b" comment=hello\n")
-    raw[i - 2:i] = b"00"  # the record's length digits ("17") zeroed
+    raw[i - 2 : i] = b"00"  # the record's length digits ("17") zeroed
     p.write_bytes(bytes(raw))
     with pytest.raises(TarScanError, match="malformed PAX record"):
         list(iter_local_members(p))

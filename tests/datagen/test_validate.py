@@ -32,11 +32,16 @@ def write_dataset(out, scene, pose_offset=None, drop_depth_in_frame=None):
         T = scene.world_from_cam[t].copy()
         if pose_offset is not None and t == 2:
             T[:3, 3] += pose_offset
-        frames.append(FrameSample(rgb=scene.rgb[t], K_pix=scene.K_pix[t], world_from_cam=T, frame_index=t,
-                                  depth_z=scene.depth_z[t]))
+        frames.append(
+            FrameSample(
+                rgb=scene.rgb[t], K_pix=scene.K_pix[t], world_from_cam=T, frame_index=t, depth_z=scene.depth_z[t]
+            )
+        )
     with SceneWriter(out, "static", "s0", FIELDS, COV) as w:
         w.add_clip(ClipSample(0, frames, kind="multiview"))
-    write_json_atomic(scene_record_path(out, "s0"), {"scene": "s0", "status": "done", "shards": [s.to_json() for s in w.shards]})
+    write_json_atomic(
+        scene_record_path(out, "s0"), {"scene": "s0", "status": "done", "shards": [s.to_json() for s in w.shards]}
+    )
     write_json_atomic(out / "index.json", build_index(out, "static", None, list(FIELDS), COV.to_json()))
     return out
 
@@ -113,10 +118,13 @@ def _undefined_mask_bit(name, data):
     return encode_png(mask)
 
 
-@pytest.mark.parametrize("edit, key, message", [
-    (_skewed_K, "c00000_f00001", "frame.json K: not a pinhole matrix"),
-    (_undefined_mask_bit, "c00000_f00002", "mask.png: uses undefined bits"),
-])
+@pytest.mark.parametrize(
+    "edit, key, message",
+    [
+        (_skewed_K, "c00000_f00001", "frame.json K: not a pinhole matrix"),
+        (_undefined_mask_bit, "c00000_f00002", "mask.png: uses undefined bits"),
+    ],
+)
 def test_array_level_violations_are_reported_naming_shard_key_and_member(tmp_path, static_scene, edit, key, message):
     out = write_dataset(tmp_path, static_scene)
     assert validate.validate_dataset(out).ok
@@ -130,8 +138,16 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path):
     nothing was validated)."""
     (tmp_path / "empty").mkdir()
     for d, why in ((tmp_path / "missing", "no such directory"), (tmp_path / "empty", "no index.json")):
-        r = subprocess.run([sys.executable, "-m", "datagen.validate", str(d)], capture_output=True, text=True,
-                           cwd=Path(__file__).resolve().parents[2], timeout=120, check=False)
+        r = subprocess.run(
+            [sys.executable, "-m", "datagen.validate", str(d)],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).resolve().parents[2],
+            timeout=120,
+            check=False,
+        )
         assert r.returncode == 2, r.stderr
-        assert r.stderr.splitlines() == [f"python -m datagen.validate: error: {d}: {why}" + (
-            " (is this a converted dataset folder?)" if d.name == "empty" else "")]
+        assert r.stderr.splitlines() == [
+            f"python -m datagen.validate: error: {d}: {why}"
+            + (" (is this a converted dataset folder?)" if d.name == "empty" else "")
+        ]

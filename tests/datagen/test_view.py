@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from test_inspect import H, K, MOVING, T, W, frame, world_from_cam, write_shard
+from test_inspect import MOVING, H, K, T, W, frame, world_from_cam, write_shard
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
@@ -52,8 +51,15 @@ def _by_time(rows):
 
 def test_clip_recording_entities_and_time_points(recording):
     rec, _ = recording
-    for path in ("/world/camera", "/world/camera/image", "/world/camera/image/depth", "/world/camera/image/mask",
-                 "/world/points", "/world/tracks", "/world/tracks/trails"):
+    for path in (
+        "/world/camera",
+        "/world/camera/image",
+        "/world/camera/image/depth",
+        "/world/camera/image/mask",
+        "/world/points",
+        "/world/tracks",
+        "/world/tracks/trails",
+    ):
         assert path in rec, path
         comps = rec[path]
         times = sorted({t for rows in comps.values() for t, _ in rows if t is not None})
@@ -98,7 +104,8 @@ def test_view_errors_are_one_line_exit_2(tmp_path, capsys):
         view.main([str(tmp_path / "missing.tar")])
     assert e.value.code == 2
     assert capsys.readouterr().err.splitlines() == [
-        f"python -m datagen.view: error: {tmp_path / 'missing.tar'}: no such file or directory"]
+        f"python -m datagen.view: error: {tmp_path / 'missing.tar'}: no such file or directory"
+    ]
     for argv in ([str(tmp_path), "--out", str(tmp_path / "x.png")], [str(tmp_path), "--trail", "0"]):
         with pytest.raises(SystemExit) as e:
             view.main(argv)
@@ -117,12 +124,20 @@ def test_prediction_window_cameras_and_points(tmp_path):
     s15, c15 = np.sin(np.radians(15)), np.cos(np.radians(15))
     valid = np.ones((1, V, h, w), bool)
     valid[0, 1, 0, 0] = False
-    batch = {"images": np.full((1, V, 3, h, w), 0.5, np.float32), "gt_ray_dirs": np.stack([rays] * V)[None],
-             "gt_pts3d": np.arange(V * 3 * h * w, dtype=np.float32).reshape(1, V, 3, h, w), "gt_valid": valid,
-             "gt_cam_quats": np.array([[[0, 0, 0, 1], [0, s15, 0, c15]]], np.float32),
-             "gt_cam_trans": np.array([[[0, 0, 0], [1, 2, 3]]], np.float32)}
-    out = {"pts3d": batch["gt_pts3d"] + 1, "cam_quats": batch["gt_cam_quats"], "metric_scale": np.array([[2.0]]),
-           "cam_trans": batch["gt_cam_trans"] / 2}
+    batch = {
+        "images": np.full((1, V, 3, h, w), 0.5, np.float32),
+        "gt_ray_dirs": np.stack([rays] * V)[None],
+        "gt_pts3d": np.arange(V * 3 * h * w, dtype=np.float32).reshape(1, V, 3, h, w),
+        "gt_valid": valid,
+        "gt_cam_quats": np.array([[[0, 0, 0, 1], [0, s15, 0, c15]]], np.float32),
+        "gt_cam_trans": np.array([[[0, 0, 0], [1, 2, 3]]], np.float32),
+    }
+    out = {
+        "pts3d": batch["gt_pts3d"] + 1,
+        "cam_quats": batch["gt_cam_quats"],
+        "metric_scale": np.array([[2.0]]),
+        "cam_trans": batch["gt_cam_trans"] / 2,
+    }
     after = np.zeros((V, h, w, 3))
     rec = rr.RecordingStream("any4d_test")
     rec.save(str(tmp_path / "w.rrd"))
@@ -133,8 +148,15 @@ def test_prediction_window_cameras_and_points(tmp_path):
         trans = _by_time(got[f"/eval/b/w0/{who}/camera"]["Transform3D:translation"])
         np.testing.assert_allclose(np.array(trans[1]).ravel(), [1, 2, 3], atol=1e-5)
         R = np.array(_by_time(got[f"/eval/b/w0/{who}/camera"]["Transform3D:mat3x3"])[1]).reshape(3, 3).T
-        np.testing.assert_allclose(R, [[np.cos(np.radians(30)), 0, np.sin(np.radians(30))], [0, 1, 0],
-                                       [-np.sin(np.radians(30)), 0, np.cos(np.radians(30))]], atol=1e-5)
+        np.testing.assert_allclose(
+            R,
+            [
+                [np.cos(np.radians(30)), 0, np.sin(np.radians(30))],
+                [0, 1, 0],
+                [-np.sin(np.radians(30)), 0, np.cos(np.radians(30))],
+            ],
+            atol=1e-5,
+        )
     gt_pts = _by_time(got["/eval/b/w0/gt/points"]["Points3D:positions"])
     pred_pts = _by_time(got["/eval/b/w0/pred/points"]["Points3D:positions"])
     assert len(gt_pts[0]) == h * w and len(gt_pts[1]) == h * w - 1
@@ -144,7 +166,14 @@ def test_prediction_window_cameras_and_points(tmp_path):
 
 def test_view_cli_subprocess_missing_path_one_line_exit_2(tmp_path):
     missing = tmp_path / "missing.tar"
-    r = subprocess.run([sys.executable, "-m", "datagen.view", str(missing)], capture_output=True, text=True,
-                       cwd=Path(__file__).resolve().parents[2], timeout=120, check=False)
+    r = subprocess.run(
+        [sys.executable, "-m", "datagen.view", str(missing)],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[2],
+        timeout=120,
+        check=False,
+    )
     assert r.returncode == 2 and r.stderr.splitlines() == [
-        f"python -m datagen.view: error: {missing}: no such file or directory"], r.stderr
+        f"python -m datagen.view: error: {missing}: no such file or directory"
+    ], r.stderr

@@ -16,12 +16,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
 from PIL import Image
 
-from convert_testlib import convert_cmd, kill_after_first_scene_then_resume, run_cli, shard_hashes
 from datagen import convert, geometry, validate
 from datagen.converters.common import resize_nearest
-from datagen.converters.vkitti2 import VKITTI2Converter, VKITTI2Options, decode_optical_flow, decode_scene_flow, euler_yxz_to_rotmat
+from datagen.converters.vkitti2 import (
+    VKITTI2Converter,
+    VKITTI2Options,
+    decode_optical_flow,
+    decode_scene_flow,
+    euler_yxz_to_rotmat,
+)
 from datagen.format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, iter_clips
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.vkitti2 import BASELINE_M, rotmat_to_euler_yxz, write_vkitti2
@@ -37,8 +43,20 @@ def native(tmp_path_factory):
     root = tmp_path_factory.mktemp("vk") / "root"
     out = {}
     for sid, seed in SCENES.items():
-        sc = generate_scene(SceneConfig(seed=seed, width=W, height=H, num_frames=T, fps=FPS, num_rigid=3, num_nonrigid=0,
-                                        tracks_per_object=0, static_tracks=0), name=sid)
+        sc = generate_scene(
+            SceneConfig(
+                seed=seed,
+                width=W,
+                height=H,
+                num_frames=T,
+                fps=FPS,
+                num_rigid=3,
+                num_nonrigid=0,
+                tracks_per_object=0,
+                static_tracks=0,
+            ),
+            name=sid,
+        )
         out[sid] = (sc, write_vkitti2(sc, root, *sid.split("/")))
     return root, out
 
@@ -64,9 +82,13 @@ def _rows(path):
 def _Ry_Rx_Rz_by_hand(y, x, z):
     """The explicit product Ry(y) Rx(x) Rz(z) as DynOSAM writes it out for VKITTI2's pose.txt."""
     cy, sy, cx, sx, cz, sz = np.cos(y), np.sin(y), np.cos(x), np.sin(x), np.cos(z), np.sin(z)
-    return np.array([[cy * cz + sy * sx * sz, -cy * sz + sy * sx * cz, sy * cx],
-                     [cx * sz, cx * cz, -sx],
-                     [-sy * cz + cy * sx * sz, sy * sz + cy * sx * cz, cy * cx]])
+    return np.array(
+        [
+            [cy * cz + sy * sx * sz, -cy * sz + sy * sx * cz, sy * cx],
+            [cx * sz, cx * cz, -sx],
+            [-sy * cz + cy * sx * sz, sy * sz + cy * sx * cz, cy * cx],
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -105,11 +127,17 @@ def test_written_cameras_poses_and_encodings(native):
         R_w = _Ry_Rx_Rz_by_hand(v("rotation_world_space_y"), v("rotation_world_space_x"), v("rotation_world_space_z"))
         truth = sc.instance_poses[track + 1][t]
         np.testing.assert_allclose(R_w, truth[:3, :3], atol=1e-9)
-        np.testing.assert_allclose([v("world_space_X"), v("world_space_Y"), v("world_space_Z")], truth[:3, 3], atol=1e-9)
-        R_c = _Ry_Rx_Rz_by_hand(v("rotation_camera_space_y"), v("rotation_camera_space_x"), v("rotation_camera_space_z"))
+        np.testing.assert_allclose(
+            [v("world_space_X"), v("world_space_Y"), v("world_space_Z")], truth[:3, 3], atol=1e-9
+        )
+        R_c = _Ry_Rx_Rz_by_hand(
+            v("rotation_camera_space_y"), v("rotation_camera_space_x"), v("rotation_camera_space_z")
+        )
         cfo = E[(t, c)] @ truth
         np.testing.assert_allclose(R_c, cfo[:3, :3], atol=1e-9)
-        np.testing.assert_allclose([v("camera_space_X"), v("camera_space_Y"), v("camera_space_Z")], cfo[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(
+            [v("camera_space_X"), v("camera_space_Y"), v("camera_space_Z")], cfo[:3, 3], atol=1e-9
+        )
     # depth: uint16 centimetres, 65535 = sky; instance ids: palette indices (trackID + 1) read with PIL
     for c, cam in enumerate(written.cameras):
         for t in (0, T - 1):
@@ -139,9 +167,13 @@ def test_flow_pngs_decode_to_the_analytic_motion(native):
             A, B = cam.world_from_cam[t], cam.world_from_cam[t + 1]
             Xw = p @ A[:3, :3].T + A[:3, 3]
             p2 = (Xw + flow_w[rows, cols] - B[:3, 3]) @ B[:3, :3]
-            sf = decode_scene_flow(cv2.imread(str(d / f"frames/forwardSceneFlow/Camera_{c}/sceneFlow_{t:05d}.png"), cv2.IMREAD_UNCHANGED))
+            sf = decode_scene_flow(
+                cv2.imread(str(d / f"frames/forwardSceneFlow/Camera_{c}/sceneFlow_{t:05d}.png"), cv2.IMREAD_UNCHANGED)
+            )
             np.testing.assert_allclose(sf[rows, cols], p2 - p, atol=10.0 / 65535 + 1e-9)  # half a step = 1.5e-4 m
-            of, of_valid = decode_optical_flow(cv2.imread(str(d / f"frames/forwardFlow/Camera_{c}/flow_{t:05d}.png"), cv2.IMREAD_UNCHANGED))
+            of, of_valid = decode_optical_flow(
+                cv2.imread(str(d / f"frames/forwardFlow/Camera_{c}/flow_{t:05d}.png"), cv2.IMREAD_UNCHANGED)
+            )
             u2 = K[0, 0] * p2[:, 0] / p2[:, 2] + K[0, 2]
             v2 = K[1, 1] * p2[:, 1] / p2[:, 2] + K[1, 2]
             assert of_valid[rows, cols].all() and not of_valid[~valid].any()
@@ -233,8 +265,9 @@ def test_round_trip_scene_flow_and_doppler(native, converted):
                     ms, mt = frames[s]["meta"], frames[tgt]["meta"]
                     K, wfc = np.array(ms["K"]), np.array(ms["cam2world"])
                     flow, valid = clip.scene_flow(s, tgt)
-                    truth, tvalid = sc.model.scene_flow(ms["frame_index"], mt["frame_index"], frames[s]["depth"],
-                                                        frames[s]["inst"], wfc, K)
+                    truth, tvalid = sc.model.scene_flow(
+                        ms["frame_index"], mt["frame_index"], frames[s]["depth"], frames[s]["inst"], wfc, K
+                    )
                     have = set(map(int, ms["instance_poses"])) & set(map(int, mt["instance_poses"])) | {0}
                     np.testing.assert_array_equal(valid, tvalid & np.isin(frames[s]["inst"], sorted(have)))
                     assert valid.mean() > 0.5
@@ -281,7 +314,9 @@ def test_scene_stats_cross_check_the_dataset_flow_pngs(native, converted, tmp_pa
     o2 = tmp_path / "out"
     assert convert.run(_args(root, o2, "--max-side", "32", "--scenes", "Scene01/clone")) == 0
     chk = json.loads((o2 / "scenes" / "Scene01-clone.json").read_text())["stats"]["flow_png_checks"]
-    assert not chk["Camera_0"]["sceneflow_png_matches_egocentric"] and chk["Camera_1"]["sceneflow_png_matches_egocentric"]
+    assert (
+        not chk["Camera_0"]["sceneflow_png_matches_egocentric"] and chk["Camera_1"]["sceneflow_png_matches_egocentric"]
+    )
 
 
 def test_world_space_pose_source_and_split_archives_give_the_same_shards(native, converted, tmp_path):
@@ -317,8 +352,13 @@ def test_world_space_pose_source_and_split_archives_give_the_same_shards(native,
 
 def test_options_splits_and_camera_selection(native):
     root, _ = native
-    for bad in ({"cameras": "0,2"}, {"cameras": "0,0"}, {"object_pose_source": "box"}, {"principal_point": "half"},
-                {"fps": 0.0}):
+    for bad in (
+        {"cameras": "0,2"},
+        {"cameras": "0,0"},
+        {"object_pose_source": "box"},
+        {"principal_point": "half"},
+        {"fps": 0.0},
+    ):
         with pytest.raises(ValueError):
             VKITTI2Options(**bad)
     with pytest.raises(ValueError, match="unknown vkitti2 split"):
@@ -327,7 +367,8 @@ def test_options_splits_and_camera_selection(native):
     assert VKITTI2Converter(root, VKITTI2Options()).scenes() == sorted(SCENES)
     got = []
     VKITTI2Converter(root, VKITTI2Options(cameras="1", max_side=32)).convert_scene(
-        "Scene01/fog", type("W", (), {"add_clip": lambda self, c: got.extend(f.extra["camera"] for f in c.frames)})())
+        "Scene01/fog", type("W", (), {"add_clip": lambda self, c: got.extend(f.extra["camera"] for f in c.frames)})()
+    )
     assert set(got) == {"Camera_1"} and len(got) == T
 
 
@@ -350,6 +391,7 @@ def _edit_lines(rel, fn):
     def damage(root):
         p = root / BAD / rel
         p.write_text("\n".join(fn(p.read_text().splitlines())) + "\n")
+
     return damage
 
 
@@ -366,28 +408,81 @@ def _invert_extrinsics(lines):
 
 # case: (damage(root), offending file relative to the scene, phrase of the reason)
 FAILURES = {
-    "missing_depth_frame": (lambda root: (root / BAD / "frames/depth/Camera_1/depth_00003.png").unlink(),
-                            "frames/depth/Camera_1/depth_00003.png", "missing depth"),
-    "missing_rgb_frame": (lambda root: (root / BAD / "frames/rgb/Camera_0/rgb_00002.jpg").unlink(),
-                          "frames/rgb/Camera_0/rgb_00002.jpg", "missing rgb"),
-    "corrupt_instance_png": (lambda root: (root / BAD / "frames/instanceSegmentation/Camera_0/instancegt_00001.png").write_bytes(b"\x89PNG junk"),
-                             "frames/instanceSegmentation/Camera_0/instancegt_00001.png", "unreadable"),
-    "truncated_depth_png": (lambda root: (lambda p: p.write_bytes(p.read_bytes()[:-40]))(root / BAD / "frames/depth/Camera_0/depth_00004.png"),
-                            "frames/depth/Camera_0/depth_00004.png", "truncated"),
-    "truncated_rgb_jpg": (lambda root: (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]))(root / BAD / "frames/rgb/Camera_1/rgb_00000.jpg"),
-                          "frames/rgb/Camera_1/rgb_00000.jpg", "truncated"),
-    "rgb_instance_png": (lambda root: (lambda p: Image.open(p).convert("RGB").save(p))(root / BAD / "frames/instanceSegmentation/Camera_1/instancegt_00002.png"),
-                         "frames/instanceSegmentation/Camera_1/instancegt_00002.png", "palette"),
-    "mismatched_intrinsic_count": (_edit_lines("intrinsic.txt", lambda ls: ls[:-1]), "intrinsic.txt", "mismatched counts"),
-    "missing_extrinsic_frame": (_edit_lines("extrinsic.txt", lambda ls: [ls[0]] + [ln for ln in ls[1:] if not ln.startswith("2 ")]),
-                                "extrinsic.txt", "missing frame(s) [2]"),
-    "unknown_pose_header": (_edit_lines("pose.txt", lambda ls: [ls[0].replace("rotation_world_space_y", "rotation_world_space_yaw")] + ls[1:]),
-                            "pose.txt", "unknown column header"),
-    "short_pose_row": (_edit_lines("pose.txt", lambda ls: ls[:2] + [" ".join(ls[2].split()[:-1])] + ls[3:]), "pose.txt", "fields"),
+    "missing_depth_frame": (
+        lambda root: (root / BAD / "frames/depth/Camera_1/depth_00003.png").unlink(),
+        "frames/depth/Camera_1/depth_00003.png",
+        "missing depth",
+    ),
+    "missing_rgb_frame": (
+        lambda root: (root / BAD / "frames/rgb/Camera_0/rgb_00002.jpg").unlink(),
+        "frames/rgb/Camera_0/rgb_00002.jpg",
+        "missing rgb",
+    ),
+    "corrupt_instance_png": (
+        lambda root: (root / BAD / "frames/instanceSegmentation/Camera_0/instancegt_00001.png").write_bytes(
+            b"\x89PNG junk"
+        ),
+        "frames/instanceSegmentation/Camera_0/instancegt_00001.png",
+        "unreadable",
+    ),
+    "truncated_depth_png": (
+        lambda root: (lambda p: p.write_bytes(p.read_bytes()[:-40]))(
+            root / BAD / "frames/depth/Camera_0/depth_00004.png"
+        ),
+        "frames/depth/Camera_0/depth_00004.png",
+        "truncated",
+    ),
+    "truncated_rgb_jpg": (
+        lambda root: (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]))(
+            root / BAD / "frames/rgb/Camera_1/rgb_00000.jpg"
+        ),
+        "frames/rgb/Camera_1/rgb_00000.jpg",
+        "truncated",
+    ),
+    "rgb_instance_png": (
+        lambda root: (lambda p: Image.open(p).convert("RGB").save(p))(
+            root / BAD / "frames/instanceSegmentation/Camera_1/instancegt_00002.png"
+        ),
+        "frames/instanceSegmentation/Camera_1/instancegt_00002.png",
+        "palette",
+    ),
+    "mismatched_intrinsic_count": (
+        _edit_lines("intrinsic.txt", lambda ls: ls[:-1]),
+        "intrinsic.txt",
+        "mismatched counts",
+    ),
+    "missing_extrinsic_frame": (
+        _edit_lines("extrinsic.txt", lambda ls: [ls[0]] + [ln for ln in ls[1:] if not ln.startswith("2 ")]),
+        "extrinsic.txt",
+        "missing frame(s) [2]",
+    ),
+    "unknown_pose_header": (
+        _edit_lines(
+            "pose.txt", lambda ls: [ls[0].replace("rotation_world_space_y", "rotation_world_space_yaw")] + ls[1:]
+        ),
+        "pose.txt",
+        "unknown column header",
+    ),
+    "short_pose_row": (
+        _edit_lines("pose.txt", lambda ls: ls[:2] + [" ".join(ls[2].split()[:-1])] + ls[3:]),
+        "pose.txt",
+        "fields",
+    ),
     "inverted_extrinsics": (_edit_lines("extrinsic.txt", _invert_extrinsics), "extrinsic.txt", "Camera_1 sits"),
-    "cameras_disagree_on_a_box": (_edit_lines("pose.txt", lambda ls: [ls[0]] + [
-        " ".join(r[:13] + [str(float(r[13]) + 0.5)] + r[14:]) if r[1] == "1" else ln for ln, r in ((ln, ln.split()) for ln in ls[1:])]),
-        "pose.txt", "from Camera_0's"),
+    "cameras_disagree_on_a_box": (
+        _edit_lines(
+            "pose.txt",
+            lambda ls: (
+                [ls[0]]
+                + [
+                    " ".join(r[:13] + [str(float(r[13]) + 0.5)] + r[14:]) if r[1] == "1" else ln
+                    for ln, r in ((ln, ln.split()) for ln in ls[1:])
+                ]
+            ),
+        ),
+        "pose.txt",
+        "from Camera_0's",
+    ),
 }
 
 

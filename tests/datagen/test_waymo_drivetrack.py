@@ -13,6 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from convert_testlib import (
+    assert_tracks_exact,
+    convert_cmd,
+    iter_frames,
+    kill_after_first_scene_then_resume,
+    read_clips,
+    run_cli,
+    run_convert,
+    shard_hashes,
+    stored_track_rows,
+)
 
 import manifests
 from datagen import geometry, validate
@@ -21,8 +32,6 @@ from datagen.format import MASK_DYNAMIC, MASK_VALID
 from datagen.format.index import read_index
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.waymo_drivetrack import drivetrack_filename, pack_jpegs, pick_vehicle, write_drivetrack
-from convert_testlib import (assert_tracks_exact, convert_cmd, iter_frames, kill_after_first_scene_then_resume, read_clips,
-                             run_cli, run_convert, shard_hashes, stored_track_rows)
 
 CFG = SceneConfig(seed=3, width=128, height=96, num_frames=8, fps=10.0, num_rigid=2, num_nonrigid=0)
 FPS = 10.0
@@ -49,7 +58,9 @@ class Truth:
         self.xyz_src = tr.xyz[:, self.rows]
         self.xyz = np.stack([geometry.transform_points(self.world_from_src, x) for x in self.xyz_src])
         self.visible = tr.visible[:, self.rows]
-        self.cam = np.stack([geometry.transform_points(geometry.invert_rigid(C[t]), self.xyz_src[t]) for t in range(len(C))])
+        self.cam = np.stack(
+            [geometry.transform_points(geometry.invert_rigid(C[t]), self.xyz_src[t]) for t in range(len(C))]
+        )
         self.poses = self.world_from_src[None] @ scene.instance_poses[self.k]
 
     def K(self, w, h):
@@ -74,14 +85,41 @@ def fx(scene, tmp_path_factory):
     """Native npz and its conversions: native size, max side 100, and without recentring; no track cap."""
     base = tmp_path_factory.mktemp("dt")
     path = write_drivetrack(scene, base / "root")
-    assert run_convert("waymo_drivetrack", base / "root", base / "out", "--max-side", "0", "--track-cap", "0",
-                       clip_length=L) == 0
-    assert run_convert("waymo_drivetrack", base / "root", base / "small", "--max-side", "100", "--track-cap", "0",
-                       clip_length=L) == 0
-    assert run_convert("waymo_drivetrack", base / "root", base / "src", "--max-side", "100", "--track-cap", "0",
-                       "--no-recentre", clip_length=L) == 0
-    return {"root": base / "root", "path": path, "out": base / "out", "clips": read_clips(base / "out"),
-            "small": read_clips(base / "small"), "src": read_clips(base / "src"), "small_out": base / "small"}
+    assert (
+        run_convert(
+            "waymo_drivetrack", base / "root", base / "out", "--max-side", "0", "--track-cap", "0", clip_length=L
+        )
+        == 0
+    )
+    assert (
+        run_convert(
+            "waymo_drivetrack", base / "root", base / "small", "--max-side", "100", "--track-cap", "0", clip_length=L
+        )
+        == 0
+    )
+    assert (
+        run_convert(
+            "waymo_drivetrack",
+            base / "root",
+            base / "src",
+            "--max-side",
+            "100",
+            "--track-cap",
+            "0",
+            "--no-recentre",
+            clip_length=L,
+        )
+        == 0
+    )
+    return {
+        "root": base / "root",
+        "path": path,
+        "out": base / "out",
+        "clips": read_clips(base / "out"),
+        "small": read_clips(base / "small"),
+        "src": read_clips(base / "src"),
+        "small_out": base / "small",
+    }
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -99,7 +137,7 @@ def test_native_layout_is_tapvid3d_drivetrack(scene, truth, fx):
     assert img.dtype.kind == "S" and img.shape == (T,)
     raw = img.tobytes()
     w = img.dtype.itemsize
-    padded = [raw[t * w:(t + 1) * w] for t in range(T)]
+    padded = [raw[t * w : (t + 1) * w] for t in range(T)]
     assert any(p.endswith(b"\x00") for p in padded)  # shorter JPEGs are NUL-padded in the fixed-width array
     assert a["fx_fy_cx_cy"].dtype == np.float64 and a["tracks_XYZ"].shape == (T, N, 3) and a["visibility"].dtype == bool
     K = scene.K_pix[0]
@@ -170,8 +208,19 @@ def test_sparse_depth_is_the_tracks_z(truth, fx):
 
 def test_dynamic_bit_matches_truth(scene, truth, fx, tmp_path):
     # a vanishing threshold: the vehicle is dynamic where the synthetic truth says it moves
-    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "lo", "--max-side", "0", "--moving-threshold", "1e-6",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "waymo_drivetrack",
+            fx["root"],
+            tmp_path / "lo",
+            "--max-side",
+            "0",
+            "--moving-threshold",
+            "1e-6",
+            clip_length=L,
+        )
+        == 0
+    )
     seen = 0
     for c, i, d in iter_frames(read_clips(tmp_path / "lo"), ("depth", "mask")):
         t = d["meta"]["frame_index"]
@@ -181,8 +230,19 @@ def test_dynamic_bit_matches_truth(scene, truth, fx, tmp_path):
         assert not np.any((d["mask"] & MASK_DYNAMIC) & ~has)
         seen += int(has.sum())
     assert seen > 100
-    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "hi", "--max-side", "0", "--moving-threshold", "5.0",
-                       clip_length=L) == 0
+    assert (
+        run_convert(
+            "waymo_drivetrack",
+            fx["root"],
+            tmp_path / "hi",
+            "--max-side",
+            "0",
+            "--moving-threshold",
+            "5.0",
+            clip_length=L,
+        )
+        == 0
+    )
     assert not any(np.any(d["mask"] & MASK_DYNAMIC) for _, _, d in iter_frames(read_clips(tmp_path / "hi"), ("mask",)))
 
 
@@ -243,8 +303,21 @@ def test_scene_flow_at_track_pixels_is_the_objects_rigid_motion(truth, fx):
 
 def test_scene_flow_falls_back_to_tracks_without_poses(truth, fx, tmp_path):
     """A rigidity tolerance no fit meets: no instance poses, flow comes from the tracks (sparse)."""
-    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "o", "--max-side", "0", "--track-cap", "0",
-                       "--rigidity-tol", "1e-300", clip_length=L) == 0
+    assert (
+        run_convert(
+            "waymo_drivetrack",
+            fx["root"],
+            tmp_path / "o",
+            "--max-side",
+            "0",
+            "--track-cap",
+            "0",
+            "--rigidity-tol",
+            "1e-300",
+            clip_length=L,
+        )
+        == 0
+    )
     assert _stats(tmp_path / "o")["frames_without_pose"] == CFG.num_frames
     for c in read_clips(tmp_path / "o"):
         assert all(not c.meta(i)["instance_poses"] for i in range(len(c)))
@@ -284,7 +357,9 @@ def test_doppler_matches_an_independent_computation(truth, fx):
             assert np.abs(vr).max() > 0.1
     e = np.concatenate(errs)
     assert len(e) > 200 and e.max() <= 1e-4
-    assert fx["clips"][0].meta(0)["doppler_units"] == "m/s" and fx["clips"][0].meta(0)["doppler_dt_s"] == pytest.approx(0.1)
+    assert fx["clips"][0].meta(0)["doppler_units"] == "m/s" and fx["clips"][0].meta(0)["doppler_dt_s"] == pytest.approx(
+        0.1
+    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -296,11 +371,20 @@ def test_output_validates_and_declares_coverage(fx):
     assert validate.main([str(fx["out"])]) == 0
     assert validate.main([str(fx["small_out"])]) == 0
     idx = read_index(fx["out"])
-    assert sorted(idx["fields"]) == sorted(["frame.json", "rgb.jpg", "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr"])
+    assert sorted(idx["fields"]) == sorted(
+        ["frame.json", "rgb.jpg", "depth.exr", "mask.png", "inst.png", "tracks.npz", "doppler.exr"]
+    )
     cov = idx["coverage"]
     assert cov["depth"] == {"kind": "sparse", "metric": True}
-    for q, kind in (("rgb", "dense"), ("pose", "dense"), ("intrinsics", "dense"), ("scene_flow", "sparse"),
-                    ("tracks", "sparse"), ("doppler", "sparse"), ("dynamic_mask", "sparse")):
+    for q, kind in (
+        ("rgb", "dense"),
+        ("pose", "dense"),
+        ("intrinsics", "dense"),
+        ("scene_flow", "sparse"),
+        ("tracks", "sparse"),
+        ("doppler", "sparse"),
+        ("dynamic_mask", "sparse"),
+    ):
         assert cov[q]["kind"] == kind, q
     m = fx["clips"][0].meta(0)
     assert m["timestamp"] is None and m["source_files"] == [FILE]
@@ -312,13 +396,17 @@ def test_output_validates_and_declares_coverage(fx):
 
 def test_min_motion_selection(fx, tmp_path):
     motion = _stats(fx["out"])["vehicle_motion_m"]
-    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "none", "--min-motion-m", str(motion * 2),
-                       clip_length=L) == 0
+    assert (
+        run_convert("waymo_drivetrack", fx["root"], tmp_path / "none", "--min-motion-m", str(motion * 2), clip_length=L)
+        == 0
+    )
     s = _stats(tmp_path / "none")
     assert s["selected"] is False and s["frames"] == 0 and "min_motion_m" in s["reason"]
     assert read_index(tmp_path / "none")["num_frames"] == 0
-    assert run_convert("waymo_drivetrack", fx["root"], tmp_path / "all", "--min-motion-m", str(motion / 2),
-                       clip_length=L) == 0
+    assert (
+        run_convert("waymo_drivetrack", fx["root"], tmp_path / "all", "--min-motion-m", str(motion / 2), clip_length=L)
+        == 0
+    )
     assert _stats(tmp_path / "all")["selected"] is True and read_index(tmp_path / "all")["num_frames"] == CFG.num_frames
 
 
@@ -369,7 +457,9 @@ def _truncate_jpeg(a):
 
 def _corrupt_jpeg(a):
     data = bytes(a["images_jpeg_bytes"][3])
-    _set_jpeg(a, 3, data[:2] + bytes(np.random.default_rng(0).integers(0, 256, len(data) - 4, dtype=np.uint8)) + data[-2:])
+    _set_jpeg(
+        a, 3, data[:2] + bytes(np.random.default_rng(0).integers(0, 256, len(data) - 4, dtype=np.uint8)) + data[-2:]
+    )
 
 
 def _nan_track(a):
@@ -438,8 +528,10 @@ def test_failure_names_file_and_reason(failures, case):
 def test_nonfinite_tracks_can_be_dropped(scene, tmp_path):
     p = write_drivetrack(scene, tmp_path / "root")
     _edit(p, _nan_track)
-    assert run_convert("waymo_drivetrack", tmp_path / "root", tmp_path / "o", "--nonfinite-tracks", "drop",
-                       clip_length=L) == 0
+    assert (
+        run_convert("waymo_drivetrack", tmp_path / "root", tmp_path / "o", "--nonfinite-tracks", "drop", clip_length=L)
+        == 0
+    )
     assert _stats(tmp_path / "o")["tracks_nonfinite_dropped"] == 1
     assert validate.main([str(tmp_path / "o")]) == 0
 

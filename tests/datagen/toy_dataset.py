@@ -24,9 +24,14 @@ def write_toy_root(root: Path, n_scenes=3, n_frames=4, H=12, W=16):
             T[0, 3] = 0.05 * t
             poses.append(T.tolist())
             rng = np.random.default_rng(100 * s + t)
-            np.savez(d / f"frame_{t:03d}.npz", rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
-                     depth=np.full((H, W), 2.0 + s, np.float32))
-        (d / "cameras.json").write_text(json.dumps({"K": [[20, 0, 7.5], [0, 20, 5.5], [0, 0, 1]], "world_from_cam": poses}))
+            np.savez(
+                d / f"frame_{t:03d}.npz",
+                rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+                depth=np.full((H, W), 2.0 + s, np.float32),
+            )
+        (d / "cameras.json").write_text(
+            json.dumps({"K": [[20, 0, 7.5], [0, 20, 5.5], [0, 0, 1]], "world_from_cam": poses})
+        )
 
 
 class ToyConverter(Converter):
@@ -58,8 +63,16 @@ class ToyConverter(Converter):
                 raise ConversionError(f, f"unreadable npz ({e})") from e
             if not np.all(np.isfinite(depth)):
                 raise ConversionError(f, "non-finite depth")
-            frames.append(FrameSample(rgb=rgb, K_pix=np.array(cams["K"], float), world_from_cam=np.array(cams["world_from_cam"][t]),
-                                      frame_index=t, depth_z=depth, source_files=[f"{scene}/{f.name}"]))
+            frames.append(
+                FrameSample(
+                    rgb=rgb,
+                    K_pix=np.array(cams["K"], float),
+                    world_from_cam=np.array(cams["world_from_cam"][t]),
+                    frame_index=t,
+                    depth_z=depth,
+                    source_files=[f"{scene}/{f.name}"],
+                )
+            )
         for cid, idx in enumerate(clip_windows(n, self.options.clip_length, self.options.clip_stride)):
             writer.add_clip(ClipSample(cid, [frames[i] for i in idx], kind="video"))
         return {"frames": n}

@@ -11,9 +11,12 @@ def small_config(data_root: Path, **over):
     """A LoaderConfig on the fixtures with small images; nested overrides as dicts."""
     from loaders import load_mixture
 
-    base = {"batches_per_epoch": 6, "resolution": {"sizes": SMALL_SIZES},
-            "views": {"min_views": 2, "max_views": 3, "max_views_per_gpu": 6, "window": 3},
-            "streams": {"shuffle_buffer": 2}}
+    base = {
+        "batches_per_epoch": 6,
+        "resolution": {"sizes": SMALL_SIZES},
+        "views": {"min_views": 2, "max_views": 3, "max_views_per_gpu": 6, "window": 3},
+        "streams": {"shuffle_buffer": 2},
+    }
     for k, v in over.items():
         base[k] = {**base[k], **v} if isinstance(v, dict) and isinstance(base.get(k), dict) else v
     return load_mixture("synthetic", data_root, base)

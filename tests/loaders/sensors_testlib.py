@@ -56,9 +56,13 @@ class Views:
     # torch views of the inputs, in the dtypes the loader gives
     def t(self):
         f32 = torch.float32
-        return {"depth_z": torch.tensor(self.z, dtype=f32), "valid": torch.tensor(self.valid),
-                    "x": torch.tensor(self.x, dtype=f32), "y": torch.tensor(self.y, dtype=f32),
-                    "K": torch.tensor(self.K, dtype=torch.float64)}
+        return {
+            "depth_z": torch.tensor(self.z, dtype=f32),
+            "valid": torch.tensor(self.valid),
+            "x": torch.tensor(self.x, dtype=f32),
+            "y": torch.tensor(self.y, dtype=f32),
+            "K": torch.tensor(self.K, dtype=torch.float64),
+        }
 
     def repeat(self, n: int) -> Views:
         rep = lambda a: np.concatenate([a] * n)
@@ -127,10 +131,15 @@ def quat_mul_np(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a b (x y z w), written from the definition."""
     ax, ay, az, aw = np.moveaxis(a, -1, 0)
     bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by + ay * bw + az * bx - ax * bz,
-                     aw * bz + az * bw + ax * by - ay * bx,
-                     aw * bw - ax * bx - ay * by - az * bz], -1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by + ay * bw + az * bx - ax * bz,
+            aw * bz + az * bw + ax * by - ay * bx,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        -1,
+    )
 
 
 def random_unit_quats(shape, rng: np.random.Generator) -> np.ndarray:
@@ -139,8 +148,15 @@ def random_unit_quats(shape, rng: np.random.Generator) -> np.ndarray:
     return np.where(q[..., 3:] < 0, -q, q)
 
 
-def beam_pixels(elevations_deg, az_res_deg: float, K: np.ndarray = None, h: int = H, w: int = W,
-                offset=(0.0, 0.0, 0.0), plane_z: float | None = None) -> list[dict]:
+def beam_pixels(
+    elevations_deg,
+    az_res_deg: float,
+    K: np.ndarray = None,
+    h: int = H,
+    w: int = W,
+    offset=(0.0, 0.0, 0.0),
+    plane_z: float | None = None,
+) -> list[dict]:
     """The analytic beams of a spinning LiDAR that land in the image: ring k at elevation e_k, azimuth
     a = j * da, direction d = (cos e sin a, -sin e, cos e cos a) from the scanner centre ``offset``.
 

@@ -5,15 +5,17 @@ import pytest
 
 from datagen.format import Coverage
 from loaders.conditioning import available_modalities, draw_dropout
-from loaders.expand import uniform_hash
 from loaders.config import MODALITIES, ConditioningConfig
+from loaders.expand import uniform_hash
 
 
 def within(count, n, p, sigmas=4.0):
     return abs(count - n * p) <= sigmas * np.sqrt(n * p * (1 - p)) + 1e-9
 
 
-@pytest.mark.parametrize("cfg", [ConditioningConfig(), ConditioningConfig(any_probability=0.9, keep_doppler=0.2, view_dropout=0.25)])
+@pytest.mark.parametrize(
+    "cfg", [ConditioningConfig(), ConditioningConfig(any_probability=0.9, keep_doppler=0.2, view_dropout=0.25)]
+)
 def test_dropout_frequencies(cfg):
     n, V = 4000, 3
     avail = np.ones(5, bool)
@@ -61,7 +63,8 @@ def test_sparse_depth_pattern_is_uniform_deterministic_and_seeded():
 
 
 def test_sparse_depth_draw():
-    cfg = ConditioningConfig(sparse_depth_probability=1.0, sparse_depth_removal=(0.2, 0.4), any_probability=1.0,
-                             keep_depth_along_ray=1.0)
+    cfg = ConditioningConfig(
+        sparse_depth_probability=1.0, sparse_depth_removal=(0.2, 0.4), any_probability=1.0, keep_depth_along_ray=1.0
+    )
     d = draw_dropout(cfg, np.ones(5, bool), 2, np.random.default_rng(3))
     assert d.sparse_depth and 0.2 <= d.removal <= 0.4

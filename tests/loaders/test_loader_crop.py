@@ -8,8 +8,16 @@ from loaders.config import ResolutionConfig
 from loaders.crop import crop_box, resize_nearest
 
 
-@pytest.mark.parametrize("src, out, seed", [((64, 48), (56, 42), 0), ((64, 48), (42, 56), 1), ((160, 120), (28, 28), 2),
-                                            ((160, 120), (56, 14), 3), ((50, 90), (56, 42), 4)])
+@pytest.mark.parametrize(
+    "src, out, seed",
+    [
+        ((64, 48), (56, 42), 0),
+        ((64, 48), (42, 56), 1),
+        ((160, 120), (28, 28), 2),
+        ((160, 120), (56, 14), 3),
+        ((50, 90), (56, 42), 4),
+    ],
+)
 def test_crop_K_reprojects_onto_the_same_content(src, out, seed):
     W0, H0 = src
     W, H = out

@@ -56,8 +56,12 @@ def test_skip_policy_counts_reports_and_resumes_exactly(data_root, tmp_path):
     corrupt_copy(data_root, tmp_path, 2)
     # member-level decode failures: with streams.verify on, the rewritten shards would be rejected whole by their
     # sha256 before any decode (that path: test_loader_verify.py)
-    cfg = small_config(tmp_path, batches_per_epoch=8, errors={"policy": "skip", "max_skip_rate": 0.5, "min_attempts": 5},
-                       streams={"verify": "none"})
+    cfg = small_config(
+        tmp_path,
+        batches_per_epoch=8,
+        errors={"policy": "skip", "max_skip_rate": 0.5, "min_attempts": 5},
+        streams={"verify": "none"},
+    )
     loader = build_loader(cfg)
     full = [batch_digest(b) for b in loader]
     stats = loader.stats()

@@ -33,11 +33,15 @@ def packed_planes(boxes, rgb_area, planes):
     (B, V) bools, planes {name: list of B * V numpy arrays or None}."""
     B, V = len(boxes), len(boxes[0])
     H, W = boxes[0][0].height, boxes[0][0].width
-    p = {"shape": (B, V, H, W),
-         "crop": torch.tensor([[(bx.x0, bx.y0, bx.cw, bx.ch) for bx in row] for row in boxes], dtype=torch.int64),
-         "rgb_area": torch.tensor(rgb_area, dtype=torch.bool)}
+    p = {
+        "shape": (B, V, H, W),
+        "crop": torch.tensor([[(bx.x0, bx.y0, bx.cw, bx.ch) for bx in row] for row in boxes], dtype=torch.int64),
+        "rgb_area": torch.tensor(rgb_area, dtype=torch.bool),
+    }
     for k in SOURCE_PLANES:
-        p[k] = [None if a is None else torch.from_numpy(np.ascontiguousarray(a)) for a in planes.get(k, [None] * (B * V))]
+        p[k] = [
+            None if a is None else torch.from_numpy(np.ascontiguousarray(a)) for a in planes.get(k, [None] * (B * V))
+        ]
     return p
 
 
@@ -62,8 +66,18 @@ def bits(a: np.ndarray) -> np.ndarray:
 
 def smooth_rgb(H0, W0, phase=0.0):
     yy, xx = np.mgrid[0:H0, 0:W0].astype(np.float64)
-    return np.stack([128 + 100 * np.sin(xx / 5 + yy / 7 + phase), 128 + 100 * np.cos(xx / 4 - phase),
-                     128 + 90 * np.sin(yy / 3 + 2 * phase)], -1).round().astype(np.uint8)
+    return (
+        np.stack(
+            [
+                128 + 100 * np.sin(xx / 5 + yy / 7 + phase),
+                128 + 100 * np.cos(xx / 4 - phase),
+                128 + 90 * np.sin(yy / 3 + 2 * phase),
+            ],
+            -1,
+        )
+        .round()
+        .astype(np.uint8)
+    )
 
 
 def one_view_packed(rgb: np.ndarray, jitter=None) -> dict:
@@ -78,19 +92,24 @@ def one_view_packed(rgb: np.ndarray, jitter=None) -> dict:
         buf["jitter_on"][0, 0] = True
     buf.set_plane("src_rgb", 0, 0, rgb)
     buf.set_plane("src_mask", 0, 0, np.full((H, W), MASK_VALID, np.uint8))
-    buf.ragged[0] = {"inst_ids": np.zeros(0, np.int32), "motion": np.zeros((1, 2, 3, 4), np.float32),
-                     "motion_valid": np.array([[False, True]]), "track_pix": np.zeros((1, 0), np.int32),
-                     "track_flow": np.zeros((1, 0, 3), np.float32)}
+    buf.ragged[0] = {
+        "inst_ids": np.zeros(0, np.int32),
+        "motion": np.zeros((1, 2, 3, 4), np.float32),
+        "motion_valid": np.array([[False, True]]),
+        "track_pix": np.zeros((1, 0), np.int32),
+        "track_flow": np.zeros((1, 0, 3), np.float32),
+    }
     return buf.to_torch()
 
 
 def interp_reference(rgb: np.ndarray, box: CropBox) -> np.ndarray:
     """(H, W, 3) float32 in 0..255: pixel-centre bilinear (anti-aliased when shrinking both axes) of the crop."""
-    crop = torch.from_numpy(np.ascontiguousarray(rgb[box.y0:box.y0 + box.ch, box.x0:box.x0 + box.cw]))
+    crop = torch.from_numpy(np.ascontiguousarray(rgb[box.y0 : box.y0 + box.ch, box.x0 : box.x0 + box.cw]))
     t = crop.permute(2, 0, 1)[None].float()
     if (box.cw, box.ch) != (box.width, box.height):
-        t = torch.nn.functional.interpolate(t, size=(box.height, box.width), mode="bilinear", align_corners=False,
-                                            antialias=box.sx < 1 and box.sy < 1)
+        t = torch.nn.functional.interpolate(
+            t, size=(box.height, box.width), mode="bilinear", align_corners=False, antialias=box.sx < 1 and box.sy < 1
+        )
     return t[0].permute(1, 2, 0).numpy()
 
 
@@ -98,13 +117,16 @@ def interp_reference(rgb: np.ndarray, box: CropBox) -> np.ndarray:
 # 1. nearest planes
 
 
-@pytest.mark.parametrize("src, out, modes, seed", [
-    ((64, 48), (56, 42), ("down", "identity", "any"), 0),
-    ((20, 15), (56, 42), ("up", "up", "any"), 1),
-    ((53, 37), (28, 28), ("down", "identity", "up"), 2),
-    ((160, 120), (42, 56), ("any", "down", "identity"), 3),
-    ((56, 42), (56, 42), ("identity", "any", "up"), 4),
-])
+@pytest.mark.parametrize(
+    "src, out, modes, seed",
+    [
+        ((64, 48), (56, 42), ("down", "identity", "any"), 0),
+        ((20, 15), (56, 42), ("up", "up", "any"), 1),
+        ((53, 37), (28, 28), ("down", "identity", "up"), 2),
+        ((160, 120), (42, 56), ("any", "down", "identity"), 3),
+        ((56, 42), (56, 42), ("identity", "any", "up"), 4),
+    ],
+)
 def test_nearest_planes_are_bit_identical_to_resize_nearest(src, out, modes, seed):
     rng = np.random.default_rng(seed)
     (W0, H0), (W, H) = src, out
@@ -160,11 +182,20 @@ def test_nearest_pick_matches_exact_rationals_on_ties():
     resample_views equals round-half-up of (u' + 0.5) cw / W - 0.5 written with fractions."""
     from fractions import Fraction
 
-    for (cw, W) in [(2, 3), (3, 2), (4, 6), (6, 4), (5, 5), (1, 7), (7, 1), (14, 28)]:
+    for cw, W in [(2, 3), (3, 2), (4, 6), (6, 4), (5, 5), (1, 7), (7, 1), (14, 28)]:
         box = CropBox(3, 1, cw, cw, W, W)
         code = np.arange(20 * 20, dtype=np.float32).reshape(20, 20)
-        p = packed_planes([[box]], [[False]], {"src_rgb": [np.zeros((20, 20, 3), np.uint8)], "src_depth_z": [code],
-                                               "src_mask": [None], "src_doppler_vr": [None], "src_inst": [None]})
+        p = packed_planes(
+            [[box]],
+            [[False]],
+            {
+                "src_rgb": [np.zeros((20, 20, 3), np.uint8)],
+                "src_depth_z": [code],
+                "src_mask": [None],
+                "src_doppler_vr": [None],
+                "src_inst": [None],
+            },
+        )
         got = resample_views(p, torch.device("cpu"))["depth_z"][0, 0].numpy()
         pick = [box.x0 + int(Fraction(2 * u + 1, 2) * cw // W) for u in range(W)]
         want = code[np.array(pick)[:, None] - box.x0 + box.y0, np.array(pick)[None, :]]
@@ -176,13 +207,18 @@ def test_nearest_pick_matches_exact_rationals_on_ties():
 
 
 def _rgb_of(box, img, area):
-    p = packed_planes([[box]], [[area]], {"src_rgb": [img], "src_mask": [None], "src_depth_z": [None],
-                                          "src_doppler_vr": [None], "src_inst": [None]})
+    p = packed_planes(
+        [[box]],
+        [[area]],
+        {"src_rgb": [img], "src_mask": [None], "src_depth_z": [None], "src_doppler_vr": [None], "src_inst": [None]},
+    )
     return resample_views(p, torch.device("cpu"))["rgb"][0, 0].permute(1, 2, 0).numpy()
 
 
-@pytest.mark.parametrize("src, box", [((40, 30), (3, 2, 20, 15, 56, 42)), ((64, 48), (10, 7, 17, 29, 28, 56)),
-                                      ((53, 37), (0, 0, 53, 37, 56, 42))])
+@pytest.mark.parametrize(
+    "src, box",
+    [((40, 30), (3, 2, 20, 15, 56, 42)), ((64, 48), (10, 7, 17, 29, 28, 56)), ((53, 37), (0, 0, 53, 37, 56, 42))],
+)
 def test_rgb_upscale_matches_cv2_linear(src, box):
     rng = np.random.default_rng(sum(box))
     W0, H0 = src
@@ -190,7 +226,7 @@ def test_rgb_upscale_matches_cv2_linear(src, box):
     assert box.sx > 1 and box.sy > 1
     for img in (rng.integers(0, 256, (H0, W0, 3), dtype=np.uint8), smooth_rgb(H0, W0)):
         got = _rgb_of(box, img, False)
-        crop = np.ascontiguousarray(img[box.y0:box.y0 + box.ch, box.x0:box.x0 + box.cw])
+        crop = np.ascontiguousarray(img[box.y0 : box.y0 + box.ch, box.x0 : box.x0 + box.cw])
         want = cv2.resize(crop, (box.width, box.height), interpolation=cv2.INTER_LINEAR).astype(np.float32)
         err = np.abs(got - want)
         assert err.max() <= 1.0, f"max |torch - cv2 INTER_LINEAR| = {err.max()}"  # measured 0.73..0.76
@@ -258,8 +294,10 @@ def test_arena_round_trip_and_expand_equality(data_root):
             assert back.dtype == orig.dtype and back.shape == orig.shape, (k, i)
             # torch.equal, with NaN (unknown Doppler) equal to itself: the bytes
             assert back.numpy().tobytes() == orig.numpy().tobytes(), (k, i)
-            assert torch.equal(back.nan_to_num(7.0) if back.is_floating_point() else back,
-                               orig.nan_to_num(7.0) if orig.is_floating_point() else orig), (k, i)
+            assert torch.equal(
+                back.nan_to_num(7.0) if back.is_floating_point() else back,
+                orig.nan_to_num(7.0) if orig.is_floating_point() else orig,
+            ), (k, i)
             nbytes = back.numel() * back.element_size()
             assert back.untyped_storage().data_ptr() == arena.untyped_storage().data_ptr()
             assert lo <= back.data_ptr() and back.data_ptr() + nbytes <= hi, (k, i)
@@ -322,9 +360,11 @@ def _flow_case(seed, kind, with_inst=True):
     world_from_ref = _random_rigid(rng, 1.0)
     ref_from_world = geometry.invert_rigid(world_from_ref)
     base = {k: _random_rigid(rng) for k in (1, 2, 3, 4, 5, 7, 40000)}
-    poses = [{k: _small_rotation_pose(rng, base[k]) for k in (1, 2, 3, 5, 7, 40000)},  # ref time: 4 lacks a pose
-             {k: _small_rotation_pose(rng, base[k]) for k in (1, 2, 4, 5, 7, 40000)},  # view 1: 3 lacks a pose
-             {k: _small_rotation_pose(rng, base[k]) for k in (1, 2, 3, 4, 5, 40000)}]  # view 2: all of the image
+    poses = [
+        {k: _small_rotation_pose(rng, base[k]) for k in (1, 2, 3, 5, 7, 40000)},  # ref time: 4 lacks a pose
+        {k: _small_rotation_pose(rng, base[k]) for k in (1, 2, 4, 5, 7, 40000)},  # view 1: 3 lacks a pose
+        {k: _small_rotation_pose(rng, base[k]) for k in (1, 2, 3, 4, 5, 40000)},
+    ]  # view 2: all of the image
     N = 60
     uv = (np.round(np.stack([rng.uniform(-1.0, W, N), rng.uniform(-1.0, H, N)], -1) * 8) / 8).astype(np.float32)
     uv[:6] = uv[6:12] + np.float32(0.125)  # some collisions on one pixel
@@ -332,8 +372,10 @@ def _flow_case(seed, kind, with_inst=True):
     visible = rng.random(N) < 0.85
     valids = [rng.random(N) < 0.85 for _ in range(V)]
     xyz = [xyz0] + [(xyz0 + rng.normal(0, 0.3, (N, 3))).astype(np.float32) for _ in range(V - 1)]
-    tracks = [{"uv": uv, "xyz": xyz[v], "visible": visible if v == 0 else rng.random(N) < 0.5, "valid": valids[v]}
-              for v in range(V)]
+    tracks = [
+        {"uv": uv, "xyz": xyz[v], "visible": visible if v == 0 else rng.random(N) < 0.5, "valid": valids[v]}
+        for v in range(V)
+    ]
 
     box = CropBox(0, 0, W, H, W, H)
     ref = pack_reference(kind, box, with_inst, poses[0], ref_from_world, tracks[0])
@@ -371,16 +413,23 @@ def _flow_case(seed, kind, with_inst=True):
         else:
             rf, rv = np.zeros((H, W, 3)), np.zeros((H, W), bool)
         usable = tracks[0]["visible"] & tracks[0]["valid"] & tracks[v]["valid"]
-        tf, tv, _ = geometry.track_scene_flow(uv, geometry.transform_points(ref_from_world, xyz[0]),
-                                              geometry.transform_points(ref_from_world, xyz[v]), usable, H, W)
+        tf, tv, _ = geometry.track_scene_flow(
+            uv,
+            geometry.transform_points(ref_from_world, xyz[0]),
+            geometry.transform_points(ref_from_world, xyz[v]),
+            usable,
+            H,
+            W,
+        )
         splat = tv & ~rv & image_ok
         flow = np.where(rv[..., None], rf, np.where(splat[..., None], tf, 0.0))
         want.append((flow, rv | splat, rv, splat))
     return got, want, dict(inst=inst, valid=valid, image_ok=image_ok, H=H, W=W)
 
 
-@pytest.mark.parametrize("kind, with_inst", [("dense", True), ("sparse", True), ("dense", False),
-                                             ("static_zero", True), ("absent", True)])
+@pytest.mark.parametrize(
+    "kind, with_inst", [("dense", True), ("sparse", True), ("dense", False), ("static_zero", True), ("absent", True)]
+)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_flow_tables_equal_full_frame_rules(seed, kind, with_inst):
     got, want, c = _flow_case(seed, kind, with_inst)
@@ -418,8 +467,16 @@ def test_flow_tables_equal_full_frame_rules(seed, kind, with_inst):
 # ------------------------------------------------------------------------------------------------
 # 5. conditioning through the real sample path
 
-MIXED = {"any_probability": 1.0, "keep_ray_dirs": 0.8, "keep_depth_along_ray": 0.8, "keep_cam_quats": 0.8,
-         "keep_cam_trans": 0.8, "keep_doppler": 0.8, "view_dropout": 0.5, "sparse_depth_probability": 0.0}
+MIXED = {
+    "any_probability": 1.0,
+    "keep_ray_dirs": 0.8,
+    "keep_depth_along_ray": 0.8,
+    "keep_cam_quats": 0.8,
+    "keep_cam_trans": 0.8,
+    "keep_doppler": 0.8,
+    "view_dropout": 0.5,
+    "sparse_depth_probability": 0.0,
+}
 
 
 def test_conditioning_dropout_zero_or_target(data_root):
@@ -430,9 +487,13 @@ def test_conditioning_dropout_zero_or_target(data_root):
         buf, info = fill(data_root, clip, frames, (56, 42), seed, conditioning=MIXED, augment={"probability": 0.0})
         a = expanded(buf)
         for v in range(3):
-            pairs = [("ray_dirs", "cond_ray_dirs", "gt_ray_dirs"), ("depth_along_ray", "cond_depth_along_ray", "gt_depth_along_ray"),
-                     ("cam_quats", "cond_cam_quats", "gt_cam_quats"), ("cam_trans", "cond_cam_trans", "gt_cam_trans"),
-                     ("doppler", "cond_doppler", None)]
+            pairs = [
+                ("ray_dirs", "cond_ray_dirs", "gt_ray_dirs"),
+                ("depth_along_ray", "cond_depth_along_ray", "gt_depth_along_ray"),
+                ("cam_quats", "cond_cam_quats", "gt_cam_quats"),
+                ("cam_trans", "cond_cam_trans", "gt_cam_trans"),
+                ("doppler", "cond_doppler", None),
+            ]
             for m, (name, cond, gt) in enumerate(pairs):
                 has = bool(a[f"has_{name}"][0, v])
                 seen[m, int(has)] += 1
@@ -525,9 +586,22 @@ def test_images_with_per_view_jitter(data_root):
     frames = [1, 0, 3]
     size = (56, 42)
     plain, _ = fill(data_root, clip, frames, size, 3, conditioning=ALL_COND, augment={"probability": 0.0})
-    jit, info = fill(data_root, clip, frames, size, 3, conditioning=ALL_COND,
-                     augment={"probability": 1.0, "per_view": True, "brightness": 0.3, "contrast": 0.3,
-                              "saturation": 0.4, "hue": 0.1})
+    jit, info = fill(
+        data_root,
+        clip,
+        frames,
+        size,
+        3,
+        conditioning=ALL_COND,
+        augment={
+            "probability": 1.0,
+            "per_view": True,
+            "brightness": 0.3,
+            "contrast": 0.3,
+            "saturation": 0.4,
+            "hue": 0.1,
+        },
+    )
     np.testing.assert_array_equal(plain["crop"], jit["crop"])  # same crops: only the augment draw differs
     a0, a1 = expanded(plain)["images"][0], expanded(jit)["images"][0]
     assert jit["jitter_on"][0].all() and len({tuple(j) for j in jit["jitter"][0].tolist()}) == 3

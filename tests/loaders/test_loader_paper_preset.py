@@ -30,9 +30,15 @@ def paper_on_fixtures(data_root, **over) -> LoaderConfig:
     fixture, dynamic names -> the synthetic video fixture) and small images; drop_supervision as in the YAML."""
     d = preset_dict("paper")
     d["datasets"] = [{**e, "path": "static" if e["name"] in STATIC else "synthetic"} for e in d["datasets"]]
-    d.update(num_workers=0, batches_per_epoch=8, data_root=str(data_root), resolution={"sizes": SMALL_SIZES},
-             views={"min_views": 2, "max_views": 3, "max_views_per_gpu": 18, "window": 3}, streams={"shuffle_buffer": 2},
-             **over)
+    d.update(
+        num_workers=0,
+        batches_per_epoch=8,
+        data_root=str(data_root),
+        resolution={"sizes": SMALL_SIZES},
+        views={"min_views": 2, "max_views": 3, "max_views_per_gpu": 18, "window": 3},
+        streams={"shuffle_buffer": 2},
+        **over,
+    )
     return LoaderConfig.from_dict(d)
 
 
@@ -68,7 +74,6 @@ def test_paper_preset_sup_scene_flow_per_dataset_in_loader_batches(data_root):
         assert sups == {EXPECTED[name]}, name
 
 
-
 NON_METRIC = {"blendedmvs", "megadepth"}  # their converters declare depth metric: false
 
 
@@ -91,8 +96,14 @@ def test_paper_sensors_preset_runs_on_fixtures(data_root):
     the metric synthetic video): batches come out, with simulated and exact samples both present."""
     d = preset_dict("paper_sensors")
     d["datasets"] = [{**e, "path": "static" if e["name"] in NON_METRIC else "synthetic"} for e in d["datasets"]]
-    d.update(num_workers=0, batches_per_epoch=6, data_root=str(data_root), resolution={"sizes": SMALL_SIZES},
-             views={"min_views": 2, "max_views": 3, "max_views_per_gpu": 18, "window": 3}, streams={"shuffle_buffer": 2})
+    d.update(
+        num_workers=0,
+        batches_per_epoch=6,
+        data_root=str(data_root),
+        resolution={"sizes": SMALL_SIZES},
+        views={"min_views": 2, "max_views": 3, "max_views_per_gpu": 18, "window": 3},
+        streams={"shuffle_buffer": 2},
+    )
     on = []
     for p in build_loader(LoaderConfig.from_dict(d), packed=True):
         b = expand_batch(p)

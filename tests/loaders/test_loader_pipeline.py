@@ -4,16 +4,20 @@ with 2 workers and with 2 ranks; ranks read disjoint shards."""
 import numpy as np
 import pytest
 import torch
+from loader_testlib import SMALL_SIZES, batch_digest, small_config
 
 from datagen.format import iter_clips
 from datagen.format.reader import Clip
-from loader_testlib import SMALL_SIZES, batch_digest, small_config
 from loaders import DENSE_KEYS, DERIVED_SAMPLE_KEYS, SAMPLE_KEYS, VIEW_KEYS, build_loader
 from loaders.pipeline import plan_batch
 from loaders.streams import resolve_shards
 
-MIX = {"datasets": [{"name": "synthetic", "path": "synthetic", "weight": 3.0},
-                    {"name": "static", "path": "static", "weight": 1.0}]}
+MIX = {
+    "datasets": [
+        {"name": "synthetic", "path": "synthetic", "weight": 3.0},
+        {"name": "static", "path": "static", "weight": 1.0},
+    ]
+}
 
 
 def mixed_config(data_root, **over):
@@ -28,9 +32,15 @@ def test_batches_follow_the_contract(data_root):
         B, V, _, H, W = batch["images"].shape
         assert [W, H] in SMALL_SIZES and H % 14 == 0 and W % 14 == 0
         assert 2 <= V <= 3 and B == max(1, 6 // V)
-        assert set(batch) == set(DENSE_KEYS) | set(VIEW_KEYS) | set(SAMPLE_KEYS) | set(DERIVED_SAMPLE_KEYS) | {"dataset", "key"}
+        assert set(batch) == set(DENSE_KEYS) | set(VIEW_KEYS) | set(SAMPLE_KEYS) | set(DERIVED_SAMPLE_KEYS) | {
+            "dataset",
+            "key",
+        }
         for k, (c, dt, _) in DENSE_KEYS.items():
-            assert batch[k].shape == ((B, V, H, W) if c is None else (B, V, c, H, W)) and batch[k].dtype == torch.from_numpy(np.zeros(0, dt)).dtype, k
+            assert (
+                batch[k].shape == ((B, V, H, W) if c is None else (B, V, c, H, W))
+                and batch[k].dtype == torch.from_numpy(np.zeros(0, dt)).dtype
+            ), k
         for k, (c, dt, _) in VIEW_KEYS.items():
             assert batch[k].shape == ((B, V) if c is None else (B, V, c)), k
         for k in (*SAMPLE_KEYS, *DERIVED_SAMPLE_KEYS):
@@ -43,12 +53,19 @@ def test_batches_follow_the_contract(data_root):
         assert torch.allclose(norms, torch.ones_like(norms), atol=1e-5)
         q = batch["gt_cam_quats"]
         assert torch.allclose(q.norm(dim=-1), torch.ones(B, V), atol=1e-5) and (q[..., 3] >= 0).all()
-        assert torch.allclose(q[:, 0], torch.tensor([0.0, 0, 0, 1])) and torch.all(batch["gt_cam_trans"][:, 0].abs() < 1e-6)
+        assert torch.allclose(q[:, 0], torch.tensor([0.0, 0, 0, 1])) and torch.all(
+            batch["gt_cam_trans"][:, 0].abs() < 1e-6
+        )
         assert torch.all(batch["gt_pts3d"].abs().sum(2)[~valid] == 0)
         assert torch.all(batch["gt_depth_along_ray"][:, :, 0][valid] > 0)
         assert torch.all(batch["gt_scene_flow"].abs().sum(2)[~batch["gt_flow_valid"]] == 0)
-        for m, c in (("ray_dirs", "cond_ray_dirs"), ("depth_along_ray", "cond_depth_along_ray"), ("cam_quats", "cond_cam_quats"),
-                     ("cam_trans", "cond_cam_trans"), ("doppler", "cond_doppler")):
+        for m, c in (
+            ("ray_dirs", "cond_ray_dirs"),
+            ("depth_along_ray", "cond_depth_along_ray"),
+            ("cam_quats", "cond_cam_quats"),
+            ("cam_trans", "cond_cam_trans"),
+            ("doppler", "cond_doppler"),
+        ):
             off = ~batch[f"has_{m}"]
             assert torch.all(batch[c][off] == 0), c
         for b, name in enumerate(batch["dataset"]):
@@ -121,8 +138,12 @@ def test_exact_resume_with_two_workers(data_root, k):
 
 def test_exact_resume_with_two_ranks_and_disjoint_shards(data_root):
     cfg = mixed_config(data_root, batches_per_epoch=4)
-    shard_of = {c.keys[0].rsplit("_", 1)[0]: u for d in cfg.datasets for u in resolve_shards(d, data_root)
-                for c in iter_clips(u)}
+    shard_of = {
+        c.keys[0].rsplit("_", 1)[0]: u
+        for d in cfg.datasets
+        for u in resolve_shards(d, data_root)
+        for c in iter_clips(u)
+    }
     shards = []
     for rank in (0, 1):
         full, seen = [], set()

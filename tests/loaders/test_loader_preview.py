@@ -24,11 +24,20 @@ from loaders.preview import (
 
 
 def test_preview_is_deterministic_and_complete(data_root, tmp_path):
-    args = ["--data", str(data_root), "--batches", "2", "--seed", "3",
-            "--mixture", str(data_root.parent / "preview.yaml")]
+    args = [
+        "--data",
+        str(data_root),
+        "--batches",
+        "2",
+        "--seed",
+        "3",
+        "--mixture",
+        str(data_root.parent / "preview.yaml"),
+    ]
     (data_root.parent / "preview.yaml").write_text(
         "batches_per_epoch: 1\ndatasets: [{name: synthetic, path: synthetic, weight: 1.0}]\n"
-        "resolution: {sizes: [[56, 42], [42, 56]]}\nviews: {min_views: 2, max_views: 3, max_views_per_gpu: 6}\n")
+        "resolution: {sizes: [[56, 42], [42, 56]]}\nviews: {min_views: 2, max_views: 3, max_views_per_gpu: 6}\n"
+    )
     assert main(args + ["--out", str(tmp_path / "a")]) == 0
     assert main(args + ["--out", str(tmp_path / "b")]) == 0
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
@@ -36,7 +45,10 @@ def test_preview_is_deterministic_and_complete(data_root, tmp_path):
     for n in names:
         assert (tmp_path / "a" / n).read_bytes() == (tmp_path / "b" / n).read_bytes(), n
     with np.load(tmp_path / "a" / "batch_0000.npz", allow_pickle=False) as z:
-        assert set(z.files) == set(DENSE_KEYS) | set(VIEW_KEYS) | set(SAMPLE_KEYS) | set(DERIVED_SAMPLE_KEYS) | {"dataset", "key"}
+        assert set(z.files) == set(DENSE_KEYS) | set(VIEW_KEYS) | set(SAMPLE_KEYS) | set(DERIVED_SAMPLE_KEYS) | {
+            "dataset",
+            "key",
+        }
         B, V = z["images"].shape[:2]
         assert z["key"].shape == (B, V) and z["key"].dtype.kind == "U" and z["dataset"].dtype.kind == "U"
         assert str(z["key"][0, 0]).startswith("synthetic/")
@@ -51,9 +63,14 @@ def test_preview_is_deterministic_and_complete(data_root, tmp_path):
     page = pages[0]
     assert sheet.shape[1] == page.image.shape[1] <= MAX_WIDTH
     assert_texts_fit(page)
-    np.testing.assert_array_equal(page.tile(0, 0), cv2.resize(
-        (a["images"][0, 0].transpose(1, 2, 0) * 255 + 0.5).astype(np.uint8), (2 * W, 2 * H),
-        interpolation=cv2.INTER_NEAREST))  # the image tile: the batch's view 0 at 2x
+    np.testing.assert_array_equal(
+        page.tile(0, 0),
+        cv2.resize(
+            (a["images"][0, 0].transpose(1, 2, 0) * 255 + 0.5).astype(np.uint8),
+            (2 * W, 2 * H),
+            interpolation=cv2.INTER_NEAREST,
+        ),
+    )  # the image tile: the batch's view 0 at 2x
     assert page.rows == tuple((b, v) for b in range(B) for v in range(V))
     texts = [t.text for t in page.texts]
     y_legend = next(t.y0 for t in page.texts if t.text == "masks:")  # the legend, below the column headers
@@ -69,15 +86,24 @@ def test_preview_is_deterministic_and_complete(data_root, tmp_path):
         assert row[-6] == f"sample {b}, view {v}" + (" (reference)" if v == 0 else "")
         assert row[-5:] == [f"+ {m}" if a[f"has_{m}"][b, v] else f"- {m} (dropped)" for m in MODALITIES]
         depth = a["gt_depth_along_ray"][b, v, 0][a["gt_valid"][b, v]]
-        bar = [t.text for t in page.texts if t.y0 >= y0 + page.tile_h and t.y1 <= y0 + page.row_h
-               and page.tile_origin(r, 1)[1] <= t.x0 and t.x1 <= page.tile_origin(r, 2)[1]]
+        bar = [
+            t.text
+            for t in page.texts
+            if t.y0 >= y0 + page.tile_h
+            and t.y1 <= y0 + page.row_h
+            and page.tile_origin(r, 1)[1] <= t.x0
+            and t.x1 <= page.tile_origin(r, 2)[1]
+        ]
         assert bar == [f"{depth.min():.3g}", f"{depth.max():.3g} m", "depth [m]"], bar
     for name, color in MASK_COLOURS:  # the mask legend: each colour's swatch in the header
-        assert (np.all(page.image[:page.header_h] == color, -1)).sum() >= 50, name
+        assert (np.all(page.image[: page.header_h] == color, -1)).sum() >= 50, name
     rows_h = page.image.shape[0] - page.header_h  # the PNG's rows are these (its header has other notes)
     np.testing.assert_array_equal(sheet[-rows_h:], page.image[-rows_h:])
     # a different seed gives different batches; a single dataset folder works as --data too
-    assert main(["--data", str(data_root / "synthetic"), "--batches", "1", "--seed", "4", "--out", str(tmp_path / "c")]) == 0
+    assert (
+        main(["--data", str(data_root / "synthetic"), "--batches", "1", "--seed", "4", "--out", str(tmp_path / "c")])
+        == 0
+    )
     assert (tmp_path / "c" / "batch_0000.npz").read_bytes() != (tmp_path / "a" / "batch_0000.npz").read_bytes()
 
 
@@ -87,13 +113,28 @@ def test_preview_shows_simulated_inputs_next_to_exact(data_root, tmp_path):
         "batches_per_epoch: 1\ndatasets: [{name: synthetic, path: synthetic, weight: 1.0}]\n"
         "resolution: {sizes: [[56, 42]]}\nviews: {min_views: 2, max_views: 2, max_views_per_gpu: 4}\n"
         "conditioning: {any_probability: 1.0, keep_ray_dirs: 1.0, keep_depth_along_ray: 1.0, keep_cam_quats: 1.0,"
-        " keep_cam_trans: 1.0, keep_doppler: 1.0}\n")
-    args = ["--data", str(data_root), "--batches", "1", "--seed", "3", "--mixture", str(data_root.parent / "preview_all.yaml")]
+        " keep_cam_trans: 1.0, keep_doppler: 1.0}\n"
+    )
+    args = [
+        "--data",
+        str(data_root),
+        "--batches",
+        "1",
+        "--seed",
+        "3",
+        "--mixture",
+        str(data_root.parent / "preview_all.yaml"),
+    ]
     assert main(args + ["--out", str(tmp_path / "s"), "--sensors", "automotive"]) == 0
     with np.load(tmp_path / "s" / "batch_0000.npz", allow_pickle=False) as z:
         exact = {k for k in z.files if k.startswith("exact_")}
-        assert exact == {"exact_cond_ray_dirs", "exact_cond_depth_along_ray", "exact_cond_cam_quats",
-                         "exact_cond_cam_trans", "exact_cond_doppler"}
+        assert exact == {
+            "exact_cond_ray_dirs",
+            "exact_cond_depth_along_ray",
+            "exact_cond_cam_quats",
+            "exact_cond_cam_trans",
+            "exact_cond_doppler",
+        }
         d, e = z["cond_depth_along_ray"], z["exact_cond_depth_along_ray"]
         assert 0 < (d > 0).sum() < (e > 0).sum()  # LiDAR: a sparse subset of the dense exact depth
         W = z["images"].shape[-1]
@@ -123,10 +164,18 @@ def test_preview_shows_simulated_inputs_next_to_exact(data_root, tmp_path):
             if 0 <= y_ < radar.shape[0] and 0 <= x_ < radar.shape[1]:
                 assert radar[y_, x_].max() > 0, (v_, u_, dy, dx)
     # one colour scale for the exact and sensor depth: the shared bar's range is over both
-    both = np.concatenate([e[e > 0] for e in (a["exact_cond_depth_along_ray"][0, 0, 0], a["cond_depth_along_ray"][0, 0, 0])])
+    both = np.concatenate(
+        [e[e > 0] for e in (a["exact_cond_depth_along_ray"][0, 0, 0], a["cond_depth_along_ray"][0, 0, 0])]
+    )
     y0 = page.tile_origin(0, 0)[0]
-    bar = [t.text for t in page.texts if t.y0 >= y0 + page.tile_h and t.y1 <= y0 + page.row_h
-           and page.tile_origin(0, 4)[1] <= t.x0 and t.x1 <= page.tile_origin(0, 6)[1]]
+    bar = [
+        t.text
+        for t in page.texts
+        if t.y0 >= y0 + page.tile_h
+        and t.y1 <= y0 + page.row_h
+        and page.tile_origin(0, 4)[1] <= t.x0
+        and t.x1 <= page.tile_origin(0, 6)[1]
+    ]
     assert bar == [f"{both.min():.3g}", f"{both.max():.3g} m", "depth input, exact | sensor [m]"], bar
 
 
@@ -134,11 +183,32 @@ def test_preview_dropout_off_gives_every_modality_and_says_so(data_root, tmp_pat
     """--dropout off: every view has every modality (the synthetic preset drops them otherwise); the header says
     so; the sensor sheet at the demo's 224 x 168 px with 4 views stays within 1,600 px and pages its views."""
     yaml = data_root.parent / "preview_off.yaml"
-    yaml.write_text("batches_per_epoch: 1\ndatasets: [{name: synthetic, path: synthetic, weight: 1.0}]\n"
-                    "resolution: {sizes: [[56, 42]]}\nviews: {min_views: 2, max_views: 2, max_views_per_gpu: 4}\n")
+    yaml.write_text(
+        "batches_per_epoch: 1\ndatasets: [{name: synthetic, path: synthetic, weight: 1.0}]\n"
+        "resolution: {sizes: [[56, 42]]}\nviews: {min_views: 2, max_views: 2, max_views_per_gpu: 4}\n"
+    )
     out = tmp_path / "d"
-    assert main(["--data", str(data_root), "--batches", "1", "--seed", "1", "--mixture", str(yaml),
-                 "--sensors", "automotive", "--dropout", "off", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "--data",
+                str(data_root),
+                "--batches",
+                "1",
+                "--seed",
+                "1",
+                "--mixture",
+                str(yaml),
+                "--sensors",
+                "automotive",
+                "--dropout",
+                "off",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     with np.load(out / "batch_0000.npz", allow_pickle=False) as z:
         a = {k: z[k] for k in z.files}
     assert all(a[f"has_{m}"].all() for m in MODALITIES)
@@ -173,7 +243,7 @@ def assert_texts_fit(page):
     for t in page.texts:
         assert 0 <= t.x0 and t.x1 <= w and 0 <= t.y0 and t.y1 <= h and not t.truncated, t
     for i, p in enumerate(page.texts):
-        for q in page.texts[i + 1:]:
+        for q in page.texts[i + 1 :]:
             assert min(p.x1, q.x1) <= max(p.x0, q.x0) or min(p.y1, q.y1) <= max(p.y0, q.y0), (p, q)
 
 
@@ -181,12 +251,16 @@ def test_preview_bad_input_is_one_line_exit_2(tmp_path, capsys):
     """A missing --data folder (as a subprocess), a folder that holds no dataset, an unknown preset: one stderr
     line, status 2."""
     cmd = [sys.executable, "-m", "loaders.preview", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "out")]
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2], timeout=120,
-                       check=False)
+    r = subprocess.run(
+        cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2], timeout=120, check=False
+    )
     assert r.returncode == 2 and r.stderr.splitlines() == [
-        f"python -m loaders.preview: error: --data {tmp_path / 'missing'}: no such directory"], r.stderr
-    cases = ((["--data", str(tmp_path)], f"{tmp_path / 'synthetic' / 'index.json'}: no index.json"),
-             (["--data", str(tmp_path), "--mixture", "no_such_preset"], "unknown mixture preset 'no_such_preset'"))
+        f"python -m loaders.preview: error: --data {tmp_path / 'missing'}: no such directory"
+    ], r.stderr
+    cases = (
+        (["--data", str(tmp_path)], f"{tmp_path / 'synthetic' / 'index.json'}: no index.json"),
+        (["--data", str(tmp_path), "--mixture", "no_such_preset"], "unknown mixture preset 'no_such_preset'"),
+    )
     for argv, why in cases:
         with pytest.raises(SystemExit) as e:
             main([*argv, "--out", str(tmp_path / "out")])

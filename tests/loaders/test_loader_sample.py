@@ -16,8 +16,16 @@ from loaders.sample import fill_sample
 from loaders.streams import resolve_shards
 from loaders.views import TupleSource, ViewTuple
 
-ALL_COND = {"any_probability": 1.0, "keep_ray_dirs": 1.0, "keep_depth_along_ray": 1.0, "keep_cam_quats": 1.0,
-            "keep_cam_trans": 1.0, "keep_doppler": 1.0, "view_dropout": 0.0, "sparse_depth_probability": 0.0}
+ALL_COND = {
+    "any_probability": 1.0,
+    "keep_ray_dirs": 1.0,
+    "keep_depth_along_ray": 1.0,
+    "keep_cam_quats": 1.0,
+    "keep_cam_trans": 1.0,
+    "keep_doppler": 1.0,
+    "view_dropout": 0.0,
+    "sparse_depth_probability": 0.0,
+}
 
 
 def moving_clip(data_root):
@@ -73,10 +81,12 @@ def test_geometry_targets_match_ground_truth(data_root, synth_scenes, size, seed
         np.testing.assert_array_equal(a["gt_valid"][0, v], valid)
         np.testing.assert_array_equal(a["gt_dynamic"][0, v], nearest(sc.dynamic[t], box))
         X = camera_points(depth, K)
-        pts = (X @ (ref_from_world @ sc.world_from_cam[t])[:3, :3].T + (ref_from_world @ sc.world_from_cam[t])[:3, 3])
+        pts = X @ (ref_from_world @ sc.world_from_cam[t])[:3, :3].T + (ref_from_world @ sc.world_from_cam[t])[:3, 3]
         np.testing.assert_allclose(a["gt_pts3d"][0, v].transpose(1, 2, 0)[valid], pts[valid], rtol=1e-5, atol=1e-5)
         assert np.all(a["gt_pts3d"][0, v][:, ~valid] == 0)
-        np.testing.assert_allclose(a["gt_depth_along_ray"][0, v, 0][valid], np.linalg.norm(X, axis=-1)[valid], rtol=1e-5)
+        np.testing.assert_allclose(
+            a["gt_depth_along_ray"][0, v, 0][valid], np.linalg.norm(X, axis=-1)[valid], rtol=1e-5
+        )
         if v == 0:  # the reference view's mean point distance (Doppler normalisation of the official model)
             assert valid.any()
             np.testing.assert_allclose(a["ref_point_scale"][0], np.linalg.norm(X, axis=-1)[valid].mean(), rtol=1e-5)
@@ -152,12 +162,14 @@ def test_track_flow_splats_tracks_through_the_crop(data_root, synth_scenes):
 def test_static_multiview_gives_static_zero_and_no_doppler(data_root):
     cfg = small_config(data_root, conditioning=ALL_COND)
     from loaders import DatasetConfig, LoaderConfig
+
     cfg = LoaderConfig.from_dict({**cfg.to_dict(), "datasets": [{"name": "static", "path": "static", "weight": 1.0}]})
     clip = next(iter_clips(resolve_shards(cfg.datasets[0], data_root)[0]))
     buf = BatchBuffers(1, 3, 42, 56)
     src = TupleSource.of_clip(clip, cfg.views)
-    fill_sample(buf, 0, ViewTuple(clip, [0, 1, 2], 0, 0), src, DatasetConfig("static", path="static", weight=1.0), cfg,
-                (0,) * 7)
+    fill_sample(
+        buf, 0, ViewTuple(clip, [0, 1, 2], 0, 0), src, DatasetConfig("static", path="static", weight=1.0), cfg, (0,) * 7
+    )
     a = expanded(buf)
     assert np.all(a["gt_scene_flow"] == 0)
     np.testing.assert_array_equal(a["gt_flow_valid"][0], np.broadcast_to(a["gt_valid"][0, 0], (3, 42, 56)))
@@ -169,6 +181,12 @@ def test_static_multiview_gives_static_zero_and_no_doppler(data_root):
 
 def test_drop_supervision_forces_flags_off(data_root):
     clip = moving_clip(data_root)
-    a, _ = run_sample(data_root, clip, [0, 1], (28, 28), 0,
-                      datasets=[{"name": "synthetic", "path": "synthetic", "weight": 1.0, "drop_supervision": ["scene_flow"]}])
+    a, _ = run_sample(
+        data_root,
+        clip,
+        [0, 1],
+        (28, 28),
+        0,
+        datasets=[{"name": "synthetic", "path": "synthetic", "weight": 1.0, "drop_supervision": ["scene_flow"]}],
+    )
     assert not a["sup_scene_flow"][0] and a["sup_depth"][0] and a["sup_pose"][0]

@@ -75,8 +75,9 @@ def depth_cam(cfg: DepthCameraConfig, v: Views, seed: torch.Tensor) -> np.ndarra
 
 def radar(cfg: RadarConfig, v: Views, vr: np.ndarray, seed: torch.Tensor):
     t = v.t()
-    vm, ret = simulate_radar(cfg, t["depth_z"], t["valid"], torch.tensor(vr, dtype=torch.float32), t["x"], t["y"],
-                             t["K"], seed)
+    vm, ret = simulate_radar(
+        cfg, t["depth_z"], t["valid"], torch.tensor(vr, dtype=torch.float32), t["x"], t["y"], t["K"], seed
+    )
     return vm.numpy().astype(np.float64), ret.numpy()
 
 
@@ -121,13 +122,19 @@ def test_lidar_beams_land_on_their_analytic_pixels():
     np.testing.assert_allclose(out[out > 0], 8.0, rtol=1e-6)
 
 
-@pytest.mark.parametrize("a,b,R", [(0.05, 0.0, 8.0), (0.0, 0.01, 8.0), (0.0, 0.01, 3.0)],
-                         ids=["pure_a", "pure_b_8m", "pure_b_3m"])
+@pytest.mark.parametrize(
+    "a,b,R", [(0.05, 0.0, 8.0), (0.0, 0.01, 8.0), (0.0, 0.01, 3.0)], ids=["pure_a", "pure_b_8m", "pure_b_3m"]
+)
 def test_lidar_range_noise_constant_range(a, b, R):
     """Sphere of radius R around the camera (true range exactly R on every ray): std of return - R
     within 5 % of a + b R, mean 0 within 4 standard errors; 2 views x ~8900 beams."""
-    cfg = LidarConfig(elevations_deg=DENSE_RINGS, azimuth_resolution_deg=COARSE_AZ, range_noise_m=a,
-                      range_noise_rel=b, mixed_pixel_probability=0.0)
+    cfg = LidarConfig(
+        elevations_deg=DENSE_RINGS,
+        azimuth_resolution_deg=COARSE_AZ,
+        range_noise_m=a,
+        range_noise_rel=b,
+        mixed_pixel_probability=0.0,
+    )
     v = sphere(R, n=2)
     out = lidar(cfg, v, seeds(2, base=7))
     m = out > 0
@@ -193,9 +200,11 @@ def test_lidar_ring_count_rows_and_azimuth_steps():
         if abs(math.tan(math.radians(e))) / math.cos(a_max) * FY < 119.5:
             assert per_ring[e] == n_az, (e, per_ring[e], n_az)
     assert per_ring[28.0] < n_az  # clipped by the top of the image at the sides
-    assert n_az == sum(1 for j in range(-200, 201)
-                       if 0 <= math.floor(CX + FX * math.tan(math.radians(j * az)) + 0.5) < W
-                       and abs(j * az) < 90)
+    assert n_az == sum(
+        1
+        for j in range(-200, 201)
+        if 0 <= math.floor(CX + FX * math.tan(math.radians(j * az)) + 0.5) < W and abs(j * az) < 90
+    )
 
 
 def test_lidar_evenly_spaced_rings_from_range():
@@ -226,8 +235,13 @@ def test_lidar_dropout_fraction():
 
 
 def test_lidar_max_and_min_range():
-    cfg = LidarConfig(elevations_deg=DENSE_RINGS, azimuth_resolution_deg=COARSE_AZ, range_noise_m=0.0,
-                      min_range_m=1.0, max_range_m=10.0)
+    cfg = LidarConfig(
+        elevations_deg=DENSE_RINGS,
+        azimuth_resolution_deg=COARSE_AZ,
+        range_noise_m=0.0,
+        min_range_m=1.0,
+        max_range_m=10.0,
+    )
     n_beams = len(beam_pixels(DENSE_RINGS, COARSE_AZ))
     assert (lidar(cfg, sphere(12.0), seeds(1)) == 0).all()  # beyond max_range: nothing
     assert (lidar(cfg, plane(10.5), seeds(1)) == 0).all()  # every ray's range >= 10.5
@@ -245,8 +259,16 @@ def test_lidar_max_and_min_range():
 
 
 def _edge_cfg(prob: float, **kw) -> LidarConfig:
-    return LidarConfig(**{"elevations_deg": (0.0,), "azimuth_resolution_deg": 0.1, "range_noise_m": 0.0,
-                                 "mixed_pixel_probability": prob, "edge_threshold": 0.1, **kw})
+    return LidarConfig(
+        **{
+            "elevations_deg": (0.0,),
+            "azimuth_resolution_deg": 0.1,
+            "range_noise_m": 0.0,
+            "mixed_pixel_probability": prob,
+            "edge_threshold": 0.1,
+            **kw,
+        }
+    )
 
 
 def test_lidar_mixed_pixels_at_a_step_edge():
@@ -268,11 +290,13 @@ def test_lidar_mixed_pixels_at_a_step_edge():
         others = np.delete(np.arange(H), row)
         assert (out[:, others] == 0).all()
         z = out[:, row] / norm  # z of the return along the pixel's ray
-        np.testing.assert_allclose(z[:, ~adjacent], np.broadcast_to(truth_z[~adjacent], z[:, ~adjacent].shape),
-                                   rtol=1e-6)
+        np.testing.assert_allclose(
+            z[:, ~adjacent], np.broadcast_to(truth_z[~adjacent], z[:, ~adjacent].shape), rtol=1e-6
+        )
         if prob == 0.0:
-            np.testing.assert_allclose(z[:, adjacent], np.broadcast_to(truth_z[adjacent], z[:, adjacent].shape),
-                                       rtol=1e-6)
+            np.testing.assert_allclose(
+                z[:, adjacent], np.broadcast_to(truth_z[adjacent], z[:, adjacent].shape), rtol=1e-6
+            )
         else:
             za = z[:, adjacent]
             assert ((za > 5.0 + 1e-6) & (za < 10.0 - 1e-6)).all(), za
@@ -326,8 +350,14 @@ def test_lidar_offset_parallax_resolved():
     sure = {b["pix"] for b in beams if b["margin"] > 0.15}
     # a beam within 0.15 px of a rounding boundary may land on either neighbour (the fixed point uses
     # the surface point of the pixel centre)
-    unsure = {(r + dr, c + dc) for b in beams if b["margin"] <= 0.15 for r, c in [b["pix"]]
-              for dr in (-1, 0, 1) for dc in (-1, 0, 1)}
+    unsure = {
+        (r + dr, c + dc)
+        for b in beams
+        if b["margin"] <= 0.15
+        for r, c in [b["pix"]]
+        for dr in (-1, 0, 1)
+        for dc in (-1, 0, 1)
+    }
     got = pixel_set(out > 0)
     missing, extra = sure - got, got - sure - unsure
     assert not missing and not extra, f"{len(missing)} beams missing, {len(extra)} returns at no beam's pixel"
@@ -339,13 +369,25 @@ def test_lidar_offset_parallax_resolved():
 # depth camera
 
 
-@pytest.mark.parametrize("z,focal,b,sd_px", [(2.0, None, 0.05, 0.05), (3.0, 430.0, 0.05, 0.08), (6.0, None, 0.12, 0.05)],
-                         ids=["grid_fx_2m", "focal_430_3m", "grid_fx_6m"])
+@pytest.mark.parametrize(
+    "z,focal,b,sd_px",
+    [(2.0, None, 0.05, 0.05), (3.0, 430.0, 0.05, 0.08), (6.0, None, 0.12, 0.05)],
+    ids=["grid_fx_2m", "focal_430_3m", "grid_fx_6m"],
+)
 def test_stereo_depth_noise(z, focal, b, sd_px):
     """Plane at z, no disparity quantisation: std(z' - z) within 5 % of z^2 sigma_d / (f b); the mean
     bias is the second-order z (sigma_d / d)^2 of 1 / disparity (checked to 4 standard errors)."""
-    cfg = DepthCameraConfig(kind="stereo", baseline_m=b, focal_px=focal, disparity_noise_px=sd_px, disparity_step_px=0.0,
-                            min_range_m=0.1, max_range_m=20.0, edge_threshold=0.05, dropout=0.0)
+    cfg = DepthCameraConfig(
+        kind="stereo",
+        baseline_m=b,
+        focal_px=focal,
+        disparity_noise_px=sd_px,
+        disparity_step_px=0.0,
+        min_range_m=0.1,
+        max_range_m=20.0,
+        edge_threshold=0.05,
+        dropout=0.0,
+    )
     v = plane(z, n=2)
     out = depth_cam(cfg, v, seeds(2, base=21))
     assert (out > 0).all()
@@ -361,8 +403,15 @@ def test_stereo_depth_noise(z, focal, b, sd_px):
 def test_stereo_disparity_quantisation():
     """No noise, step q = 0.25 px: every z' is f b / (k q) with k = round(f b / (z q)) (nearest level)."""
     q, b = 0.25, 0.05
-    cfg = DepthCameraConfig(kind="stereo", baseline_m=b, disparity_noise_px=0.0, disparity_step_px=q, min_range_m=0.1,
-                            max_range_m=20.0, edge_threshold=0.0)
+    cfg = DepthCameraConfig(
+        kind="stereo",
+        baseline_m=b,
+        disparity_noise_px=0.0,
+        disparity_step_px=q,
+        min_range_m=0.1,
+        max_range_m=20.0,
+        edge_threshold=0.0,
+    )
     v = ramp(0.5, 8.0)
     out = depth_cam(cfg, v, seeds(1))[0]
     assert (out > 0).all()
@@ -378,8 +427,16 @@ def test_depth_camera_range_holes(kind):
     """Ramp z 0.1 .. 12, no noise, no edge holes: holes exactly where z < 0.3 or z > 10. With the edge
     threshold 0.05 the ramp's 3 x 3 spread 2 x 11.9 / 319 exceeds 0.05 z only where z < 1.49: edge holes
     exactly there (a smooth surface is an edge once its slope is steep enough)."""
-    cfg = DepthCameraConfig(kind=kind, disparity_noise_px=0.0, disparity_step_px=0.0, tof_noise_rel=0.0, quantum_m=0.0,
-                            min_range_m=0.3, max_range_m=10.0, edge_threshold=0.0)
+    cfg = DepthCameraConfig(
+        kind=kind,
+        disparity_noise_px=0.0,
+        disparity_step_px=0.0,
+        tof_noise_rel=0.0,
+        quantum_m=0.0,
+        min_range_m=0.3,
+        max_range_m=10.0,
+        edge_threshold=0.0,
+    )
     v = ramp(0.1, 12.0)
     out = depth_cam(cfg, v, seeds(1))[0]
     z = v.z[0]
@@ -407,8 +464,16 @@ def test_depth_camera_range_holes(kind):
 def test_depth_camera_edge_holes(kind):
     """Step 2 m | 3 m at column 160 (spread 1 m > 0.05 x 2 m): holes in columns 159 and 160 only; a step
     2 m | 2.08 m (spread 0.08 < 0.1) makes no holes."""
-    cfg = DepthCameraConfig(kind=kind, disparity_noise_px=0.0, disparity_step_px=0.0, tof_noise_rel=0.0, quantum_m=0.0,
-                            min_range_m=0.2, max_range_m=10.0, edge_threshold=0.05)
+    cfg = DepthCameraConfig(
+        kind=kind,
+        disparity_noise_px=0.0,
+        disparity_step_px=0.0,
+        tof_noise_rel=0.0,
+        quantum_m=0.0,
+        min_range_m=0.2,
+        max_range_m=10.0,
+        edge_threshold=0.05,
+    )
     out = depth_cam(cfg, step_edge(2.0, 3.0, 160), seeds(1))[0]
     hole_cols = np.nonzero((out == 0).any(0))[0].tolist()
     assert hole_cols == [159, 160]
@@ -429,7 +494,9 @@ def test_depth_camera_dropout_fraction(kind):
 @pytest.mark.parametrize("z,a,b", [(1.0, 0.005, 0.01), (4.0, 0.005, 0.01), (3.0, 0.02, 0.0)])
 def test_tof_depth_noise(z, a, b):
     """ToF without quantum: std(z' - z) within 5 % of tof_noise_m + tof_noise_rel z, mean 0."""
-    cfg = DepthCameraConfig(kind="tof", tof_noise_m=a, tof_noise_rel=b, quantum_m=0.0, min_range_m=0.1, max_range_m=10.0)
+    cfg = DepthCameraConfig(
+        kind="tof", tof_noise_m=a, tof_noise_rel=b, quantum_m=0.0, min_range_m=0.1, max_range_m=10.0
+    )
     out = depth_cam(cfg, plane(z, n=2), seeds(2, base=31))
     assert (out > 0).all()
     sigma = a + b * z
@@ -442,7 +509,9 @@ def test_tof_quantum():
     """quantum 1 cm: every z' is a multiple of 1 cm; the std is that of the Gaussian plus the rounding's
     q^2 / 12 (Sheppard) within 5 %."""
     q, z, a = 0.01, 2.0, 0.02
-    cfg = DepthCameraConfig(kind="tof", tof_noise_m=a, tof_noise_rel=0.0, quantum_m=q, min_range_m=0.1, max_range_m=10.0)
+    cfg = DepthCameraConfig(
+        kind="tof", tof_noise_m=a, tof_noise_rel=0.0, quantum_m=q, min_range_m=0.1, max_range_m=10.0
+    )
     out = depth_cam(cfg, plane(z, n=2), seeds(2, base=41))
     k = out / q
     np.testing.assert_allclose(k, np.round(k), atol=1e-3)
@@ -467,8 +536,9 @@ def _pose_run(cfg: PoseDriftConfig, times, n=N_POSE, seed_base=1000):
     q[:, ref] = [0.0, 0.0, 0.0, 1.0]
     t[:, ref] = 0.0
     tt = torch.tensor(np.broadcast_to(np.asarray(times, dtype=np.float64), (n, V)).copy())
-    qo, to = simulate_pose(cfg, torch.tensor(q, dtype=torch.float32), torch.tensor(t, dtype=torch.float32), tt,
-                           seeds(n, base=seed_base))
+    qo, to = simulate_pose(
+        cfg, torch.tensor(q, dtype=torch.float32), torch.tensor(t, dtype=torch.float32), tt, seeds(n, base=seed_base)
+    )
     q32 = torch.tensor(q, dtype=torch.float32).double().numpy()
     t32 = torch.tensor(t, dtype=torch.float32).double().numpy()
     return q32, t32, qo.double().numpy(), to.double().numpy()
@@ -488,21 +558,24 @@ def test_pose_drift_variance_grows_linearly(times):
     np.testing.assert_array_equal(to[:, ref], 0.0)
     np.testing.assert_allclose(np.linalg.norm(qo, axis=-1), 1.0, atol=1e-6)
     assert (qo[..., 3] >= 0).all()
-    errs = {"translation": (to - t, tr), "rotation": (rotvec_from_quat(quat_mul_np(qo, quat_conj(q))), math.radians(rot_deg))}
+    errs = {
+        "translation": (to - t, tr),
+        "rotation": (rotvec_from_quat(quat_mul_np(qo, quat_conj(q))), math.radians(rot_deg)),
+    }
     for name, (e, sigma) in errs.items():
         for k, tk in enumerate(times):
             if tk == 0:
                 continue
             for ax in range(3):
-                assert_var(e[:, k, ax], sigma ** 2 * abs(tk), 0.05, f"{name} t={tk} axis {ax}")
+                assert_var(e[:, k, ax], sigma**2 * abs(tk), 0.05, f"{name} t={tk} axis {ax}")
         for i, ti in enumerate(times):
             for j, tj in enumerate(times):
                 if i >= j or ti == 0 or tj == 0:
                     continue
                 cov = np.mean(e[:, i] * e[:, j], axis=0)  # per axis
-                expect = sigma ** 2 * min(abs(ti), abs(tj)) if ti * tj > 0 else 0.0
+                expect = sigma**2 * min(abs(ti), abs(tj)) if ti * tj > 0 else 0.0
                 # SE of a product-moment of two Gaussians: sigma^2 sqrt(|ti||tj| + min^2) / sqrt(n)
-                se = sigma ** 2 * math.sqrt(abs(ti) * abs(tj) + min(abs(ti), abs(tj)) ** 2) / math.sqrt(N_POSE)
+                se = sigma**2 * math.sqrt(abs(ti) * abs(tj) + min(abs(ti), abs(tj)) ** 2) / math.sqrt(N_POSE)
                 assert np.all(np.abs(cov - expect) <= 4.5 * se), (name, ti, tj, cov, expect)
     # increments between two views on the same side are uncorrelated with the earlier values
     e = to - t
@@ -512,7 +585,7 @@ def test_pose_drift_variance_grows_linearly(times):
         for ax in range(3):
             c = np.corrcoef(inc[:, ax], e[:, k1, ax])[0, 1]
             assert abs(c) < 4.0 / math.sqrt(N_POSE), (t1, t2, ax, c)
-            assert_var(inc[:, ax], tr ** 2 * (t2 - t1), 0.05, f"increment {t1}->{t2}")
+            assert_var(inc[:, ax], tr**2 * (t2 - t1), 0.05, f"increment {t1}->{t2}")
 
 
 def test_drift_walk_direct():
@@ -617,8 +690,14 @@ def test_radar_velocity_noise():
     """Constant radial velocity 3 on a sphere of radius 10; 40 views x 300 returns: std(v' - 3) within 5 %
     of velocity_noise, mean 3."""
     n = 40
-    cfg = RadarConfig(max_returns=300, range_resolution_m=0.4, azimuth_resolution_deg=1.6, elevation_resolution_deg=2.0,
-                      velocity_noise=0.1, snap_to_cell=False)
+    cfg = RadarConfig(
+        max_returns=300,
+        range_resolution_m=0.4,
+        azimuth_resolution_deg=1.6,
+        elevation_resolution_deg=2.0,
+        velocity_noise=0.1,
+        snap_to_cell=False,
+    )
     v = sphere(10.0, n=n)
     vm, ret = radar(cfg, v, np.full(v.z.shape, 3.0), seeds(n, base=61))
     assert (ret.sum((1, 2)) == 300).all()
@@ -639,8 +718,13 @@ def test_radar_one_return_per_cell_and_max_returns():
     n = 6
     v = _radar_scene(n)
     vr = np.full(v.z.shape, -1.5)
-    base = {"range_resolution_m": 0.5, "azimuth_resolution_deg": 2.0, "elevation_resolution_deg": 3.0, "velocity_noise": 0.0,
-                "snap_to_cell": False}
+    base = {
+        "range_resolution_m": 0.5,
+        "azimuth_resolution_deg": 2.0,
+        "elevation_resolution_deg": 3.0,
+        "velocity_noise": 0.0,
+        "snap_to_cell": False,
+    }
     occupied = _cells(v, v.valid, RadarConfig(**base))
     n_cells = np.array([len({tuple(c[1:]) for c in occupied[occupied[:, 0] == i]}) for i in range(n)])
     assert (n_cells > 500).all()
@@ -663,8 +747,14 @@ def test_radar_candidates_detection_probability_and_max_range():
     v = _radar_scene(n)
     vr = np.full(v.z.shape, 2.0)
     vr[:, :, :100] = np.nan
-    base = {"max_returns": 100000, "range_resolution_m": 0.5, "azimuth_resolution_deg": 2.0, "elevation_resolution_deg": 3.0,
-                "max_range_m": 30.0, "snap_to_cell": False}
+    base = {
+        "max_returns": 100000,
+        "range_resolution_m": 0.5,
+        "azimuth_resolution_deg": 2.0,
+        "elevation_resolution_deg": 3.0,
+        "max_range_m": 30.0,
+        "snap_to_cell": False,
+    }
     _vm, ret = radar(RadarConfig(**base), v, vr, seeds(n, base=63))
     cand = np.isfinite(vr) & v.valid & (v.range <= 30.0)
     assert ret.any() and not (ret & ~cand).any()
@@ -679,8 +769,13 @@ def test_radar_2d_returns_on_the_horizon():
     """elevation_resolution 180 deg (a 2D radar) with snap_to_cell: every true return is on the horizon row
     v = cy (y = 0), at a column round(cx + fx tan(i da)) of an azimuth cell centre."""
     n = 4
-    cfg = RadarConfig(max_returns=500, range_resolution_m=0.5, azimuth_resolution_deg=1.6, elevation_resolution_deg=180.0,
-                      snap_to_cell=True)
+    cfg = RadarConfig(
+        max_returns=500,
+        range_resolution_m=0.5,
+        azimuth_resolution_deg=1.6,
+        elevation_resolution_deg=180.0,
+        snap_to_cell=True,
+    )
     v = _radar_scene(n)
     _vm, ret = radar(cfg, v, np.full(v.z.shape, 1.0), seeds(n, base=64))
     rows = np.nonzero(ret)[1]
@@ -694,8 +789,13 @@ def test_radar_snapped_returns_at_cell_centres():
     """A 4D radar (elevation 3 deg) with snap_to_cell: every return is at the pixel of an (azimuth,
     elevation) cell centre direction (cos e sin a, -sin e, cos e cos a)."""
     n = 3
-    cfg = RadarConfig(max_returns=2000, range_resolution_m=0.5, azimuth_resolution_deg=2.0, elevation_resolution_deg=3.0,
-                      snap_to_cell=True)
+    cfg = RadarConfig(
+        max_returns=2000,
+        range_resolution_m=0.5,
+        azimuth_resolution_deg=2.0,
+        elevation_resolution_deg=3.0,
+        snap_to_cell=True,
+    )
     v = _radar_scene(n)
     _, ret = radar(cfg, v, np.full(v.z.shape, 1.0), seeds(n, base=65))
     da, de = math.radians(2.0), math.radians(3.0)
@@ -728,7 +828,7 @@ def test_radar_clutter_on_empty_views():
     assert (np.abs(vel) <= cv).all()
     m = vel.size
     assert abs(vel.mean()) <= 4 * cv / math.sqrt(3 * m)
-    assert abs(np.mean(vel ** 2) / (cv * cv / 3) - 1) < 0.1
+    assert abs(np.mean(vel**2) / (cv * cv / 3) - 1) < 0.1
     hist = np.histogram(vel, bins=4, range=(-cv, cv))[0]
     assert (np.abs(hist - m / 4) <= 4 * math.sqrt(m * 0.25 * 0.75)).all(), hist
     # clutter sits anywhere in the image: both halves of the rows and the columns get some
@@ -739,8 +839,14 @@ def test_radar_clutter_on_empty_views():
 def test_radar_clutter_never_replaces_a_true_return():
     """Heavy clutter (2000 per frame): every true return keeps its pixel and value."""
     n = 8
-    base = {"max_returns": 300, "range_resolution_m": 0.5, "azimuth_resolution_deg": 2.0, "elevation_resolution_deg": 3.0,
-                "snap_to_cell": False, "velocity_noise": 0.1}
+    base = {
+        "max_returns": 300,
+        "range_resolution_m": 0.5,
+        "azimuth_resolution_deg": 2.0,
+        "elevation_resolution_deg": 3.0,
+        "snap_to_cell": False,
+        "velocity_noise": 0.1,
+    }
     v = _radar_scene(n)
     vr = np.full(v.z.shape, 3.0)
     sd = seeds(n, base=67)
@@ -764,8 +870,15 @@ def test_radar_ghosts_at_mirrored_rows():
     v = Views(z)
     vr = np.full(z.shape, np.nan)
     vr[:, 50:90] = np.linspace(-2.0, 2.0, W)[None, None]
-    base = {"max_returns": 400, "range_resolution_m": 0.5, "azimuth_resolution_deg": 1.0, "elevation_resolution_deg": 1.0,
-                "velocity_noise": 0.05, "snap_to_cell": False, "mount_height_m": h}
+    base = {
+        "max_returns": 400,
+        "range_resolution_m": 0.5,
+        "azimuth_resolution_deg": 1.0,
+        "elevation_resolution_deg": 1.0,
+        "velocity_noise": 0.05,
+        "snap_to_cell": False,
+        "mount_height_m": h,
+    }
     sd = seeds(n, base=68)
     vm0, ret0 = radar(RadarConfig(**base), v, vr, sd)
     vm, ret = radar(RadarConfig(**base, ghost_probability=1.0), v, vr, sd)
@@ -773,10 +886,10 @@ def test_radar_ghosts_at_mirrored_rows():
     np.testing.assert_array_equal(vm[:, 50:90], vm0[:, 50:90])
     mirror = round(2 * CY + 2 * FY * h / Z)  # 280
     gh = np.zeros_like(ret)
-    gh[:, mirror - 89:mirror - 49] = ret0[:, 50:90][:, ::-1]
+    gh[:, mirror - 89 : mirror - 49] = ret0[:, 50:90][:, ::-1]
     np.testing.assert_array_equal(ret & ~ret0, gh)
     gv = np.zeros_like(vm)
-    gv[:, mirror - 89:mirror - 49] = vm0[:, 50:90][:, ::-1]
+    gv[:, mirror - 89 : mirror - 49] = vm0[:, 50:90][:, ::-1]
     np.testing.assert_array_equal(vm[gh], gv[gh])
     _, ret_half = radar(RadarConfig(**base, ghost_probability=0.5), v, vr, sd)
     n_true = int(ret0.sum())
@@ -794,8 +907,13 @@ SMALL_H, SMALL_W = 120, 160
 def _three_views():
     """Three different views (geometry, K) of a 160 x 120 grid for the batch-independence checks."""
     h, w = SMALL_H, SMALL_W
-    Ks = np.stack([pinhole(100.0, 100.0, 80.0, 60.0), pinhole(fx=75.0, fy=75.0, cx=75.0, cy=55.0),
-                   pinhole(fx=130.0, fy=125.0, cx=80.0, cy=60.0)])
+    Ks = np.stack(
+        [
+            pinhole(100.0, 100.0, 80.0, 60.0),
+            pinhole(fx=75.0, fy=75.0, cx=75.0, cy=55.0),
+            pinhole(fx=130.0, fy=125.0, cx=80.0, cy=60.0),
+        ]
+    )
     z0 = step_edge(4.0, 9.0, 70, h=h, w=w).z[0]
     z1 = np.full((h, w), 1.2)  # a much nearer view: widens the LiDAR's offset margin
     z2 = ramp(3.0, 30.0, h=h, w=w).z[0]
@@ -803,8 +921,15 @@ def _three_views():
 
 
 def _sims():
-    lid_kw = {"elevations_deg": DENSE_RINGS, "azimuth_resolution_deg": 0.4, "range_noise_m": 0.02, "range_noise_rel": 0.01,
-                  "dropout": 0.1, "mixed_pixel_probability": 0.5, "max_range_m": 25.0}
+    lid_kw = {
+        "elevations_deg": DENSE_RINGS,
+        "azimuth_resolution_deg": 0.4,
+        "range_noise_m": 0.02,
+        "range_noise_rel": 0.01,
+        "dropout": 0.1,
+        "mixed_pixel_probability": 0.5,
+        "max_range_m": 25.0,
+    }
     lid = LidarConfig(**lid_kw)
     lid_off = LidarConfig(**lid_kw, offset_m=(0.3, -0.1, 0.05))
     dc = DepthCameraConfig(kind="stereo", dropout=0.05)
@@ -823,13 +948,12 @@ def _sims():
     def run_radar(v, sd):
         vr = np.broadcast_to(np.linspace(-3, 3, v.w), v.z.shape)
         return list(radar(rad, v, vr, sd))
+
     return {"lidar": run_lidar, "lidar_offset": run_lidar_offset, "depth_camera": run_dc, "radar": run_radar}
 
 
 def _sub(v: Views, idx) -> Views:
     return Views(v.z[idx], v.valid[idx], v.K[idx])
-
-
 
 
 @pytest.mark.parametrize("name", ["lidar", "lidar_offset", "depth_camera", "radar"])
@@ -843,9 +967,9 @@ def test_image_simulators_deterministic_and_batch_independent(name):
     c = run(v, sd + 1)
     assert any(x.tobytes() != y.tobytes() for x, y in zip(a, c))
     for i in range(3):
-        alone = run(_sub(v, [i]), sd[i:i + 1])
+        alone = run(_sub(v, [i]), sd[i : i + 1])
         for x, y in zip(a, alone):
-            assert x[i:i + 1].tobytes() == y.tobytes(), f"view {i} depends on the batch"
+            assert x[i : i + 1].tobytes() == y.tobytes(), f"view {i} depends on the batch"
         # and the same view in another position of another batch
         order = [(i + 1) % 3, i, (i + 2) % 3]
         other = run(_sub(v, order), sd[order])
@@ -868,9 +992,9 @@ def test_pose_and_intrinsics_deterministic_and_batch_independent():
         assert x.numpy().tobytes() == y.numpy().tobytes()
         assert x.numpy().tobytes() != w.numpy().tobytes()
     for i in range(n):
-        alone = simulate_pose(cfg, q[i:i + 1], t[i:i + 1], times[i:i + 1], sd[i:i + 1])
+        alone = simulate_pose(cfg, q[i : i + 1], t[i : i + 1], times[i : i + 1], sd[i : i + 1])
         for x, y in zip(a, alone):
-            assert x[i:i + 1].numpy().tobytes() == y.numpy().tobytes(), f"sample {i} depends on the batch"
+            assert x[i : i + 1].numpy().tobytes() == y.numpy().tobytes(), f"sample {i} depends on the batch"
     K = torch.tensor(_K_batch(n, V))
     sdv = seeds(n * V, base=902).view(n, V)
     for per_view in (False, True):
@@ -879,4 +1003,7 @@ def test_pose_and_intrinsics_deterministic_and_batch_independent():
         assert ka.numpy().tobytes() == kb.numpy().tobytes()
         assert ka.numpy().tobytes() != perturb_intrinsics(icfg, K, sdv + 1).numpy().tobytes()
         for i in range(n):
-            assert perturb_intrinsics(icfg, K[i:i + 1], sdv[i:i + 1]).numpy().tobytes() == ka[i:i + 1].numpy().tobytes()
+            assert (
+                perturb_intrinsics(icfg, K[i : i + 1], sdv[i : i + 1]).numpy().tobytes()
+                == ka[i : i + 1].numpy().tobytes()
+            )

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from loader_testlib import batch_digest, small_config
 
 from loaders import build_loader
 from loaders.config import LoaderConfig
@@ -17,10 +18,15 @@ from loaders.noise import normal_at, uniform_at
 from loaders.sample import view_times
 from loaders.sensors import SUITES, LidarConfig, PoseDriftConfig, RadarConfig, SensorsConfig
 
-from loader_testlib import batch_digest, small_config
-
-ALL_COND = {"any_probability": 1.0, "keep_ray_dirs": 1.0, "keep_depth_along_ray": 1.0, "keep_cam_quats": 1.0,
-            "keep_cam_trans": 1.0, "keep_doppler": 1.0, "view_dropout": 0.2}
+ALL_COND = {
+    "any_probability": 1.0,
+    "keep_ray_dirs": 1.0,
+    "keep_depth_along_ray": 1.0,
+    "keep_cam_quats": 1.0,
+    "keep_cam_trans": 1.0,
+    "keep_doppler": 1.0,
+    "view_dropout": 0.2,
+}
 
 
 def _entry(**over):
@@ -42,19 +48,22 @@ def test_sensors_config_by_suite_preset_and_overrides():
     assert not SensorsConfig().any()
 
 
-@pytest.mark.parametrize("bad, msg", [
-    ("nope", "unknown preset 'nope'"),
-    ({"lidar": "lidar9000"}, "unknown preset 'lidar9000'"),
-    ({"lidar": {"preset": "lidar32", "rings": 3}}, "unknown key(s) ['rings']"),
-    ({"lidar": "lidar32", "depth_camera": "stereo_d435"}, "at most one depth sensor"),
-    ({"lidar": {"dropout": 1.5}}, "sensors.lidar.dropout"),
-    ({"depth_camera": {"kind": "sonar"}}, "'sonar' not in"),
-    ({"depth_camera": {"min_range_m": 5.0, "max_range_m": 1.0}}, "max_range_m"),
-    ({"radar": {"max_returns": 0}}, "max_returns"),
-    ({"pose": {"translation_walk_m": -1}}, "translation_walk_m"),
-    ({"lidar": {"elevation_range_deg": [10, -10]}}, "elevation_range_deg"),
-    ({"probability": 2}, "sensors.probability"),
-])
+@pytest.mark.parametrize(
+    "bad, msg",
+    [
+        ("nope", "unknown preset 'nope'"),
+        ({"lidar": "lidar9000"}, "unknown preset 'lidar9000'"),
+        ({"lidar": {"preset": "lidar32", "rings": 3}}, "unknown key(s) ['rings']"),
+        ({"lidar": "lidar32", "depth_camera": "stereo_d435"}, "at most one depth sensor"),
+        ({"lidar": {"dropout": 1.5}}, "sensors.lidar.dropout"),
+        ({"depth_camera": {"kind": "sonar"}}, "'sonar' not in"),
+        ({"depth_camera": {"min_range_m": 5.0, "max_range_m": 1.0}}, "max_range_m"),
+        ({"radar": {"max_returns": 0}}, "max_returns"),
+        ({"pose": {"translation_walk_m": -1}}, "translation_walk_m"),
+        ({"lidar": {"elevation_range_deg": [10, -10]}}, "elevation_range_deg"),
+        ({"probability": 2}, "sensors.probability"),
+    ],
+)
 def test_sensors_config_rejects(bad, msg):
     with pytest.raises(ValueError) as e:
         _cfg(bad)
@@ -74,9 +83,11 @@ def _batches(cfg, **kw):
     return list(build_loader(cfg, **kw))
 
 
-SUITE = dataclasses.replace(SUITES["automotive"], lidar=dataclasses.replace(SUITES["automotive"].lidar, num_rings=64,
-                                                                            azimuth_resolution_deg=0.5),
-                            radar=dataclasses.replace(SUITES["automotive"].radar, ghost_probability=0.3))
+SUITE = dataclasses.replace(
+    SUITES["automotive"],
+    lidar=dataclasses.replace(SUITES["automotive"].lidar, num_rings=64, azimuth_resolution_deg=0.5),
+    radar=dataclasses.replace(SUITES["automotive"].radar, ghost_probability=0.3),
+)
 
 
 def test_only_conditioning_changes_and_only_where_given(data_root):
@@ -96,8 +107,13 @@ def test_only_conditioning_changes_and_only_where_given(data_root):
                 assert torch.equal(v, s[k]), k
             else:
                 assert v == s[k], k
-        for m, k in (("ray_dirs", "cond_ray_dirs"), ("depth_along_ray", "cond_depth_along_ray"),
-                     ("cam_quats", "cond_cam_quats"), ("cam_trans", "cond_cam_trans"), ("doppler", "cond_doppler")):
+        for m, k in (
+            ("ray_dirs", "cond_ray_dirs"),
+            ("depth_along_ray", "cond_depth_along_ray"),
+            ("cam_quats", "cond_cam_quats"),
+            ("cam_trans", "cond_cam_trans"),
+            ("doppler", "cond_doppler"),
+        ):
             off = ~s[f"has_{m}"]
             assert not bool(s[k][off].any()), k
         # LiDAR returns are a subset of the valid pixels, fewer than the dense depth
@@ -137,14 +153,20 @@ def test_same_seed_same_bytes_with_and_without_workers(data_root):
 
 
 def test_sample_probability_is_drawn_per_sample(data_root):
-    cfg = _with_sensors(small_config(data_root, conditioning=ALL_COND, batches_per_epoch=6),
-                        SensorsConfig(probability=0.5, lidar=LidarConfig()))
+    cfg = _with_sensors(
+        small_config(data_root, conditioning=ALL_COND, batches_per_epoch=6),
+        SensorsConfig(probability=0.5, lidar=LidarConfig()),
+    )
     on = torch.cat([p["sensor_on"] for p in build_loader(cfg, packed=True)])
     assert 0 < int(on.sum()) < len(on)
 
 
 def test_view_times_from_timestamps_or_fallback_fps():
-    metas = [{"timestamp": 10.5, "frame_index": 3}, {"timestamp": 10.0, "frame_index": 2}, {"timestamp": 11.5, "frame_index": 5}]
+    metas = [
+        {"timestamp": 10.5, "frame_index": 3},
+        {"timestamp": 10.0, "frame_index": 2},
+        {"timestamp": 11.5, "frame_index": 5},
+    ]
     np.testing.assert_allclose(view_times(metas, None, "x"), [0.0, -0.5, 1.0])
     untimed = [{"timestamp": None, "frame_index": f} for f in (3, 2, 5)]
     np.testing.assert_allclose(view_times(untimed, 10.0, "x"), [0.0, -0.1, 0.2])
@@ -157,8 +179,10 @@ def test_view_times_from_timestamps_or_fallback_fps():
 def test_pose_drift_grows_with_the_clip_time(data_root):
     """Loader level: the drifted translation error of a view grows with |t| (ratio of mean squared errors
     between far and near views over many samples ~ the ratio of times)."""
-    cfg = _with_sensors(small_config(data_root, conditioning={**ALL_COND, "view_dropout": 0.0}, batches_per_epoch=12),
-                        SensorsConfig(pose=PoseDriftConfig(rotation_walk_deg=0.0, translation_walk_m=0.1, fallback_fps=10.0)))
+    cfg = _with_sensors(
+        small_config(data_root, conditioning={**ALL_COND, "view_dropout": 0.0}, batches_per_epoch=12),
+        SensorsConfig(pose=PoseDriftConfig(rotation_walk_deg=0.0, translation_walk_m=0.1, fallback_fps=10.0)),
+    )
     errs, times = [], []
     for p in build_loader(cfg, packed=True):
         b = expand_batch(p)
@@ -176,7 +200,9 @@ def test_counter_based_draws_match_their_index():
     seed = torch.tensor([[7], [8]])
     idx = torch.arange(1000)
     u, n = uniform_at(seed, idx), normal_at(seed, idx)
-    assert torch.equal(u[:, 500:], uniform_at(seed, idx[500:])) and torch.equal(n[:, 123:124], normal_at(seed, idx[123:124]))
+    assert torch.equal(u[:, 500:], uniform_at(seed, idx[500:])) and torch.equal(
+        n[:, 123:124], normal_at(seed, idx[123:124])
+    )
     assert not torch.equal(u[0], u[1])
     assert abs(float(n.mean())) < 0.1 and abs(float(n.std()) - 1) < 0.05 and 0.45 < float(u.mean()) < 0.55
 
@@ -202,8 +228,12 @@ def test_metre_noise_on_a_non_metric_dataset_is_refused(data_root):
     an intrinsics error (no metres) is fine."""
     from loaders.sensors import IntrinsicsErrorConfig, SensorInputError
 
-    cfg = small_config(data_root, conditioning=ALL_COND, batches_per_epoch=1,
-                       datasets=[{"name": "static", "path": "static", "weight": 1.0}])
+    cfg = small_config(
+        data_root,
+        conditioning=ALL_COND,
+        batches_per_epoch=1,
+        datasets=[{"name": "static", "path": "static", "weight": 1.0}],
+    )
     with pytest.raises(SensorInputError, match=r"static.*not metric.*\['lidar'\]"):
         _batches(_with_sensors(cfg, SensorsConfig(lidar=LidarConfig())))
     b = _batches(_with_sensors(cfg, SensorsConfig(intrinsics=IntrinsicsErrorConfig(focal_rel=0.05))))

@@ -84,7 +84,9 @@ def test_abandoned_two_worker_loader_workers_exit_cleanly(data_root):
             break
         codes = abandon(ballast_loader(cfg), 1 + cycle % 3)
         results.append(codes)
-        assert codes == [0, 0], (f"cycle {cycle}: worker exit codes {codes} (negative: killed by that signal, "
-                                 f"-6 = SIGABRT); all cycles so far: {results}")
+        assert codes == [0, 0], (
+            f"cycle {cycle}: worker exit codes {codes} (negative: killed by that signal, "
+            f"-6 = SIGABRT); all cycles so far: {results}"
+        )
     assert len(results) >= MIN_CYCLES
     print(f"{len(results)} abandon cycles in {time.monotonic() - t0:.1f} s, worker exit codes {results}")

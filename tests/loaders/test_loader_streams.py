@@ -3,12 +3,12 @@
 import itertools
 
 import pytest
+from loader_testlib import small_config
 
 from datagen.format import iter_clips
-from loaders.errors import SkipCounter
 from loaders.config import ErrorConfig
+from loaders.errors import SkipCounter
 from loaders.streams import ClipStream, assign_shards, resolve_shards
-from loader_testlib import small_config
 
 
 @pytest.mark.parametrize("n_shards, n_slots", [(8, 4), (9, 4), (8, 8), (3, 4), (2, 6), (1, 3)])
@@ -45,8 +45,12 @@ def test_clip_stream_is_endless_deterministic_and_shuffled(data_root):
     a = take(0, 4)
     assert a == take(0, 4) and set(a[:8]) <= all_ids and len(a) == 20  # endless: more than one pass
     assert a != take(1, 4)
-    assert take(0, 1)[:7] == [(c.scene, c.clip_id) for u in (s.url for s in assign_shards(urls, 0, 0, 0, 0, 1))
-                               for c in iter_clips(u)][:7]  # buffer 1: the permuted shard order itself
+    assert (
+        take(0, 1)[:7]
+        == [(c.scene, c.clip_id) for u in (s.url for s in assign_shards(urls, 0, 0, 0, 0, 1)) for c in iter_clips(u)][
+            :7
+        ]
+    )  # buffer 1: the permuted shard order itself
 
 
 def test_shards_open_through_webdataset_urls(data_root):

@@ -106,7 +106,9 @@ def test_intact_data_gives_identical_batches_with_verify_on_and_off(data_root): 
 def test_skip_policy_counts_the_corrupt_shard_and_resumes_exactly(data_root, tmp_path, monkeypatch):  # (b)
     path, expected, actual = corrupt_copy(data_root, tmp_path)
     bad_clip = next(streams.iter_clips(path)).keys[0].rsplit("_", 1)[0]
-    cfg = small_config(tmp_path, batches_per_epoch=8, errors={"policy": "skip", "max_skip_rate": 0.5, "min_attempts": 5})
+    cfg = small_config(
+        tmp_path, batches_per_epoch=8, errors={"policy": "skip", "max_skip_rate": 0.5, "min_attempts": 5}
+    )
     loader = build_loader(cfg)
     full, keys = [], set()
     for b in loader:
@@ -135,8 +137,9 @@ def digests_of(loader):
 
 
 def _url_config(root, **over):
-    return small_config(root, datasets=[{"name": "synthetic", "path": (root / "synthetic").as_uri(), "weight": 1.0}],
-                        **over)
+    return small_config(
+        root, datasets=[{"name": "synthetic", "path": (root / "synthetic").as_uri(), "weight": 1.0}], **over
+    )
 
 
 def test_corrupt_streamed_shard_raises(data_root, tmp_path):  # (e)

@@ -40,16 +40,24 @@ def dinov2_layout(dim: int, depth: int, hidden: int, patch: int, grid: int) -> d
     }
     for i in range(depth):
         p = f"blocks.{i}."
-        shapes.update({
-            p + "norm1.weight": (dim,), p + "norm1.bias": (dim,),
-            p + "attn.qkv.weight": (3 * dim, dim), p + "attn.qkv.bias": (3 * dim,),
-            p + "attn.proj.weight": (dim, dim), p + "attn.proj.bias": (dim,),
-            p + "ls1.gamma": (dim,),
-            p + "norm2.weight": (dim,), p + "norm2.bias": (dim,),
-            p + "mlp.fc1.weight": (hidden, dim), p + "mlp.fc1.bias": (hidden,),
-            p + "mlp.fc2.weight": (dim, hidden), p + "mlp.fc2.bias": (dim,),
-            p + "ls2.gamma": (dim,),
-        })
+        shapes.update(
+            {
+                p + "norm1.weight": (dim,),
+                p + "norm1.bias": (dim,),
+                p + "attn.qkv.weight": (3 * dim, dim),
+                p + "attn.qkv.bias": (3 * dim,),
+                p + "attn.proj.weight": (dim, dim),
+                p + "attn.proj.bias": (dim,),
+                p + "ls1.gamma": (dim,),
+                p + "norm2.weight": (dim,),
+                p + "norm2.bias": (dim,),
+                p + "mlp.fc1.weight": (hidden, dim),
+                p + "mlp.fc1.bias": (hidden,),
+                p + "mlp.fc2.weight": (dim, hidden),
+                p + "mlp.fc2.bias": (dim,),
+                p + "ls2.gamma": (dim,),
+            }
+        )
     return shapes
 
 
@@ -57,7 +65,14 @@ def _dense_encoder(prefix: str, in_ch: int, dims: tuple[int, ...], out: int, pat
     shapes = {prefix + "conv_in.weight": (dims[0], in_ch * patch * patch, 3, 3), prefix + "conv_in.bias": (dims[0],)}
     for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
         p = f"{prefix}encoder.{i}."
-        shapes.update({p + "conv1.weight": (b, a, 3, 3), p + "conv1.bias": (b,), p + "conv2.weight": (b, b, 3, 3), p + "conv2.bias": (b,)})
+        shapes.update(
+            {
+                p + "conv1.weight": (b, a, 3, 3),
+                p + "conv1.bias": (b,),
+                p + "conv2.weight": (b, b, 3, 3),
+                p + "conv2.bias": (b,),
+            }
+        )
         if a != b:
             shapes.update({p + "shortcut.weight": (b, a, 1, 1), p + "shortcut.bias": (b,)})
     n = len(dims) - 1
@@ -99,11 +114,16 @@ def _dpt(feature: str, regressor: str, inputs, layers, f: int, hidden: int, out:
         for unit in units:
             for conv in ("conv1", "conv2"):
                 shapes.update({f"{p}{unit}.{conv}.weight": (f, f, 3, 3), f"{p}{unit}.{conv}.bias": (f,)})
-    shapes.update({
-        regressor + "conv1.weight": (hidden, f, 3, 3), regressor + "conv1.bias": (hidden,),
-        regressor + "conv2.0.weight": (hidden, hidden, 3, 3), regressor + "conv2.0.bias": (hidden,),
-        regressor + "conv2.2.weight": (out, hidden, 1, 1), regressor + "conv2.2.bias": (out,),
-    })
+    shapes.update(
+        {
+            regressor + "conv1.weight": (hidden, f, 3, 3),
+            regressor + "conv1.bias": (hidden,),
+            regressor + "conv2.0.weight": (hidden, hidden, 3, 3),
+            regressor + "conv2.0.bias": (hidden,),
+            regressor + "conv2.2.weight": (out, hidden, 1, 1),
+            regressor + "conv2.2.bias": (out,),
+        }
+    )
     return shapes
 
 
@@ -127,15 +147,25 @@ def official_layout(cfg: Any4DConfig, source: str = "any4d") -> dict[str, tuple[
     hid = int(d * trf.mlp_ratio)
     for i in range(trf.depth):
         q = f"info_sharing.self_attention_blocks.{i}."
-        shapes.update({
-            q + "norm1.weight": (d,), q + "norm1.bias": (d,),
-            q + "attn.qkv.weight": (3 * d, d), q + "attn.qkv.bias": (3 * d,),
-            q + "attn.proj.weight": (d, d), q + "attn.proj.bias": (d,),
-            q + "norm2.weight": (d,), q + "norm2.bias": (d,),
-            q + "mlp.fc1.weight": (hid, d), q + "mlp.fc1.bias": (hid,),
-            q + "mlp.fc2.weight": (d, hid), q + "mlp.fc2.bias": (d,),
-        })
-    shapes.update({"info_sharing.norm.weight": (d,), "info_sharing.norm.bias": (d,), "info_sharing.view_pos_table": (1, d)})
+        shapes.update(
+            {
+                q + "norm1.weight": (d,),
+                q + "norm1.bias": (d,),
+                q + "attn.qkv.weight": (3 * d, d),
+                q + "attn.qkv.bias": (3 * d,),
+                q + "attn.proj.weight": (d, d),
+                q + "attn.proj.bias": (d,),
+                q + "norm2.weight": (d,),
+                q + "norm2.bias": (d,),
+                q + "mlp.fc1.weight": (hid, d),
+                q + "mlp.fc1.bias": (hid,),
+                q + "mlp.fc2.weight": (d, hid),
+                q + "mlp.fc2.bias": (d,),
+            }
+        )
+    shapes.update(
+        {"info_sharing.norm.weight": (d,), "info_sharing.norm.bias": (d,), "info_sharing.view_pos_table": (1, d)}
+    )
     dpt_in = (D, d, d, d)
     args = (dpt_in, hd.dpt_layer_dims, hd.dpt_feature_dim, hd.dpt_hidden_dim)
     shapes.update(_dpt("dpt_feature_head.", "dpt_regressor_head.", *args, 6))
@@ -145,10 +175,22 @@ def official_layout(cfg: Any4DConfig, source: str = "any4d") -> dict[str, tuple[
     shapes.update({"pose_head.proj.weight": (P, d, 1, 1), "pose_head.proj.bias": (P,)})
     for i in range(hd.pose_num_res_blocks):
         for j in (1, 2, 3):
-            shapes.update({f"pose_head.res_conv.{i}.res_conv{j}.weight": (P, P, 1, 1), f"pose_head.res_conv.{i}.res_conv{j}.bias": (P,)})
+            shapes.update(
+                {
+                    f"pose_head.res_conv.{i}.res_conv{j}.weight": (P, P, 1, 1),
+                    f"pose_head.res_conv.{i}.res_conv{j}.bias": (P,),
+                }
+            )
     for j in (0, 2):
         shapes.update({f"pose_head.more_mlps.{j}.weight": (P, P), f"pose_head.more_mlps.{j}.bias": (P,)})
-    shapes.update({"pose_head.fc_t.weight": (3, P), "pose_head.fc_t.bias": (3,), "pose_head.fc_rot.weight": (4, P), "pose_head.fc_rot.bias": (4,)})
+    shapes.update(
+        {
+            "pose_head.fc_t.weight": (3, P),
+            "pose_head.fc_t.bias": (3,),
+            "pose_head.fc_rot.weight": (4, P),
+            "pose_head.fc_rot.bias": (4,),
+        }
+    )
     h = hd.scale_hidden_dim
     shapes.update({"scale_head.proj.weight": (h, d), "scale_head.proj.bias": (h,)})
     for i in range(hd.scale_num_layers):
@@ -160,11 +202,14 @@ def official_layout(cfg: Any4DConfig, source: str = "any4d") -> dict[str, tuple[
 def aliases(key: str) -> list[str]:
     """The other names ``nn.Module.state_dict()`` gives the same tensor in the official model."""
     out = []
-    for seq, head in (("dense_head.0.", "dpt_feature_head."), ("dense_head.1.", "dpt_regressor_head."),
-                      ("scene_flow_dense_head.0.", "scene_flow_dpt_feature_head."),
-                      ("scene_flow_dense_head.1.", "scene_flow_dpt_regressor_head.")):
+    for seq, head in (
+        ("dense_head.0.", "dpt_feature_head."),
+        ("dense_head.1.", "dpt_regressor_head."),
+        ("scene_flow_dense_head.0.", "scene_flow_dpt_feature_head."),
+        ("scene_flow_dense_head.1.", "scene_flow_dpt_regressor_head."),
+    ):
         if key.startswith(head):
-            rest = key[len(head):]
+            rest = key[len(head) :]
             names = [rest]
             if rest.startswith("input_process.") and rest.endswith(".1.weight"):
                 k = int(rest.split(".")[1])
@@ -191,7 +236,11 @@ def random_official_state(cfg: Any4DConfig, source: str = "any4d", seed: int = 0
     for key, shape in official_layout(cfg, source).items():
         if key == "info_sharing.view_pos_table":
             t = sinusoid_row0(shape[1])
-        elif key.endswith(("norm1.weight", "norm2.weight", "norm.weight", "norm_layer.weight")) or "ls1" in key or "ls2" in key:
+        elif (
+            key.endswith(("norm1.weight", "norm2.weight", "norm.weight", "norm_layer.weight"))
+            or "ls1" in key
+            or "ls2" in key
+        ):
             t = 1.0 + 0.1 * torch.randn(shape, generator=g)
         elif key.endswith("weight") and len(shape) >= 2:
             transposed = re_transposed(key)  # ConvTranspose2d (in, out, k, k), stride = kernel: fan-in = in
@@ -213,7 +262,12 @@ def random_official_state(cfg: Any4DConfig, source: str = "any4d", seed: int = 0
 
 def dinov2_forward(sd, images, patch, heads, offset=0.1):
     """DINOv2 ``x_norm_patchtokens`` from its state dict: images (N, 3, H, W) in [0, 1] -> (N, D, h, w)."""
-    x = F.conv2d((images - IMAGENET_MEAN) / IMAGENET_STD, sd["patch_embed.proj.weight"], sd["patch_embed.proj.bias"], stride=patch)
+    x = F.conv2d(
+        (images - IMAGENET_MEAN) / IMAGENET_STD,
+        sd["patch_embed.proj.weight"],
+        sd["patch_embed.proj.bias"],
+        stride=patch,
+    )
     n, dim, h0, w0 = x.shape
     x = torch.cat((sd["cls_token"].expand(n, -1, -1), x.flatten(2).transpose(1, 2)), dim=1)
     pos = sd["pos_embed"]
@@ -221,14 +275,20 @@ def dinov2_forward(sd, images, patch, heads, offset=0.1):
     if (h0, w0) == (m, m):
         x = x + pos
     else:
-        patch_pos = F.interpolate(
-            pos[:, 1:].reshape(1, m, m, dim).permute(0, 3, 1, 2),
-            scale_factor=((h0 + offset) / m, (w0 + offset) / m), mode="bicubic", antialias=False,
-        ).permute(0, 2, 3, 1).reshape(1, -1, dim)
+        patch_pos = (
+            F.interpolate(
+                pos[:, 1:].reshape(1, m, m, dim).permute(0, 3, 1, 2),
+                scale_factor=((h0 + offset) / m, (w0 + offset) / m),
+                mode="bicubic",
+                antialias=False,
+            )
+            .permute(0, 2, 3, 1)
+            .reshape(1, -1, dim)
+        )
         x = x + torch.cat((pos[:, :1], patch_pos), dim=1)
     depth = len({k.split(".")[1] for k in sd if k.startswith("blocks.")})
     for i in range(depth):
-        x = _block(x, {k[len(f"blocks.{i}."):]: t for k, t in sd.items() if k.startswith(f"blocks.{i}.")}, heads)
+        x = _block(x, {k[len(f"blocks.{i}.") :]: t for k, t in sd.items() if k.startswith(f"blocks.{i}.")}, heads)
     x = F.layer_norm(x, (dim,), sd["norm.weight"], sd["norm.bias"], eps=1e-6)
     return x[:, 1:].transpose(1, 2).reshape(n, dim, h0, w0)
 
@@ -248,7 +308,7 @@ def _block(x, p, heads):
 
 
 def _sub(sd, prefix):
-    return {k[len(prefix):]: t for k, t in sd.items() if k.startswith(prefix)}
+    return {k[len(prefix) :]: t for k, t in sd.items() if k.startswith(prefix)}
 
 
 def dense_encoder_forward(p, x, patch):
@@ -258,12 +318,19 @@ def dense_encoder_forward(p, x, patch):
     while f"encoder.{i}.conv1.weight" in p:
         b = f"encoder.{i}."
         skip = F.conv2d(x, p[b + "shortcut.weight"], p[b + "shortcut.bias"]) if b + "shortcut.weight" in p else x
-        y = F.conv2d(F.gelu(F.conv2d(x, p[b + "conv1.weight"], p[b + "conv1.bias"], padding=1)), p[b + "conv2.weight"], p[b + "conv2.bias"], padding=1)
+        y = F.conv2d(
+            F.gelu(F.conv2d(x, p[b + "conv1.weight"], p[b + "conv1.bias"], padding=1)),
+            p[b + "conv2.weight"],
+            p[b + "conv2.bias"],
+            padding=1,
+        )
         x = F.gelu(y + skip)
         i += 1
     x = F.conv2d(x, p[f"encoder.{i}.weight"], p[f"encoder.{i}.bias"])
     d = x.shape[1]
-    return F.layer_norm(x.permute(0, 2, 3, 1), (d,), p["norm_layer.weight"], p["norm_layer.bias"], eps=1e-6).permute(0, 3, 1, 2)
+    return F.layer_norm(x.permute(0, 2, 3, 1), (d,), p["norm_layer.weight"], p["norm_layer.bias"], eps=1e-6).permute(
+        0, 3, 1, 2
+    )
 
 
 def global_encoder_forward(p, x, n_hidden):
@@ -277,7 +344,12 @@ def global_encoder_forward(p, x, n_hidden):
 
 
 def _rcu(p, x):
-    return x + F.conv2d(F.relu(F.conv2d(F.relu(x), p["conv1.weight"], p["conv1.bias"], padding=1)), p["conv2.weight"], p["conv2.bias"], padding=1)
+    return x + F.conv2d(
+        F.relu(F.conv2d(F.relu(x), p["conv1.weight"], p["conv1.bias"], padding=1)),
+        p["conv2.weight"],
+        p["conv2.bias"],
+        padding=1,
+    )
 
 
 def dpt_forward(feat, reg, inputs, out_hw):
@@ -344,11 +416,20 @@ def quat_to_rotmat(q):
     """(x, y, z, w) -> rotation matrix, the formula of any4d/utils/geometry.py."""
     q = q / q.norm(dim=-1, keepdim=True)
     x, y, z, w = q.unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], -1).reshape(*q.shape[:-1], 3, 3)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ],
+        -1,
+    ).reshape(*q.shape[:-1], 3, 3)
 
 
 def official_forward(sd: dict, cfg: Any4DConfig, inputs: dict) -> dict:
@@ -416,7 +497,9 @@ def official_forward(sd: dict, cfg: Any4DConfig, inputs: dict) -> dict:
         norm_factor = (dis.sum(dim=(1, 2)) / (valid0.sum(dim=(1, 2)) + 1e-8)).clip(min=1e-8)  # avg_dis
         flow = inputs["radial_scene_flow"] * m5(mask) / (norm_factor[:, None, None, None, None] + 1e-8)
         x = x + dense("scene_flow_encoder.", flow) * m5(mask)
-    x = F.layer_norm(x.permute(0, 1, 3, 4, 2), (D,), sd["fusion_norm_layer.weight"], sd["fusion_norm_layer.bias"], eps=1e-6)
+    x = F.layer_norm(
+        x.permute(0, 1, 3, 4, 2), (D,), sd["fusion_norm_layer.weight"], sd["fusion_norm_layer.bias"], eps=1e-6
+    )
     fused = x.permute(0, 1, 4, 2, 3)  # (B, V, D, h, w)
 
     # alternating-attention transformer with the scale token appended
@@ -433,14 +516,16 @@ def official_forward(sd: dict, cfg: Any4DConfig, inputs: dict) -> dict:
             tokens = _block(tokens, p, trf.num_heads)
         else:
             views = _block(tokens[:, : v * n].reshape(b * v, n, d), p, trf.num_heads).reshape(b, v * n, d)
-            tokens = torch.cat((views, tokens[:, v * n:]), dim=1)
+            tokens = torch.cat((views, tokens[:, v * n :]), dim=1)
         if i in trf.intermediate_layers or i == trf.depth - 1:
             taken.append(F.layer_norm(tokens, (d,), info["norm.weight"], info["norm.bias"], eps=1e-6))
     maps = [t[:, : v * n].reshape(b, v, h, w, d).permute(0, 1, 4, 2, 3).reshape(b * v, d, h, w) for t in taken]
     scale_token = taken[-1][:, v * n]
 
     dpt_in = [fused.reshape(b * v, D, h, w), *maps]
-    geo = dpt_forward(_sub(sd, "dpt_feature_head."), _sub(sd, "dpt_regressor_head."), dpt_in, (H, W)).view(b, v, 6, H, W)
+    geo = dpt_forward(_sub(sd, "dpt_feature_head."), _sub(sd, "dpt_regressor_head."), dpt_in, (H, W)).view(
+        b, v, 6, H, W
+    )
     rays = geo[:, :, :3] / geo[:, :, :3].norm(dim=2, keepdim=True).clip(min=1e-8)
     depth = torch.exp(geo[:, :, 3:4])
     conf = 1 + torch.exp(geo[:, :, 4:5])
@@ -450,13 +535,23 @@ def official_forward(sd: dict, cfg: Any4DConfig, inputs: dict) -> dict:
     s = scale_forward(_sub(sd, "scale_head."), scale_token)  # (B, 1)
     out = {}
     if any(k.startswith("scene_flow_dpt_feature_head.") for k in sd):
-        flow = dpt_forward(_sub(sd, "scene_flow_dpt_feature_head."), _sub(sd, "scene_flow_dpt_regressor_head."), dpt_in, (H, W))
+        flow = dpt_forward(
+            _sub(sd, "scene_flow_dpt_feature_head."), _sub(sd, "scene_flow_dpt_regressor_head."), dpt_in, (H, W)
+        )
         out["scene_flow"] = flow.view(b, v, 3, H, W) * s.view(b, 1, 1, 1, 1)
     R = quat_to_rotmat(quats)
     pts = torch.einsum("bvij,bvjhw->bvihw", R, rays * depth) + trans[..., None, None]
     sc5 = s.view(b, 1, 1, 1, 1)
-    out.update({
-        "ray_directions": rays, "depth_along_ray": depth * sc5, "conf": conf, "non_ambiguous_mask_logits": logits,
-        "pts3d": pts * sc5, "cam_trans": trans * s.view(b, 1, 1), "cam_quats": quats, "metric_scaling_factor": s,
-    })
+    out.update(
+        {
+            "ray_directions": rays,
+            "depth_along_ray": depth * sc5,
+            "conf": conf,
+            "non_ambiguous_mask_logits": logits,
+            "pts3d": pts * sc5,
+            "cam_trans": trans * s.view(b, 1, 1),
+            "cam_quats": quats,
+            "metric_scaling_factor": s,
+        }
+    )
     return out

@@ -6,17 +6,36 @@ import itertools
 
 import pytest
 import torch
+from model_testlib import close, make_batch, tiny_model  # noqa: F401  (fixture)
 
 from model import build_model
 from model.conditioning import MODALITIES
-from model_testlib import close, make_batch, tiny_model  # noqa: F401  (fixture)
 
-DENSE = ("ray_dirs", "depth_along_ray", "conf", "non_ambiguous_mask_logits", "non_ambiguous_mask", "scene_flow", "pts3d", "pts3d_after_motion")
-CHANNELS = {"ray_dirs": 3, "depth_along_ray": 1, "conf": 1, "non_ambiguous_mask_logits": 1, "non_ambiguous_mask": 1,
-            "scene_flow": 3, "pts3d": 3, "pts3d_after_motion": 3}
+DENSE = (
+    "ray_dirs",
+    "depth_along_ray",
+    "conf",
+    "non_ambiguous_mask_logits",
+    "non_ambiguous_mask",
+    "scene_flow",
+    "pts3d",
+    "pts3d_after_motion",
+)
+CHANNELS = {
+    "ray_dirs": 3,
+    "depth_along_ray": 1,
+    "conf": 1,
+    "non_ambiguous_mask_logits": 1,
+    "non_ambiguous_mask": 1,
+    "scene_flow": 3,
+    "pts3d": 3,
+    "pts3d_after_motion": 3,
+}
 
 
-@pytest.mark.parametrize("batch_size,num_views,height,width", [(1, 1, 28, 28), (2, 3, 28, 42), (1, 4, 56, 42), (1, 2, 42, 70)])
+@pytest.mark.parametrize(
+    "batch_size,num_views,height,width", [(1, 1, 28, 28), (2, 3, 28, 42), (1, 4, 56, 42), (1, 2, 42, 70)]
+)
 def test_output_shapes(tiny_model, batch_size, num_views, height, width):
     out = tiny_model(make_batch(batch_size, num_views, height, width))
     for name in DENSE:
@@ -51,7 +70,9 @@ def test_quaternion_sign_option():
     assert close(a * sign, b, atol=1e-6) and (a[..., 3] < 0).any() == bool((sign < 0).any())
 
 
-@pytest.mark.parametrize("subset", [s for n in range(len(MODALITIES) + 1) for s in itertools.combinations(MODALITIES, n)])
+@pytest.mark.parametrize(
+    "subset", [s for n in range(len(MODALITIES) + 1) for s in itertools.combinations(MODALITIES, n)]
+)
 def test_every_modality_subset_runs(tiny_model, subset):
     batch = make_batch(1, 2, 28, 28, modalities=subset, seed=len(subset))
     out = tiny_model(batch)
@@ -69,7 +90,9 @@ def test_modalities_change_the_prediction(tiny_model):
 def test_missing_modality_keys_equal_flagged_off(tiny_model):
     """A modality with has_*=False gives the same output as the modality not being sent at all."""
     batch = make_batch(modalities=("cam_trans",))
-    dropped = {k: t for k, t in batch.items() if not k.endswith(("ray_dirs", "depth_along_ray", "doppler", "cam_quats"))}
+    dropped = {
+        k: t for k, t in batch.items() if not k.endswith(("ray_dirs", "depth_along_ray", "doppler", "cam_quats"))
+    }
     a, b = tiny_model(batch), tiny_model(dropped)
     assert all(close(a[k], b[k], atol=1e-6) for k in a)
 

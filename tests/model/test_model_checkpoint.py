@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 import torch
+from model_testlib import make_batch
 
 from model import build_model, load_weights, make_config, save_weights
 from model.checkpoint import read_saved_config
-from model_testlib import make_batch
 
 
 def test_safetensors_round_trip_gives_identical_outputs(tmp_path):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from model_testlib import close, make_batch, tiny_model  # noqa: F401  (fixture)
 
 from model.compose import compose_points
 from model.rotation import canonical_quat, quat_to_rotmat
-from model_testlib import close, make_batch, tiny_model  # noqa: F401  (fixture)
 
 
 def rotmat_from_quat_numpy(q):
@@ -18,12 +18,14 @@ def rotmat_from_quat_numpy(q):
     def hamilton(a, b):
         ax, ay, az, aw = a
         bx, by, bz, bw = b
-        return np.array([
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ])
+        return np.array(
+            [
+                aw * bx + ax * bw + ay * bz - az * by,
+                aw * by - ax * bz + ay * bw + az * bx,
+                aw * bz + ax * by - ay * bx + az * bw,
+                aw * bw - ax * bx - ay * by - az * bz,
+            ]
+        )
 
     conj = np.array([-x, -y, -z, w])
     cols = [hamilton(hamilton(q, np.append(e, 0.0)), conj)[:3] for e in np.eye(3)]
@@ -74,23 +76,32 @@ def test_quat_to_rotmat_known_answer():
 
 def test_canonical_quat():
     q = canonical_quat(torch.tensor([[0.0, 0.0, 2.0, -2.0], [1.0, 0.0, 0.0, 0.0]]))
-    assert close(q, torch.tensor([[0.0, 0.0, -0.5**0.5, 0.5**0.5], [1.0, 0.0, 0.0, 0.0]]), atol=1e-6)
+    assert close(q, torch.tensor([[0.0, 0.0, -(0.5**0.5), 0.5**0.5], [1.0, 0.0, 0.0, 0.0]]), atol=1e-6)
 
 
 def test_model_points_are_the_composed_factors(tiny_model):
     out = tiny_model(make_batch(1, 2, 28, 28))
-    factors = [out[k].detach().double().numpy() for k in
-               ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "metric_scale", "scene_flow")]
+    factors = [
+        out[k].detach().double().numpy()
+        for k in ("ray_dirs", "depth_along_ray", "cam_quats", "cam_trans", "metric_scale", "scene_flow")
+    ]
     sub = [f[..., ::7, ::7] if f.ndim == 5 else f for f in factors]
     exp_pts, exp_after = points_by_hand(*sub)
     np.testing.assert_allclose(out["pts3d"].detach()[..., ::7, ::7].numpy(), exp_pts, rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(out["pts3d_after_motion"].detach()[..., ::7, ::7].numpy(), exp_after, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        out["pts3d_after_motion"].detach()[..., ::7, ::7].numpy(), exp_after, rtol=1e-4, atol=1e-5
+    )
 
 
 def test_compose_rejects_bad_shapes():
     rays = torch.zeros(1, 2, 3, 4, 4)
-    ok = dict(depth_along_ray=torch.zeros(1, 2, 1, 4, 4), cam_quats=torch.zeros(1, 2, 4),
-              cam_trans=torch.zeros(1, 2, 3), metric_scale=torch.ones(1, 1), scene_flow=torch.zeros(1, 2, 3, 4, 4))
+    ok = dict(
+        depth_along_ray=torch.zeros(1, 2, 1, 4, 4),
+        cam_quats=torch.zeros(1, 2, 4),
+        cam_trans=torch.zeros(1, 2, 3),
+        metric_scale=torch.ones(1, 1),
+        scene_flow=torch.zeros(1, 2, 3, 4, 4),
+    )
     with pytest.raises(ValueError, match="cam_trans must have shape"):
         compose_points(rays, **{**ok, "cam_trans": torch.zeros(1, 3)})
     with pytest.raises(ValueError, match="metric_scale must have shape"):

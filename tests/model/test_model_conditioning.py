@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 import torch
+from model_testlib import make_batch
 
 from model.conditioning import ConditioningFusion, read_conditioning, read_metric_flags
 from model.config import ConditioningConfig
-from model_testlib import make_batch
 
 B, V, H, W, D = 2, 3, 28, 42, 16
 
@@ -19,7 +19,11 @@ def fusion():
 
 
 def fuse(fusion, batch, features=None):
-    features = torch.randn(B, V, D, H // 14, W // 14, generator=torch.Generator().manual_seed(3)) if features is None else features
+    features = (
+        torch.randn(B, V, D, H // 14, W // 14, generator=torch.Generator().manual_seed(3))
+        if features is None
+        else features
+    )
     cond = read_conditioning(batch, B, V, H, W)
     return fusion(features, cond, read_metric_flags(batch, B, V, features.device), batch.get("ref_point_scale"))
 
@@ -97,7 +101,9 @@ def test_doppler_is_normalised_by_the_reference_point_scale(fusion):
 def test_doppler_ref_depth_option():
     """``doppler_scale="ref_depth"``: divided by view 0's depth input, unit factor without one."""
     torch.manual_seed(0)
-    fusion = ConditioningFusion(D, 14, ConditioningConfig(dense_dims=(8, 8), mlp_dims=(8, 8, 8), doppler_scale="ref_depth"))
+    fusion = ConditioningFusion(
+        D, 14, ConditioningConfig(dense_dims=(8, 8), mlp_dims=(8, 8, 8), doppler_scale="ref_depth")
+    )
     batch = make_batch(B, V, H, W, modalities=("doppler", "depth_along_ray"), metric=False)
     batch.pop("ref_point_scale")
     ref = fuse(fusion, batch)

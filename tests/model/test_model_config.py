@@ -26,13 +26,16 @@ def test_overrides_apply_nested():
     assert cfg.conditioning.dense_dims == (16, 16, 16)
 
 
-@pytest.mark.parametrize("overrides,match", [
-    ({"transfomer": {"depth": 2}}, r"unknown config key\(s\) \['transfomer'\]"),
-    ({"transformer": {"layers": 2}}, r"unknown config key\(s\) \['layers'\] in transformer"),
-    ({"transformer": 3}, "must be overridden with a dict"),
-    ({"gradient_checkpointing": {"x": 1}}, "must be a bool"),
-    ({"encoder": {"embed_dim": "big"}}, "embed_dim must be a positive number"),
-])
+@pytest.mark.parametrize(
+    "overrides,match",
+    [
+        ({"transfomer": {"depth": 2}}, r"unknown config key\(s\) \['transfomer'\]"),
+        ({"transformer": {"layers": 2}}, r"unknown config key\(s\) \['layers'\] in transformer"),
+        ({"transformer": 3}, "must be overridden with a dict"),
+        ({"gradient_checkpointing": {"x": 1}}, "must be a bool"),
+        ({"encoder": {"embed_dim": "big"}}, "embed_dim must be a positive number"),
+    ],
+)
 def test_unknown_or_malformed_overrides_rejected(overrides, match):
     with pytest.raises(ValueError, match=match):
         make_config("tiny", overrides)
@@ -43,17 +46,20 @@ def test_unknown_name_rejected():
         make_config("huge")
 
 
-@pytest.mark.parametrize("build,match", [
-    (lambda: EncoderConfig(embed_dim=30, num_heads=4), "divisible by num_heads"),
-    (lambda: EncoderConfig(patch_size=0), "patch_size must be a positive"),
-    (lambda: TransformerConfig(depth=5), "must be even"),
-    (lambda: TransformerConfig(depth=8, intermediate_layers=(3, 7)), "intermediate_layers"),
-    (lambda: TransformerConfig(intermediate_layers=(17, 11)), "increasing"),
-    (lambda: HeadsConfig(dpt_layer_dims=(1, 2, 3)), "dpt_layer_dims"),
-    (lambda: HeadsConfig(flow_outputs=(("scene_flow", 3, "softplus"),)), "unknown activation 'softplus'"),
-    (lambda: HeadsConfig(geometry_outputs=(("ray_dirs", 3, "unit"),)), "depth_along_ray"),
-    (lambda: Any4DConfig(gradient_checkpointing=1), "must be a bool"),
-])
+@pytest.mark.parametrize(
+    "build,match",
+    [
+        (lambda: EncoderConfig(embed_dim=30, num_heads=4), "divisible by num_heads"),
+        (lambda: EncoderConfig(patch_size=0), "patch_size must be a positive"),
+        (lambda: TransformerConfig(depth=5), "must be even"),
+        (lambda: TransformerConfig(depth=8, intermediate_layers=(3, 7)), "intermediate_layers"),
+        (lambda: TransformerConfig(intermediate_layers=(17, 11)), "increasing"),
+        (lambda: HeadsConfig(dpt_layer_dims=(1, 2, 3)), "dpt_layer_dims"),
+        (lambda: HeadsConfig(flow_outputs=(("scene_flow", 3, "softplus"),)), "unknown activation 'softplus'"),
+        (lambda: HeadsConfig(geometry_outputs=(("ray_dirs", 3, "unit"),)), "depth_along_ray"),
+        (lambda: Any4DConfig(gradient_checkpointing=1), "must be a bool"),
+    ],
+)
 def test_bad_values_raise(build, match):
     with pytest.raises(ValueError, match=match):
         build()

@@ -11,13 +11,13 @@ import sys
 
 import pytest
 import torch
+from official_reference import aliases, official_forward, official_layout, random_official_state
 from safetensors.torch import save_file
 
 from model import build_model, make_config
 from model.checkpoint import load_model
 from model.official import load_official, map_key, official_key_rules
 from model.torch_file import UnsafeCheckpointError, load_torch_file
-from official_reference import aliases, official_forward, official_layout, random_official_state
 
 # tiny widths; quaternions as the official adaptor returns them (normalised, sign kept)
 CFG = make_config("tiny", {"heads": {"canonical_quats": False}})
@@ -68,21 +68,35 @@ def make_inputs(groups, seed=0, partial=False):
 
     pose = flags("pose")
     ours = {
-        "images": images, "is_metric": metric[:, 0].clone(),
-        "cond_ray_dirs": rays, "has_ray_dirs": flags("ray_dirs"),
-        "cond_depth_along_ray": depth, "has_depth_along_ray": flags("depth_along_ray"),
-        "cond_cam_quats": q, "has_cam_quats": pose, "cond_cam_trans": t, "has_cam_trans": pose,
-        "cond_doppler": doppler, "has_doppler": flags("doppler"),
+        "images": images,
+        "is_metric": metric[:, 0].clone(),
+        "cond_ray_dirs": rays,
+        "has_ray_dirs": flags("ray_dirs"),
+        "cond_depth_along_ray": depth,
+        "has_depth_along_ray": flags("depth_along_ray"),
+        "cond_cam_quats": q,
+        "has_cam_quats": pose,
+        "cond_cam_trans": t,
+        "has_cam_trans": pose,
+        "cond_doppler": doppler,
+        "has_doppler": flags("doppler"),
     }
     valid0 = depth[:, 0, 0] > 0
     ours["ref_point_scale"] = torch.stack([depth[i, 0, 0][valid0[i]].mean() for i in range(B)])
     official = {
-        "images": images, "is_metric": metric,
-        "ray_dirs": rays, "mask_ray_dirs": ours["has_ray_dirs"],
-        "depth_along_ray": depth, "mask_depth_along_ray": ours["has_depth_along_ray"],
-        "cam_quats": q, "cam_trans": t, "mask_cam": pose,
-        "radial_scene_flow": doppler, "mask_radial_scene_flow": ours["has_doppler"],
-        "pts3d_cam_0": rays[:, 0] * depth[:, 0], "valid_mask_0": valid0,
+        "images": images,
+        "is_metric": metric,
+        "ray_dirs": rays,
+        "mask_ray_dirs": ours["has_ray_dirs"],
+        "depth_along_ray": depth,
+        "mask_depth_along_ray": ours["has_depth_along_ray"],
+        "cam_quats": q,
+        "cam_trans": t,
+        "mask_cam": pose,
+        "radial_scene_flow": doppler,
+        "mask_radial_scene_flow": ours["has_doppler"],
+        "pts3d_cam_0": rays[:, 0] * depth[:, 0],
+        "valid_mask_0": valid0,
     }
     return ours, official
 
@@ -91,9 +105,14 @@ def compare(ours, ref, keys=None):
     """Largest relative error (max |a - b| / max |b|) per output, ours renamed to the official names."""
     s = ours["metric_scale"].view(B, 1, 1, 1, 1)
     renamed = {
-        "ray_directions": ours["ray_dirs"], "depth_along_ray": ours["depth_along_ray"] * s, "conf": ours["conf"],
-        "non_ambiguous_mask_logits": ours["non_ambiguous_mask_logits"], "scene_flow": ours["scene_flow"] * s,
-        "pts3d": ours["pts3d"], "cam_trans": ours["cam_trans"] * s.view(B, 1, 1), "cam_quats": ours["cam_quats"],
+        "ray_directions": ours["ray_dirs"],
+        "depth_along_ray": ours["depth_along_ray"] * s,
+        "conf": ours["conf"],
+        "non_ambiguous_mask_logits": ours["non_ambiguous_mask_logits"],
+        "scene_flow": ours["scene_flow"] * s,
+        "pts3d": ours["pts3d"],
+        "cam_trans": ours["cam_trans"] * s.view(B, 1, 1),
+        "cam_quats": ours["cam_quats"],
         "metric_scaling_factor": ours["metric_scale"],
     }
     keys = keys or ref.keys()
@@ -127,30 +146,39 @@ def test_paper_layout_maps_onto_every_tensor():
     assert len(report.aliases_dropped) == 2 * (per_head + 4 * 2 * 2)
 
 
-@pytest.mark.parametrize("official,ours", [
-    ("encoder.model.blocks.1.ls2.gamma", "encoder.blocks.1.ls2.gamma"),
-    ("ray_dirs_encoder.encoder.0.shortcut.weight", "conditioning.ray_dirs_encoder.blocks.0.shortcut.weight"),
-    ("depth_encoder.encoder.1.weight", "conditioning.depth_encoder.conv_out.weight"),  # tiny: one residual block
-    ("scene_flow_encoder.norm_layer.bias", "conditioning.doppler_encoder.norm.bias"),
-    ("cam_rot_encoder.encoder.0.0.0.0.weight", "conditioning.cam_rot_encoder.mlp.0.weight"),
-    ("cam_trans_encoder.encoder.0.0.1.bias", "conditioning.cam_trans_encoder.mlp.2.bias"),
-    ("cam_trans_scale_encoder.encoder.0.1.weight", "conditioning.pose_scale_encoder.mlp.4.weight"),
-    ("depth_scale_encoder.encoder.1.weight", "conditioning.depth_scale_encoder.mlp.6.weight"),
-    ("fusion_norm_layer.weight", "conditioning.fusion_norm.weight"),
-    ("scale_token", "transformer.scale_token"),
-    ("info_sharing.self_attention_blocks.3.mlp.fc2.weight", "transformer.blocks.3.mlp.fc2.weight"),
-    ("info_sharing.view_pos_table", "transformer.ref_view_pe"),
-    ("dpt_feature_head.input_process.0.0.1.weight", "geometry_head.reassemble.0.1.weight"),
-    ("dpt_feature_head.input_process.2.1.weight", "geometry_head.reassemble.2.1.weight"),
-    ("dpt_feature_head.input_process.3.1.weight", "geometry_head.reassemble.3.2.weight"),
-    ("scene_flow_dpt_feature_head.scratch.refinenet4.resConfUnit2.conv1.bias", "flow_head.fusion.3.res_out.conv1.bias"),
-    ("dpt_feature_head.scratch.refinenet1.resConfUnit1.conv2.weight", "geometry_head.fusion.0.res_skip.conv2.weight"),
-    ("dpt_regressor_head.conv2.2.bias", "geometry_head.conv2.2.bias"),
-    ("pose_head.res_conv.0.res_conv3.bias", "pose_head.blocks.0.convs.2.bias"),
-    ("pose_head.more_mlps.2.weight", "pose_head.mlp.2.weight"),
-    ("pose_head.fc_t.weight", "pose_head.fc_trans.weight"),
-    ("scale_head.mlp.1.0.weight", "scale_head.mlp.1.0.weight"),
-])
+@pytest.mark.parametrize(
+    "official,ours",
+    [
+        ("encoder.model.blocks.1.ls2.gamma", "encoder.blocks.1.ls2.gamma"),
+        ("ray_dirs_encoder.encoder.0.shortcut.weight", "conditioning.ray_dirs_encoder.blocks.0.shortcut.weight"),
+        ("depth_encoder.encoder.1.weight", "conditioning.depth_encoder.conv_out.weight"),  # tiny: one residual block
+        ("scene_flow_encoder.norm_layer.bias", "conditioning.doppler_encoder.norm.bias"),
+        ("cam_rot_encoder.encoder.0.0.0.0.weight", "conditioning.cam_rot_encoder.mlp.0.weight"),
+        ("cam_trans_encoder.encoder.0.0.1.bias", "conditioning.cam_trans_encoder.mlp.2.bias"),
+        ("cam_trans_scale_encoder.encoder.0.1.weight", "conditioning.pose_scale_encoder.mlp.4.weight"),
+        ("depth_scale_encoder.encoder.1.weight", "conditioning.depth_scale_encoder.mlp.6.weight"),
+        ("fusion_norm_layer.weight", "conditioning.fusion_norm.weight"),
+        ("scale_token", "transformer.scale_token"),
+        ("info_sharing.self_attention_blocks.3.mlp.fc2.weight", "transformer.blocks.3.mlp.fc2.weight"),
+        ("info_sharing.view_pos_table", "transformer.ref_view_pe"),
+        ("dpt_feature_head.input_process.0.0.1.weight", "geometry_head.reassemble.0.1.weight"),
+        ("dpt_feature_head.input_process.2.1.weight", "geometry_head.reassemble.2.1.weight"),
+        ("dpt_feature_head.input_process.3.1.weight", "geometry_head.reassemble.3.2.weight"),
+        (
+            "scene_flow_dpt_feature_head.scratch.refinenet4.resConfUnit2.conv1.bias",
+            "flow_head.fusion.3.res_out.conv1.bias",
+        ),
+        (
+            "dpt_feature_head.scratch.refinenet1.resConfUnit1.conv2.weight",
+            "geometry_head.fusion.0.res_skip.conv2.weight",
+        ),
+        ("dpt_regressor_head.conv2.2.bias", "geometry_head.conv2.2.bias"),
+        ("pose_head.res_conv.0.res_conv3.bias", "pose_head.blocks.0.convs.2.bias"),
+        ("pose_head.more_mlps.2.weight", "pose_head.mlp.2.weight"),
+        ("pose_head.fc_t.weight", "pose_head.fc_trans.weight"),
+        ("scale_head.mlp.1.0.weight", "scale_head.mlp.1.0.weight"),
+    ],
+)
 def test_key_table(official, ours):
     """Hand-written entries of the official -> ours table (docs/model.md)."""
     assert map_key(official, official_key_rules(CFG)) == ours
@@ -238,26 +266,40 @@ def test_mapanything_checkpoint_initialises_doppler_and_flow(tmp_path):
     for key, t in state.items():
         for head, seq in (("dpt_feature_head.", "dense_head.0."), ("dpt_regressor_head.", "dense_head.1.")):
             if key.startswith(head):
-                key = seq + key[len(head):]
+                key = seq + key[len(head) :]
         hf[key] = t.contiguous()
     path = tmp_path / "model.safetensors"
     save_file(hf, str(path))
     torch.manual_seed(0)
     model, report = load_official(path, CFG)
     assert report.source == "mapanything" and report.ok, report.summary()
-    assert report.initialised and all(k.startswith(("conditioning.doppler_encoder.", "flow_head.")) for k in report.initialised)
-    assert {k.split(".")[0] + "." + k.split(".")[1] for k in report.initialised} == {"conditioning.doppler_encoder", "flow_head.reassemble", "flow_head.fusion", "flow_head.conv1", "flow_head.conv2"}
+    assert report.initialised and all(
+        k.startswith(("conditioning.doppler_encoder.", "flow_head.")) for k in report.initialised
+    )
+    assert {k.split(".")[0] + "." + k.split(".")[1] for k in report.initialised} == {
+        "conditioning.doppler_encoder",
+        "flow_head.reassemble",
+        "flow_head.fusion",
+        "flow_head.conv1",
+        "flow_head.conv2",
+    }
     ours, official = make_inputs(("ray_dirs", "depth_along_ray", "pose"), seed=2)
     with torch.no_grad():
         errors = compare(model(ours), official_forward(state, CFG, official))
     assert max(errors.values()) < 1e-4, errors  # (no scene_flow in the reference: MapAnything has none)
 
 
-@pytest.mark.parametrize("edit,match", [
-    (lambda s: s.pop("pose_head.fc_rot.bias"), r"missing: pose_head\.fc_rot\.bias"),
-    (lambda s: s.update({"info_sharing.extra_table": torch.zeros(3)}), r"unexpected: info_sharing\.extra_table"),
-    (lambda s: s.update({"scale_head.proj.weight": torch.zeros(5, 24)}), r"shape_mismatch: scale_head\.proj\.weight"),
-])
+@pytest.mark.parametrize(
+    "edit,match",
+    [
+        (lambda s: s.pop("pose_head.fc_rot.bias"), r"missing: pose_head\.fc_rot\.bias"),
+        (lambda s: s.update({"info_sharing.extra_table": torch.zeros(3)}), r"unexpected: info_sharing\.extra_table"),
+        (
+            lambda s: s.update({"scale_head.proj.weight": torch.zeros(5, 24)}),
+            r"shape_mismatch: scale_head\.proj\.weight",
+        ),
+    ],
+)
 def test_strict_report(official_state, tmp_path, edit, match):
     state = dict(official_state)
     edit(state)
@@ -315,7 +357,11 @@ def test_restricted_reader_extracts_tensors_only(tmp_path):
     with pytest.raises(Exception):
         torch.load(path, weights_only=True)
     obj = load_torch_file(path)
-    assert obj["epoch"] == 7 and type(obj["args"]).__name__ == "Namespace" and obj["args"].state == {"lr": 1e-4, "model": "any4d"}
+    assert (
+        obj["epoch"] == 7
+        and type(obj["args"]).__name__ == "Namespace"
+        and obj["args"].state == {"lr": 1e-4, "model": "any4d"}
+    )
     for key, value in state.items():
         assert obj["model"][key].dtype == value.dtype and torch.equal(obj["model"][key], value), key
 
@@ -323,8 +369,20 @@ def test_restricted_reader_extracts_tensors_only(tmp_path):
 def test_convert_official_cli(official_state, loaded, tmp_path):
     src, dst = tmp_path / "any4d_tiny.pth", tmp_path / "any4d_tiny.safetensors"
     save_pth(official_state, src)
-    cmd = [sys.executable, "-m", "model.convert_official", str(src), str(dst), "--config", "tiny", "--set", "heads.canonical_quats=false"]
-    run = subprocess.run(cmd, capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    cmd = [
+        sys.executable,
+        "-m",
+        "model.convert_official",
+        str(src),
+        str(dst),
+        "--config",
+        "tiny",
+        "--set",
+        "heads.canonical_quats=false",
+    ]
+    run = subprocess.run(
+        cmd, capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__)))
+    )
     assert run.returncode == 0, run.stdout + run.stderr
     assert "any4d checkpoint" in run.stdout and "wrote" in run.stdout
     model = load_model(dst)
@@ -343,8 +401,14 @@ def test_convert_official_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
     (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
     (tmp_path / "junk.safetensors").write_bytes(b"not a checkpoint")
     dst = str(tmp_path / "out.safetensors")
-    run = subprocess.run([sys.executable, "-m", "model.convert_official", str(tmp_path / "junk.pth"), dst,
-                          "--config", "tiny"], capture_output=True, text=True, cwd=repo, timeout=120, check=False)
+    run = subprocess.run(
+        [sys.executable, "-m", "model.convert_official", str(tmp_path / "junk.pth"), dst, "--config", "tiny"],
+        capture_output=True,
+        text=True,
+        cwd=repo,
+        timeout=120,
+        check=False,
+    )
     lines = run.stderr.splitlines()
     assert run.returncode == 2 and len(lines) == 1, run.stderr
     assert lines[0].startswith(f"python -m model.convert_official: error: {tmp_path / 'junk.pth'}: not a readable")

@@ -24,7 +24,14 @@ def layer_norm(d):
 
 
 def vit_block(d, hidden, layerscale):
-    return 2 * layer_norm(d) + linear(d, 3 * d) + linear(d, d) + linear(d, hidden) + linear(hidden, d) + (2 * d if layerscale else 0)
+    return (
+        2 * layer_norm(d)
+        + linear(d, 3 * d)
+        + linear(d, d)
+        + linear(d, hidden)
+        + linear(hidden, d)
+        + (2 * d if layerscale else 0)
+    )
 
 
 def expected_paper_count():

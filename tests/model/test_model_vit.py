@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-
 import pytest
 import torch
+from official_reference import dinov2_forward, dinov2_layout
 from safetensors.torch import save_file
 
 from model.checkpoint import load_dinov2_weights
 from model.config import EncoderConfig
 from model.vit import DinoVisionTransformer
-from official_reference import dinov2_forward, dinov2_layout
 
 SMALL = EncoderConfig(embed_dim=32, depth=2, num_heads=2, pretrain_img_size=56)
 
@@ -57,7 +56,9 @@ def test_wrong_key_is_reported_and_refused(tmp_path, official_small):
     torch.save(bad, path)
     encoder = DinoVisionTransformer(SMALL)
     before = encoder.state_dict()["blocks.1.mlp.fc1.weight"].clone()
-    with pytest.raises(ValueError, match=r"missing: blocks\.0\.attn\.qkv\.weight.*unexpected: blocks\.0\.attn\.qkv_weight"):
+    with pytest.raises(
+        ValueError, match=r"missing: blocks\.0\.attn\.qkv\.weight.*unexpected: blocks\.0\.attn\.qkv_weight"
+    ):
         load_dinov2_weights(encoder, path)
     assert torch.equal(encoder.state_dict()["blocks.1.mlp.fc1.weight"], before)  # nothing loaded
     report = load_dinov2_weights(encoder, path, strict=False)

@@ -17,7 +17,22 @@ def train_data(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("train_data")
     from datagen.convert import run
 
-    argv = ["--dataset", "synthetic", "--out", str(root / "synthetic"), "--no-progress", "--num-scenes", "2",
-            "--width", "64", "--height", "48", "--num-frames", "16", "--clip-length", "4"]
+    argv = [
+        "--dataset",
+        "synthetic",
+        "--out",
+        str(root / "synthetic"),
+        "--no-progress",
+        "--num-scenes",
+        "2",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--num-frames",
+        "16",
+        "--clip-length",
+        "4",
+    ]
     assert run(argv) == 0
     return root

@@ -22,8 +22,18 @@ def _results(out):
 
 def test_manifest_parses_with_paper_benchmarks():
     b = ev.load_benchmarks()
-    for name in ("drivetrack", "pstudio", "dynamic_replica", "lsfodyssey", "kubric4d_dynamic", "kubric4d_static",
-                 "vkitti2", "sintel", "bonn", "kitti"):
+    for name in (
+        "drivetrack",
+        "pstudio",
+        "dynamic_replica",
+        "lsfodyssey",
+        "kubric4d_dynamic",
+        "kubric4d_static",
+        "vkitti2",
+        "sintel",
+        "bonn",
+        "kitti",
+    ):
         assert name in b and b[name].verified is False, name
     assert b["drivetrack"].frames == 64 and b["drivetrack"].sequences.count == 50
     assert b["drivetrack"].sequences.rule == "motion" and b["pstudio"].sequences.rule == "uniform"
@@ -31,15 +41,18 @@ def test_manifest_parses_with_paper_benchmarks():
     assert {b[f"synthetic_{t}"].task for t in ev.TASKS} == set(ev.TASKS)
 
 
-@pytest.mark.parametrize("patch, match", [
-    ({"colour": 1}, "unknown key"),
-    ({"sequences": {"rule": "all", "sed": 3}}, "unknown key"),
-    ({"task": "optical_flow"}, "task"),
-    ({"points": "some"}, "points"),
-    ({"sequences": {"rule": "uniform"}}, "count"),
-    ({"metrics": ["abs_rel"]}, "metrics"),
-    ({"resolution": [50, 42]}, "resolution"),
-])
+@pytest.mark.parametrize(
+    "patch, match",
+    [
+        ({"colour": 1}, "unknown key"),
+        ({"sequences": {"rule": "all", "sed": 3}}, "unknown key"),
+        ({"task": "optical_flow"}, "task"),
+        ({"points": "some"}, "points"),
+        ({"sequences": {"rule": "uniform"}}, "count"),
+        ({"metrics": ["abs_rel"]}, "metrics"),
+        ({"resolution": [50, 42]}, "resolution"),
+    ],
+)
 def test_manifest_validation(patch, match):
     entry = {"dataset": "synthetic", "task": "scene_flow", "sequences": {"rule": "all"}, "resolution": [56, 42]}
     ev.parse_benchmarks({"benchmarks": {"ok": entry}})
@@ -51,8 +64,9 @@ def test_manifest_validation(patch, match):
 
 def test_selection_rules_reproducible():
     scenes = {f"s{i:03d}": [] for i in range(20)}
-    mk = lambda seq: ev.parse_benchmarks({"benchmarks": {"b": {"dataset": "d", "task": "scene_flow",
-                                                              "sequences": seq, "resolution": [56, 42]}}})["b"]
+    mk = lambda seq: ev.parse_benchmarks(
+        {"benchmarks": {"b": {"dataset": "d", "task": "scene_flow", "sequences": seq, "resolution": [56, 42]}}}
+    )["b"]
     a = ev.selection(mk({"rule": "uniform", "count": 5, "seed": 3}), scenes)[0]
     assert a == ev.selection(mk({"rule": "uniform", "count": 5, "seed": 3}), scenes)[0]
     assert len(a) == 5 and a == sorted(a)
@@ -77,9 +91,27 @@ def test_oracle_scores_perfectly(train_data, tmp_path):
 
 def test_known_offset_gives_that_epe(train_data, tmp_path):
     out = tmp_path / "out"
-    assert ev.run(["--ckpt", "none", "--oracle", "--perturb-offset", "0.05", "--data", str(train_data),
-                   "--out", str(out), "--benchmark", "synthetic_tracking3d", "--benchmark", "synthetic_scene_flow",
-                   "--no-progress"]) == 0
+    assert (
+        ev.run(
+            [
+                "--ckpt",
+                "none",
+                "--oracle",
+                "--perturb-offset",
+                "0.05",
+                "--data",
+                str(train_data),
+                "--out",
+                str(out),
+                "--benchmark",
+                "synthetic_tracking3d",
+                "--benchmark",
+                "synthetic_scene_flow",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     r = _results(out)["oracle+offset0.05"]
     for name in ("synthetic_tracking3d", "synthetic_scene_flow"):
         m = r[name]["mean"]
@@ -91,8 +123,23 @@ def test_gt_flow_clip_equals_loader_at_native_resolution(tmp_path):
     """Clip.scene_flow (the reader) and the loader's gt_scene_flow give the same target on a native grid."""
     from datagen.convert import run
 
-    argv = ["--dataset", "synthetic", "--out", str(tmp_path / "synthetic"), "--no-progress", "--num-scenes", "1",
-            "--width", "56", "--height", "42", "--num-frames", "4", "--clip-length", "4"]
+    argv = [
+        "--dataset",
+        "synthetic",
+        "--out",
+        str(tmp_path / "synthetic"),
+        "--no-progress",
+        "--num-scenes",
+        "1",
+        "--width",
+        "56",
+        "--height",
+        "42",
+        "--num-frames",
+        "4",
+        "--clip-length",
+        "4",
+    ]
     assert run(argv) == 0
     b = ev.load_benchmarks()["synthetic_scene_flow"]  # resolution 56 x 42: no resize
     scenes = ev.dataset_scenes(tmp_path / "synthetic")
@@ -109,8 +156,25 @@ def test_gt_flow_clip_equals_loader_at_native_resolution(tmp_path):
 
 def test_oracle_with_clip_gt_flow(train_data, tmp_path):
     out = tmp_path / "out"
-    assert ev.run(["--ckpt", "none", "--oracle", "--gt-flow", "clip", "--data", str(train_data), "--out", str(out),
-                   "--benchmark", "synthetic_scene_flow", "--no-progress"]) == 0
+    assert (
+        ev.run(
+            [
+                "--ckpt",
+                "none",
+                "--oracle",
+                "--gt-flow",
+                "clip",
+                "--data",
+                str(train_data),
+                "--out",
+                str(out),
+                "--benchmark",
+                "synthetic_scene_flow",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert _results(out)["oracle"]["synthetic_scene_flow"]["mean"]["epe"] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -118,8 +182,24 @@ def test_tiny_random_model_every_task(train_data, tmp_path):
     out = tmp_path / "out"
     assert ev.run(["--ckpt", "none", "--oracle", "--data", str(train_data), "--out", str(out), *SYNTH]) == 0
     for inputs in ("all", "images"):
-        assert ev.run(["--ckpt", "tiny-random", "--inputs", inputs, "--views", "2", "--data", str(train_data),
-                       "--out", str(out), *SYNTH]) == 0
+        assert (
+            ev.run(
+                [
+                    "--ckpt",
+                    "tiny-random",
+                    "--inputs",
+                    inputs,
+                    "--views",
+                    "2",
+                    "--data",
+                    str(train_data),
+                    "--out",
+                    str(out),
+                    *SYNTH,
+                ]
+            )
+            == 0
+        )
     assert set(_results(out)["tiny-random"]) >= {f"synthetic_{t}" for t in ev.TASKS}  # --inputs images
     r = _results(out)["tiny-random@all"]
     assert set(r) >= {f"synthetic_{t}" for t in ev.TASKS}
@@ -135,8 +215,19 @@ def test_tiny_random_model_every_task(train_data, tmp_path):
 
 
 def test_missing_folder_is_exit_2(train_data, tmp_path, capsys):
-    rc = ev.run(["--ckpt", "none", "--oracle", "--benchmark", "drivetrack", "--data", str(tmp_path),
-                 "--out", str(tmp_path / "out")])
+    rc = ev.run(
+        [
+            "--ckpt",
+            "none",
+            "--oracle",
+            "--benchmark",
+            "drivetrack",
+            "--data",
+            str(tmp_path),
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "python -m datagen.convert --dataset tapvid3d" in err and str(tmp_path / "tapvid3d_drivetrack") in err
@@ -150,8 +241,22 @@ def test_bad_manifest_file_is_exit_2(tmp_path, capsys):
 
 
 def test_views_longer_than_clips_is_exit_2(train_data, tmp_path, capsys):
-    rc = ev.run(["--ckpt", "none", "--oracle", "--views", "5", "--data", str(train_data), "--out", str(tmp_path),
-                 "--benchmark", "synthetic_scene_flow", "--no-progress"])
+    rc = ev.run(
+        [
+            "--ckpt",
+            "none",
+            "--oracle",
+            "--views",
+            "5",
+            "--data",
+            str(train_data),
+            "--out",
+            str(tmp_path),
+            "--benchmark",
+            "synthetic_scene_flow",
+            "--no-progress",
+        ]
+    )
     assert rc == 2 and "--clip-length" in capsys.readouterr().err
 
 
@@ -161,8 +266,23 @@ def test_sensor_suite_replaces_the_inputs(train_data, tmp_path):
     from loaders.expand import COND_KEYS
 
     out = tmp_path / "out"
-    base = ["--ckpt", "tiny-random", "--inputs", "all", "--views", "2", "--data", str(train_data), "--out", str(out),
-            "--benchmark", "synthetic_scene_flow", "--no-progress", "--device", "cpu"]
+    base = [
+        "--ckpt",
+        "tiny-random",
+        "--inputs",
+        "all",
+        "--views",
+        "2",
+        "--data",
+        str(train_data),
+        "--out",
+        str(out),
+        "--benchmark",
+        "synthetic_scene_flow",
+        "--no-progress",
+        "--device",
+        "cpu",
+    ]
     assert ev.run(base) == 0
     assert ev.run(base + ["--sensors", "automotive"]) == 0
     res = _results(out)
@@ -172,7 +292,9 @@ def test_sensor_suite_replaces_the_inputs(train_data, tmp_path):
     assert all(math.isfinite(v) for v in sim["mean"].values())
     assert sim["mean"]["epe"] != exact["mean"]["epe"]
     md = (out / "results.md").read_text()
-    assert "| tiny-random@all+sensors:automotive | all | automotive |" in md and "| tiny-random@all | all | exact |" in md
+    assert (
+        "| tiny-random@all+sensors:automotive | all | automotive |" in md and "| tiny-random@all | all | exact |" in md
+    )
     assert ev.run(base + ["--sensors", "automotive", "--out", str(tmp_path / "again")]) == 0
     again = _results(tmp_path / "again")["tiny-random@all+sensors:automotive"]["synthetic_scene_flow"]
     assert again["mean"] == sim["mean"]

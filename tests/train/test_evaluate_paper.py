@@ -38,13 +38,31 @@ COMMON = ["--views", str(VIEWS), *RES, "--no-progress", "--device", "cpu"]
 
 
 def _cfg(seed: int, **kw) -> SceneConfig:
-    return SceneConfig(seed=seed, width=W, height=H, num_frames=T, fps=10.0, num_rigid=2, num_nonrigid=0,
-                       tracks_per_object=60, static_tracks=40, **kw)
+    return SceneConfig(
+        seed=seed,
+        width=W,
+        height=H,
+        num_frames=T,
+        fps=10.0,
+        num_rigid=2,
+        num_nonrigid=0,
+        tracks_per_object=60,
+        static_tracks=40,
+        **kw,
+    )
 
 
 def _k_args(K) -> list[str]:
-    return ["--fx", repr(float(K[0, 0])), "--fy", repr(float(K[1, 1])), "--cx", repr(float(K[0, 2])),
-            "--cy", repr(float(K[1, 2]))]
+    return [
+        "--fx",
+        repr(float(K[0, 0])),
+        "--fy",
+        repr(float(K[1, 1])),
+        "--cx",
+        repr(float(K[0, 2])),
+        "--cy",
+        repr(float(K[1, 2])),
+    ]
 
 
 def _write_native(name: str, root, moving, static) -> list[str]:
@@ -92,8 +110,18 @@ def _write_native(name: str, root, moving, static) -> list[str]:
     raise KeyError(name)
 
 
-PAPER = ("drivetrack", "pstudio", "dynamic_replica", "lsfodyssey", "kubric4d_dynamic", "kubric4d_static", "vkitti2",
-         "sintel", "bonn", "kitti")
+PAPER = (
+    "drivetrack",
+    "pstudio",
+    "dynamic_replica",
+    "lsfodyssey",
+    "kubric4d_dynamic",
+    "kubric4d_static",
+    "vkitti2",
+    "sintel",
+    "bonn",
+    "kitti",
+)
 
 
 @pytest.fixture(scope="module")
@@ -108,8 +136,19 @@ def paper_data(tmp_path_factory):
         b = benches[name]
         root = base / "native" / name
         extra = _write_native(name, root, moving, static)
-        argv = [*shlex.split(b.convert), "--root", str(root), "--out", str(data / b.dataset), "--no-progress",
-                "--max-side", "0", "--clip-length", str(T), *extra]
+        argv = [
+            *shlex.split(b.convert),
+            "--root",
+            str(root),
+            "--out",
+            str(data / b.dataset),
+            "--no-progress",
+            "--max-side",
+            "0",
+            "--clip-length",
+            str(T),
+            *extra,
+        ]
         assert convert.run(argv) == 0, (name, argv)
     return {"data": data, "native": base / "native", "base": base}
 
@@ -122,8 +161,20 @@ def _results(out):
 def oracle(paper_data):
     out = paper_data["base"] / "oracle_out"
     with pytest.warns(RuntimeWarning, match="asks for 50 sequences"):
-        rc = ev.run(["--ckpt", "none", "--oracle", "--benchmark", "paper", "--data", str(paper_data["data"]),
-                     "--out", str(out), *COMMON])
+        rc = ev.run(
+            [
+                "--ckpt",
+                "none",
+                "--oracle",
+                "--benchmark",
+                "paper",
+                "--data",
+                str(paper_data["data"]),
+                "--out",
+                str(out),
+                *COMMON,
+            ]
+        )
     assert rc == 0
     return _results(out)["oracle"], out
 
@@ -132,8 +183,21 @@ def oracle(paper_data):
 def tiny(paper_data):
     out = paper_data["base"] / "tiny_out"
     with pytest.warns(RuntimeWarning, match="asks for 50 sequences"):
-        rc = ev.run(["--ckpt", "tiny-random", "--inputs", "all", "--benchmark", "paper", "--data",
-                     str(paper_data["data"]), "--out", str(out), *COMMON])
+        rc = ev.run(
+            [
+                "--ckpt",
+                "tiny-random",
+                "--inputs",
+                "all",
+                "--benchmark",
+                "paper",
+                "--data",
+                str(paper_data["data"]),
+                "--out",
+                str(out),
+                *COMMON,
+            ]
+        )
     assert rc == 0
     return _results(out)["tiny-random@all"], out
 
@@ -211,8 +275,25 @@ def test_tapvid3d_apd_with_a_known_offset(paper_data, tmp_path):
     D = math.sqrt(lo * hi)
     out = tmp_path / "out"
     with pytest.warns(RuntimeWarning, match="asks for 50 sequences"):  # 2 fixture sequences, all used
-        assert ev.run(["--ckpt", "none", "--oracle", "--perturb-offset", repr(D), "--benchmark", "drivetrack",
-                       "--data", str(paper_data["data"]), "--out", str(out), *COMMON]) == 0
+        assert (
+            ev.run(
+                [
+                    "--ckpt",
+                    "none",
+                    "--oracle",
+                    "--perturb-offset",
+                    repr(D),
+                    "--benchmark",
+                    "drivetrack",
+                    "--data",
+                    str(paper_data["data"]),
+                    "--out",
+                    str(out),
+                    *COMMON,
+                ]
+            )
+            == 0
+        )
     m = _results(out)[f"oracle+offset{D:g}"]["drivetrack"]["mean"]
     assert m["apd_tapvid3d"] == pytest.approx(0.6, abs=1e-12)
     assert m["epe"] == pytest.approx(D, abs=1e-9)
@@ -220,8 +301,25 @@ def test_tapvid3d_apd_with_a_known_offset(paper_data, tmp_path):
     # and a far offset: outside every tapnet threshold (16 z_max / f < 1 m here)
     assert 16 * z.max() / f < 1.0
     with pytest.warns(RuntimeWarning, match="asks for 50 sequences"):
-        assert ev.run(["--ckpt", "none", "--oracle", "--perturb-offset", "1.0", "--benchmark", "drivetrack",
-                       "--data", str(paper_data["data"]), "--out", str(out), *COMMON]) == 0
+        assert (
+            ev.run(
+                [
+                    "--ckpt",
+                    "none",
+                    "--oracle",
+                    "--perturb-offset",
+                    "1.0",
+                    "--benchmark",
+                    "drivetrack",
+                    "--data",
+                    str(paper_data["data"]),
+                    "--out",
+                    str(out),
+                    *COMMON,
+                ]
+            )
+            == 0
+        )
     assert _results(out)["oracle+offset1"]["drivetrack"]["mean"]["apd_tapvid3d"] == 0.0
 
 
@@ -247,14 +345,48 @@ def test_no_sequence_selected_is_exit_2(paper_data, tmp_path, capsys):
     entry = {**m["benchmarks"]["kubric4d_static"], "sequences": {"rule": "all", "min_index": 99999}}
     p = tmp_path / "m.yaml"
     p.write_text(yaml.safe_dump({"benchmarks": {"k": entry}}))
-    assert ev.run(["--ckpt", "none", "--oracle", "--benchmark", "k", "--manifest", str(p), "--data",
-                   str(paper_data["data"]), "--out", str(tmp_path / "o"), *COMMON]) == 2
+    assert (
+        ev.run(
+            [
+                "--ckpt",
+                "none",
+                "--oracle",
+                "--benchmark",
+                "k",
+                "--manifest",
+                str(p),
+                "--data",
+                str(paper_data["data"]),
+                "--out",
+                str(tmp_path / "o"),
+                *COMMON,
+            ]
+        )
+        == 2
+    )
     assert "selects no sequence" in capsys.readouterr().err
 
 
 def test_bad_resolution_is_exit_2(paper_data, tmp_path, capsys):
-    assert ev.run(["--ckpt", "none", "--oracle", "--benchmark", "sintel", "--resolution", "50", "42", "--data",
-                   str(paper_data["data"]), "--out", str(tmp_path)]) == 2
+    assert (
+        ev.run(
+            [
+                "--ckpt",
+                "none",
+                "--oracle",
+                "--benchmark",
+                "sintel",
+                "--resolution",
+                "50",
+                "42",
+                "--data",
+                str(paper_data["data"]),
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     assert "multiples of 14" in capsys.readouterr().err
 
 
@@ -267,8 +399,21 @@ def test_sensor_suite_needs_a_frame_time_or_sensors_fps(paper_data, tmp_path, ca
     """KITTI depth frames carry no timestamp and no declared frame interval: the pose drift of a sensor
     suite cannot run (exit 2, naming the cure); with --sensors-fps it runs (the tiny model on simulated
     LiDAR, drift and intrinsics inputs) and the run is labelled with the suite."""
-    args = ["--ckpt", "tiny-random", "--inputs", "all", "--benchmark", "kitti", "--data", str(paper_data["data"]),
-            "--out", str(tmp_path), *COMMON, "--sensors", "automotive"]
+    args = [
+        "--ckpt",
+        "tiny-random",
+        "--inputs",
+        "all",
+        "--benchmark",
+        "kitti",
+        "--data",
+        str(paper_data["data"]),
+        "--out",
+        str(tmp_path),
+        *COMMON,
+        "--sensors",
+        "automotive",
+    ]
     assert ev.run(args) == 2
     assert "fallback_fps" in capsys.readouterr().err
     assert ev.run(args + ["--sensors-fps", "10"]) == 0
@@ -286,8 +431,25 @@ def test_dynamic_replica_scores_its_moving_tracks_only(paper_data, oracle, tmp_p
     m = yaml.safe_load(ev.MANIFEST.read_text())
     m["benchmarks"] = {"dr_dense": {**m["benchmarks"]["dynamic_replica"], "points": "dynamic"}}
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(m))
-    assert ev.run(["--ckpt", "none", "--oracle", "--benchmark", "dr_dense", "--manifest", str(tmp_path / "m.yaml"),
-                   "--data", str(paper_data["data"]), "--out", str(tmp_path / "o"), *COMMON]) == 0
+    assert (
+        ev.run(
+            [
+                "--ckpt",
+                "none",
+                "--oracle",
+                "--benchmark",
+                "dr_dense",
+                "--manifest",
+                str(tmp_path / "m.yaml"),
+                "--data",
+                str(paper_data["data"]),
+                "--out",
+                str(tmp_path / "o"),
+                *COMMON,
+            ]
+        )
+        == 0
+    )
     dense = _results(tmp_path / "o")["oracle"]["dr_dense"]["per_sequence"]
     tracks = oracle[0]["dynamic_replica"]["per_sequence"]
     assert set(dense) == set(tracks)

@@ -25,7 +25,9 @@ PLANES = ("ray_dirs", "depth_along_ray", "scene_flow", "conf", "non_ambiguous_ma
 def make_case(b=2, v=2, h=4, w=4, seed=0):
     """(batch, exact pred, z): random self-consistent GT; pred = GT / z (metric_scale = z)."""
     g = torch.Generator().manual_seed(seed)
-    rays = F.normalize(torch.randn(b, v, 3, h, w, generator=g, dtype=DT) + torch.tensor([0, 0, 2.0], dtype=DT)[:, None, None], dim=2)
+    rays = F.normalize(
+        torch.randn(b, v, 3, h, w, generator=g, dtype=DT) + torch.tensor([0, 0, 2.0], dtype=DT)[:, None, None], dim=2
+    )
     depth = torch.rand(b, v, 1, h, w, generator=g, dtype=DT) * 2 + 1
     quats = canonical_quat(torch.randn(b, v, 4, generator=g, dtype=DT))
     quats[:, 0] = torch.tensor([0, 0, 0, 1.0], dtype=DT)
@@ -39,16 +41,26 @@ def make_case(b=2, v=2, h=4, w=4, seed=0):
     flow[:, 0] = 0
     flow_valid = valid[:, :1] & (torch.rand(b, v, h, w, generator=g) > 0.2)
     batch = {
-        "gt_pts3d": pts * valid[:, :, None], "gt_ray_dirs": rays, "gt_depth_along_ray": depth * valid[:, :, None],
-        "gt_cam_quats": quats, "gt_cam_trans": trans, "gt_scene_flow": flow * flow_valid[:, :, None],
-        "gt_valid": valid, "gt_flow_valid": flow_valid, "is_metric": torch.ones(b, dtype=torch.bool),
+        "gt_pts3d": pts * valid[:, :, None],
+        "gt_ray_dirs": rays,
+        "gt_depth_along_ray": depth * valid[:, :, None],
+        "gt_cam_quats": quats,
+        "gt_cam_trans": trans,
+        "gt_scene_flow": flow * flow_valid[:, :, None],
+        "gt_valid": valid,
+        "gt_flow_valid": flow_valid,
+        "is_metric": torch.ones(b, dtype=torch.bool),
         **{k: torch.ones(b, dtype=torch.bool) for k in FLAGS},
     }
     z = torch.stack([pts[i].norm(dim=1)[valid[i]].mean() for i in range(b)])  # mean |X| over valid pixels
     z5 = z.view(b, 1, 1, 1, 1)
     pred = {
-        "ray_dirs": rays.clone(), "depth_along_ray": depth / z5, "cam_quats": quats.clone(),
-        "cam_trans": trans / z.view(b, 1, 1), "scene_flow": flow / z5, "metric_scale": z[:, None].clone(),
+        "ray_dirs": rays.clone(),
+        "depth_along_ray": depth / z5,
+        "cam_quats": quats.clone(),
+        "cam_trans": trans / z.view(b, 1, 1),
+        "scene_flow": flow / z5,
+        "metric_scale": z[:, None].clone(),
         "conf": 1 + torch.rand(b, v, 1, h, w, generator=g, dtype=DT),
         "non_ambiguous_mask_logits": torch.where(valid, 40.0, -40.0).to(DT)[:, :, None],
     }
@@ -65,9 +77,12 @@ def perturb(pred, seed=1):
     return {
         "ray_dirs": F.normalize(n(pred["ray_dirs"], 0.2), dim=2),
         "depth_along_ray": pred["depth_along_ray"] * torch.exp(n(torch.zeros_like(pred["depth_along_ray"]), 0.3)),
-        "cam_quats": canonical_quat(n(pred["cam_quats"], 0.2)), "cam_trans": n(pred["cam_trans"], 0.2),
-        "scene_flow": n(pred["scene_flow"], 0.1), "metric_scale": pred["metric_scale"] * 1.3,
-        "conf": pred["conf"] + 0.5, "non_ambiguous_mask_logits": n(torch.zeros_like(pred["non_ambiguous_mask_logits"]), 2.0),
+        "cam_quats": canonical_quat(n(pred["cam_quats"], 0.2)),
+        "cam_trans": n(pred["cam_trans"], 0.2),
+        "scene_flow": n(pred["scene_flow"], 0.1),
+        "metric_scale": pred["metric_scale"] * 1.3,
+        "conf": pred["conf"] + 0.5,
+        "non_ambiguous_mask_logits": n(torch.zeros_like(pred["non_ambiguous_mask_logits"]), 2.0),
     }
 
 
@@ -86,20 +101,28 @@ def tiny_case():
     gt_trans = torch.tensor([[[0, 0, 0], [1.0, 0, 0]]], dtype=DT)
     pts = (2 * zrays + gt_trans[..., None, None]) * valid[:, :, None]
     batch = {
-        "gt_pts3d": pts, "gt_ray_dirs": zrays.clone(), "gt_depth_along_ray": 2 * ones * valid[:, :, None],
-        "gt_cam_quats": torch.tensor([[[0, 0, 0, 1.0], [0, 0, 0, 1.0]]], dtype=DT), "gt_cam_trans": gt_trans,
-        "gt_scene_flow": torch.zeros(1, 2, 3, 1, 2, dtype=DT), "gt_valid": valid,
-        "gt_flow_valid": torch.zeros(1, 2, 1, 2, dtype=torch.bool), "is_metric": torch.tensor([True]),
+        "gt_pts3d": pts,
+        "gt_ray_dirs": zrays.clone(),
+        "gt_depth_along_ray": 2 * ones * valid[:, :, None],
+        "gt_cam_quats": torch.tensor([[[0, 0, 0, 1.0], [0, 0, 0, 1.0]]], dtype=DT),
+        "gt_cam_trans": gt_trans,
+        "gt_scene_flow": torch.zeros(1, 2, 3, 1, 2, dtype=DT),
+        "gt_valid": valid,
+        "gt_flow_valid": torch.zeros(1, 2, 1, 2, dtype=torch.bool),
+        "is_metric": torch.tensor([True]),
         **{k: torch.tensor([True]) for k in FLAGS},
     }
     rays = zrays.clone()
     rays[0, 1, :, 0, 0] = torch.tensor([0.6, 0, 0.8], dtype=DT)
     half = 0.25
     pred = {
-        "ray_dirs": rays, "depth_along_ray": torch.tensor([0.5, 1.5, 1.0, 1.0], dtype=DT).view(1, 2, 1, 1, 2),
+        "ray_dirs": rays,
+        "depth_along_ray": torch.tensor([0.5, 1.5, 1.0, 1.0], dtype=DT).view(1, 2, 1, 1, 2),
         "cam_quats": torch.tensor([[[0, 0, 0, 1.0], [-math.sin(half), 0, 0, -math.cos(half)]]], dtype=DT),
-        "cam_trans": torch.tensor([[[0, 0, 0], [0.3, 0.1, 0]]], dtype=DT), "metric_scale": torch.tensor([[3.0]], dtype=DT),
-        "scene_flow": torch.zeros(1, 2, 3, 1, 2, dtype=DT), "conf": 2 * ones,
+        "cam_trans": torch.tensor([[[0, 0, 0], [0.3, 0.1, 0]]], dtype=DT),
+        "metric_scale": torch.tensor([[3.0]], dtype=DT),
+        "scene_flow": torch.zeros(1, 2, 3, 1, 2, dtype=DT),
+        "conf": 2 * ones,
         "non_ambiguous_mask_logits": torch.tensor([0.0, 2.0, -1.0, 3.0], dtype=DT).view(1, 2, 1, 1, 2),
     }
     return batch, pred
@@ -107,17 +130,19 @@ def tiny_case():
 
 def tiny_expected():
     """The terms of tiny_case, by hand."""
+
     def sp(x):  # softplus: BCE(l, 1) = sp(-l), BCE(l, 0) = sp(l)
         return math.log1p(math.exp(x))
 
     depth = (abs(math.log(2) - math.log(1.5)) + abs(math.log(2) - math.log(2.5))) / 2
     return {
-        "rays": math.sqrt(0.6 ** 2 + 0.2 ** 2) / 4,       # |(0,0,1) - (0.6,0,0.8)| at 1 of 4 pixels
-        "rot": math.sqrt(2 - 2 * math.cos(0.25)) / 2,      # min(|q - q~|, |q + q~|) for view 1, 0 for view 0
-        "trans": math.sqrt(0.2 ** 2 + 0.1 ** 2) / 2,       # |(1,0,0)/2 - (0.3,0.1,0)/1| for view 1
-        "depth": depth, "pointmap": depth,                 # points on view 0's optical axis: same errors
-        "scene_flow": 0.0,                                 # nothing flow-valid
-        "scale": math.log(4 / 3),                          # |log(1 + 2) - log(1 + 3 * 1)|
+        "rays": math.sqrt(0.6**2 + 0.2**2) / 4,  # |(0,0,1) - (0.6,0,0.8)| at 1 of 4 pixels
+        "rot": math.sqrt(2 - 2 * math.cos(0.25)) / 2,  # min(|q - q~|, |q + q~|) for view 1, 0 for view 0
+        "trans": math.sqrt(0.2**2 + 0.1**2) / 2,  # |(1,0,0)/2 - (0.3,0.1,0)/1| for view 1
+        "depth": depth,
+        "pointmap": depth,  # points on view 0's optical axis: same errors
+        "scene_flow": 0.0,  # nothing flow-valid
+        "scale": math.log(4 / 3),  # |log(1 + 2) - log(1 + 3 * 1)|
         "mask": (sp(0) + sp(-2) + sp(-1) + sp(3)) / 4,
     }
 
@@ -134,9 +159,16 @@ def test_config_validation_and_weights():
     thresholds are rejected; total is the weighted sum of the terms."""
     cfg = LossConfig(weights={"mask": 0.03})
     assert cfg.weights == {**{k: 1.0 for k in TERMS}, "mask": 0.03}
-    for bad in ({"weights": {"flow": 1.0}}, {"weights": {"rays": -1.0}}, {"weights": {"rays": float("nan")}},
-                {"dynamic_threshold": 0.0}, {"dynamic_weight": -10.0}, {"confidence_alpha": 0.0}, {"eps": 0.0},
-                {"weights": [1.0]}):
+    for bad in (
+        {"weights": {"flow": 1.0}},
+        {"weights": {"rays": -1.0}},
+        {"weights": {"rays": float("nan")}},
+        {"dynamic_threshold": 0.0},
+        {"dynamic_weight": -10.0},
+        {"confidence_alpha": 0.0},
+        {"eps": 0.0},
+        {"weights": [1.0]},
+    ):
         with pytest.raises(ValueError):
             LossConfig(**bad)
     batch, pred, _ = make_case()
@@ -164,7 +196,9 @@ def test_f_log_values_and_gradient_at_zero():
 def test_compose_normalised_points_formula():
     """compose_normalised_points = R(q)(D r) + t, independent of metric_scale and scene_flow."""
     batch, pred, z = make_case()
-    pts = compose_normalised_points({**pred, "metric_scale": pred["metric_scale"] * 7, "scene_flow": pred["scene_flow"] + 1})
+    pts = compose_normalised_points(
+        {**pred, "metric_scale": pred["metric_scale"] * 7, "scene_flow": pred["scene_flow"] + 1}
+    )
     valid = batch["gt_valid"][:, :, None]
     torch.testing.assert_close(pts * valid, batch["gt_pts3d"] / z.view(-1, 1, 1, 1, 1))
 
@@ -227,15 +261,23 @@ def flow_case():
     flow = torch.zeros(1, 2, 3, 1, 2, dtype=DT)
     flow[0, 1, 0, 0, 0], flow[0, 1, 1, 0, 1] = 0.1, 0.015
     batch = {
-        "gt_pts3d": 2 * zrays, "gt_ray_dirs": zrays, "gt_depth_along_ray": torch.full((1, 2, 1, 1, 2), 2.0, dtype=DT),
-        "gt_cam_quats": ident, "gt_cam_trans": torch.zeros(1, 2, 3, dtype=DT), "gt_scene_flow": flow,
+        "gt_pts3d": 2 * zrays,
+        "gt_ray_dirs": zrays,
+        "gt_depth_along_ray": torch.full((1, 2, 1, 1, 2), 2.0, dtype=DT),
+        "gt_cam_quats": ident,
+        "gt_cam_trans": torch.zeros(1, 2, 3, dtype=DT),
+        "gt_scene_flow": flow,
         "gt_valid": torch.ones(1, 2, 1, 2, dtype=torch.bool),
-        "gt_flow_valid": torch.tensor([[[[False, False]], [[True, True]]]]), "is_metric": torch.tensor([False]),
+        "gt_flow_valid": torch.tensor([[[[False, False]], [[True, True]]]]),
+        "is_metric": torch.tensor([False]),
         **{k: torch.tensor([True]) for k in FLAGS},
     }
     pred = {
-        "ray_dirs": zrays.clone(), "depth_along_ray": torch.ones(1, 2, 1, 1, 2, dtype=DT), "cam_quats": ident.clone(),
-        "cam_trans": torch.zeros(1, 2, 3, dtype=DT), "metric_scale": torch.ones(1, 1, dtype=DT),
+        "ray_dirs": zrays.clone(),
+        "depth_along_ray": torch.ones(1, 2, 1, 1, 2, dtype=DT),
+        "cam_quats": ident.clone(),
+        "cam_trans": torch.zeros(1, 2, 3, dtype=DT),
+        "metric_scale": torch.ones(1, 1, dtype=DT),
         "scene_flow": torch.zeros(1, 2, 3, 1, 2, dtype=DT),
     }
     return batch, pred
@@ -274,12 +316,19 @@ def test_masked_pixels_change_neither_loss_nor_gradient():
     def garbage(x, where, scale):
         return torch.where(where, scale * (1 + torch.rand(x.shape, generator=g, dtype=x.dtype)), x)
 
-    batch2 = {**batch, "gt_pts3d": garbage(batch["gt_pts3d"], inv, 1e3),  # not even finite GT is read there
-              "gt_depth_along_ray": garbage(batch["gt_depth_along_ray"], inv, float("nan")),
-              "gt_scene_flow": garbage(batch["gt_scene_flow"], finv, float("inf"))}
-    pr2 = {**pr, "depth_along_ray": garbage(pr["depth_along_ray"], inv, 30.0), "conf": garbage(pr["conf"], inv, 1e2),
-           "scene_flow": garbage(pr["scene_flow"], finv, 20.0),
-           "ray_dirs": torch.where(inv, F.normalize(pr["ray_dirs"] + 1, dim=2), pr["ray_dirs"])}
+    batch2 = {
+        **batch,
+        "gt_pts3d": garbage(batch["gt_pts3d"], inv, 1e3),  # not even finite GT is read there
+        "gt_depth_along_ray": garbage(batch["gt_depth_along_ray"], inv, float("nan")),
+        "gt_scene_flow": garbage(batch["gt_scene_flow"], finv, float("inf")),
+    }
+    pr2 = {
+        **pr,
+        "depth_along_ray": garbage(pr["depth_along_ray"], inv, 30.0),
+        "conf": garbage(pr["conf"], inv, 1e2),
+        "scene_flow": garbage(pr["scene_flow"], finv, 20.0),
+        "ray_dirs": torch.where(inv, F.normalize(pr["ray_dirs"] + 1, dim=2), pr["ray_dirs"]),
+    }
 
     def run(p, b):
         p = leaves(p)
@@ -296,8 +345,12 @@ def test_masked_pixels_change_neither_loss_nor_gradient():
     assert abs(out2.terms["rays"].item() - out.terms["rays"].item()) > 1e-3
     for k in grads:
         torch.testing.assert_close(grads2[k], grads[k], rtol=1e-10, atol=1e-14, msg=k)
-    for k, m in (("depth_along_ray", inv), ("conf", inv), ("ray_dirs", inv.expand(-1, -1, 3, -1, -1)),
-                 ("scene_flow", finv.expand(-1, -1, 3, -1, -1))):
+    for k, m in (
+        ("depth_along_ray", inv),
+        ("conf", inv),
+        ("ray_dirs", inv.expand(-1, -1, 3, -1, -1)),
+        ("scene_flow", finv.expand(-1, -1, 3, -1, -1)),
+    ):
         assert torch.all(grads[k][m] == 0), k
         assert grads[k][~m].abs().max() > 0, k
 
@@ -307,9 +360,14 @@ def test_finite_gradients_without_valid_data_or_with_zero_flow():
     gradient finite; no supervision at all: total exactly 0, all gradients 0; all-zero GT and predicted flow:
     term 0, gradients finite, and f_log still passes a gradient to a zero prediction."""
     batch, pred, _ = make_case()
-    b0 = {**batch, "gt_valid": torch.zeros_like(batch["gt_valid"]), "gt_flow_valid": torch.zeros_like(batch["gt_flow_valid"]),
-          "gt_pts3d": torch.zeros_like(batch["gt_pts3d"]), "gt_depth_along_ray": torch.zeros_like(batch["gt_depth_along_ray"]),
-          "gt_scene_flow": torch.zeros_like(batch["gt_scene_flow"])}
+    b0 = {
+        **batch,
+        "gt_valid": torch.zeros_like(batch["gt_valid"]),
+        "gt_flow_valid": torch.zeros_like(batch["gt_flow_valid"]),
+        "gt_pts3d": torch.zeros_like(batch["gt_pts3d"]),
+        "gt_depth_along_ray": torch.zeros_like(batch["gt_depth_along_ray"]),
+        "gt_scene_flow": torch.zeros_like(batch["gt_scene_flow"]),
+    }
     p = leaves(perturb(pred))
     out = any4d_loss(p, b0, LossConfig(confidence_alpha=0.2))
     empty = ("trans", "depth", "pointmap", "scene_flow", "scale")
@@ -324,7 +382,11 @@ def test_finite_gradients_without_valid_data_or_with_zero_flow():
     assert torch.isfinite(out.total)
     assert all(torch.isfinite(x.grad).all() for x in p.values())
 
-    none = {**batch, "is_metric": torch.zeros(2, dtype=torch.bool), **{k: torch.zeros(2, dtype=torch.bool) for k in FLAGS}}
+    none = {
+        **batch,
+        "is_metric": torch.zeros(2, dtype=torch.bool),
+        **{k: torch.zeros(2, dtype=torch.bool) for k in FLAGS},
+    }
     p = leaves(perturb(pred))
     out = any4d_loss(p, none, LossConfig())
     assert out.total.item() == 0.0 and out.total.requires_grad
@@ -379,8 +441,10 @@ def test_hand_computed_terms():
     conf = any4d_loss(pred, batch, LossConfig(confidence_alpha=0.2))
     for k in ("depth", "pointmap"):
         assert conf.terms[k].item() == pytest.approx(2 * tiny_expected()[k] - 0.2 * math.log(2), rel=1e-12), k
-    torch.testing.assert_close(out.terms["mask"], F.binary_cross_entropy_with_logits(
-        pred["non_ambiguous_mask_logits"][:, :, 0], batch["gt_valid"].to(DT)))
+    torch.testing.assert_close(
+        out.terms["mask"],
+        F.binary_cross_entropy_with_logits(pred["non_ambiguous_mask_logits"][:, :, 0], batch["gt_valid"].to(DT)),
+    )
 
 
 def test_samples_without_a_quantity_contribute_nothing():
@@ -388,8 +452,11 @@ def test_samples_without_a_quantity_contribute_nothing():
     metric) leaves the term at the first sample's hand value; with it, the term is the mean of both."""
     batch, pred = tiny_case()
     exp = tiny_expected()
-    p1 = {**pred, "cam_trans": torch.tensor([[[0, 0, 0], [0.9, -0.4, 0.2]]], dtype=DT),
-          "cam_quats": torch.tensor([[[0, 0, 0, 1.0], [0, 0.6, 0, 0.8]]], dtype=DT)}
+    p1 = {
+        **pred,
+        "cam_trans": torch.tensor([[[0, 0, 0], [0.9, -0.4, 0.2]]], dtype=DT),
+        "cam_quats": torch.tensor([[[0, 0, 0, 1.0], [0, 0.6, 0, 0.8]]], dtype=DT),
+    }
     pp = cat_samples(pred, p1)
     nopose = cat_samples(batch, {**batch, "sup_pose": torch.tensor([False])})
     out = any4d_loss(pp, nopose, LossConfig())
@@ -397,7 +464,9 @@ def test_samples_without_a_quantity_contribute_nothing():
         assert out.terms[k].item() == pytest.approx(exp[k], rel=1e-12), k
         assert out.counts[k].item() == 1
     both = any4d_loss(pp, cat_samples(batch, batch), LossConfig())
-    assert both.terms["trans"].item() == pytest.approx((exp["trans"] + 0.6 / 2) / 2, rel=1e-12)  # |(0.5,0,0)-(0.9,-0.4,0.2)| = 0.6
+    assert both.terms["trans"].item() == pytest.approx(
+        (exp["trans"] + 0.6 / 2) / 2, rel=1e-12
+    )  # |(0.5,0,0)-(0.9,-0.4,0.2)| = 0.6
     assert both.counts["trans"].item() == 2
     empty = {**batch, "gt_valid": torch.zeros_like(batch["gt_valid"]), "is_metric": torch.tensor([False])}
     out = any4d_loss(cat_samples(pred, pred), cat_samples(batch, empty), LossConfig())
@@ -430,8 +499,15 @@ def _ddp_worker(rank, world, rdzv, out_dir):
         p = leaves({k: x[idx] for k, x in pred.items()})
         out = any4d_loss(p, {k: x[idx] for k, x in batch.items()}, LossConfig(confidence_alpha=0.2))
         out.total.backward()
-        torch.save({"terms": {k: x.detach() for k, x in out.terms.items()}, "logged": out.logged,
-                    "counts": out.counts, "grads": {k: x.grad for k, x in p.items()}}, f"{out_dir}/rank{rank}.pt")
+        torch.save(
+            {
+                "terms": {k: x.detach() for k, x in out.terms.items()},
+                "logged": out.logged,
+                "counts": out.counts,
+                "grads": {k: x.grad for k, x in p.items()},
+            },
+            f"{out_dir}/rank{rank}.pt",
+        )
     finally:
         dist.destroy_process_group()
 
@@ -455,11 +531,13 @@ def test_ddp_reduction_matches_single_process(tmp_path):
         torch.testing.assert_close(r["logged"]["total"], ref.total.detach(), rtol=1e-12, atol=1e-14)
     assert ranks[0]["terms"]["scale"].item() == 0.0  # rank 0's only sample is not metric
     for k in TERMS:
-        torch.testing.assert_close(sum(r["terms"][k] for r in ranks) / world, ref.terms[k].detach(),
-                                   rtol=1e-12, atol=1e-14, msg=k)
+        torch.testing.assert_close(
+            sum(r["terms"][k] for r in ranks) / world, ref.terms[k].detach(), rtol=1e-12, atol=1e-14, msg=k
+        )
     # rank 0's term is its sample's mean * world / global count, not its plain per-rank mean
-    solo = any4d_loss({k: x[:1] for k, x in pred.items()}, {k: x[:1] for k, x in batch.items()},
-                      LossConfig(confidence_alpha=0.2))
+    solo = any4d_loss(
+        {k: x[:1] for k, x in pred.items()}, {k: x[:1] for k, x in batch.items()}, LossConfig(confidence_alpha=0.2)
+    )
     torch.testing.assert_close(ranks[0]["terms"]["depth"], solo.terms["depth"] * world / 4, rtol=1e-12, atol=0)
     assert abs(ranks[0]["terms"]["depth"].item() - solo.terms["depth"].item()) > 1e-3
     for rank, r in enumerate(ranks):

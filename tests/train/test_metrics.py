@@ -146,7 +146,7 @@ def test_abs_rel_and_delta_by_hand():
     # ratios max(p/g, g/p): 1.1 (<1.25), 1.5 (no), 1.0 (yes) -> 2/3
     assert M.delta_inlier(pred, gt, mask, 1.25) == pytest.approx(2 / 3)
     # delta_2 = 1.5625: 1.5 passes -> 3/3
-    assert M.delta_inlier(pred, gt, mask, 1.25 ** 2) == 1.0
+    assert M.delta_inlier(pred, gt, mask, 1.25**2) == 1.0
     # unmasked: the zero prediction is clamped to 1e-5 -> ratio 5e5, an outlier; abs rel adds |0-5|/5 = 1
     assert M.delta_inlier(pred, gt, None) == pytest.approx(2 / 4)
     assert M.abs_rel(pred, gt, None) == pytest.approx((0.1 + 0.5 + 0 + 1.0) / 4)
@@ -219,13 +219,20 @@ def test_tapvid3d_order_torch_and_intrinsics_rescale():
     pred, gt, pvis, gvis = _tapvid3d_case()
     base = M.tapvid3d_metrics(pred, gt, pvis, gvis, [100.0, 100.0, 50.0, 50.0], scaling="none")
     # 'n t' order gives the same numbers
-    r = M.tapvid3d_metrics(pred.swapaxes(0, 1), gt.swapaxes(0, 1), pvis.T, gvis.T, [100.0, 100.0, 50.0, 50.0],
-                           scaling="none", order="n t")
+    r = M.tapvid3d_metrics(
+        pred.swapaxes(0, 1), gt.swapaxes(0, 1), pvis.T, gvis.T, [100.0, 100.0, 50.0, 50.0], scaling="none", order="n t"
+    )
     assert r["aj"] == pytest.approx(base["aj"]) and r["apd"] == pytest.approx(base["apd"])
     # intrinsics of a 512 x 1024 video: tapnet scales them by 256 / min(512, 1024) = 0.5 -> fx = fy = 100
-    r = M.tapvid3d_metrics(torch.from_numpy(pred), torch.from_numpy(gt), torch.from_numpy(pvis),
-                           torch.from_numpy(gvis), [200.0, 200.0, 100.0, 100.0], scaling="none",
-                           image_hw=(512, 1024))
+    r = M.tapvid3d_metrics(
+        torch.from_numpy(pred),
+        torch.from_numpy(gt),
+        torch.from_numpy(pvis),
+        torch.from_numpy(gvis),
+        [200.0, 200.0, 100.0, 100.0],
+        scaling="none",
+        image_hw=(512, 1024),
+    )
     assert r["aj"] == pytest.approx(29 / 126) and r["apd"] == pytest.approx(0.52)
     # without the rescale, fx = 200 halves every threshold (0.005 .. 0.08 m): within counts
     # k=1 (<0.005): 0 (0.005 is not strictly less); k=2 (<0.01): 1; k=4 (<0.02): 2; k=8 (<0.04): 3;
@@ -236,8 +243,9 @@ def test_tapvid3d_order_torch_and_intrinsics_rescale():
 
 def test_tapvid3d_fixed_metric_thresholds():
     pred, gt, pvis, gvis = _tapvid3d_case()
-    r = M.tapvid3d_metrics(pred, gt, pvis, gvis, [100.0, 100.0, 50.0, 50.0], scaling="none",
-                           use_fixed_metric_threshold=True)
+    r = M.tapvid3d_metrics(
+        pred, gt, pvis, gvis, [100.0, 100.0, 50.0, 50.0], scaling="none", use_fixed_metric_threshold=True
+    )
     # thresholds 0.01, 0.04, 0.16, 0.64, 2.56 m on errors 0.005, 0.1, 0.015, 0.03, 0.5: 1, 3, 4, 5, 5
     assert r["apd"] == pytest.approx((1 + 3 + 4 + 5 + 5) / 25)
 
@@ -260,8 +268,9 @@ def test_tapvid3d_per_trajectory_scaling():
     _, gt, _, gvis = _tapvid3d_case()
     scaled = gt * np.array([2.0, 4.0, 0.5])[None, :, None]  # a different scale per track (axis N)
     query = np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0]], float)  # query frame first (t, y, x)
-    r = M.tapvid3d_metrics(scaled, gt, gvis, gvis, [100.0, 100.0, 50.0, 50.0], scaling="per_trajectory",
-                           query_points=query)
+    r = M.tapvid3d_metrics(
+        scaled, gt, gvis, gvis, [100.0, 100.0, 50.0, 50.0], scaling="per_trajectory", query_points=query
+    )
     assert r["apd"] == pytest.approx(1.0) and r["aj"] == pytest.approx(1.0)
     r = M.tapvid3d_metrics(scaled, gt, gvis, gvis, [100.0, 100.0, 50.0, 50.0], scaling="median")
     assert r["apd"] < 1.0
@@ -291,8 +300,7 @@ def test_tapvid3d_local_neighborhood():
     g[..., 2] = 1.0
     g[:, 1, 0] = 0.01
     vis = np.ones((2, 2), bool)
-    r = M.tapvid3d_metrics(2 * g, g, vis, vis, intr, scaling="local_neighborhood",
-                           query_points=np.zeros((2, 3)))
+    r = M.tapvid3d_metrics(2 * g, g, vis, vis, intr, scaling="local_neighborhood", query_points=np.zeros((2, 3)))
     assert r["apd"] == pytest.approx(1.0) and r["aj"] == pytest.approx(1.0)
 
 

@@ -20,14 +20,25 @@ N_STEPS = 200
 
 def _record(step: int) -> dict:
     rng = np.random.default_rng(step)
-    terms = {t: float((1.0 + k) * math.exp(-step / 80) * (1 + 0.1 * rng.standard_normal()) + 1e-3)
-             for k, t in enumerate(TERMS)}
+    terms = {
+        t: float((1.0 + k) * math.exp(-step / 80) * (1 + 0.1 * rng.standard_normal()) + 1e-3)
+        for k, t in enumerate(TERMS)
+    }
     return {
-        "step": step, "epoch": (step - 1) // 100, "total": sum(terms.values()), "terms": terms,
-        "lr": {"network": 1e-4 * min(1.0, step / 20), "encoder": 5e-6 * min(1.0, step / 20),
-               "flow_head": 2e-4 * min(1.0, step / 20)},
-        "grad_norm": float(1 + rng.random()), "views_per_s": 120.0, "data_wait": float(0.05 + 0.02 * rng.random()),
-        "peak_mem_gib": 40.0, "skipped": False,
+        "step": step,
+        "epoch": (step - 1) // 100,
+        "total": sum(terms.values()),
+        "terms": terms,
+        "lr": {
+            "network": 1e-4 * min(1.0, step / 20),
+            "encoder": 5e-6 * min(1.0, step / 20),
+            "flow_head": 2e-4 * min(1.0, step / 20),
+        },
+        "grad_norm": float(1 + rng.random()),
+        "views_per_s": 120.0,
+        "data_wait": float(0.05 + 0.02 * rng.random()),
+        "peak_mem_gib": 40.0,
+        "skipped": False,
     }
 
 
@@ -52,8 +63,9 @@ def _write_run(run: Path) -> Path:
 
 
 def _plot(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "train.plot", *args], cwd=REPO, capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "train.plot", *args], cwd=REPO, capture_output=True, text=True, timeout=300
+    )
 
 
 def test_load_metrics_skips_truncated_line(tmp_path, capsys):
@@ -108,8 +120,9 @@ def test_plot_cli_empty_file_exits_2(tmp_path):
     res = _plot(str(run))
     assert res.returncode == 2
     assert "no metrics records" in res.stderr and "metrics.jsonl" in res.stderr
-    assert res.stderr.splitlines() == [f"python -m train.plot: error: {run / 'metrics.jsonl'} holds no metrics records "
-                                       "(empty file?)"]
+    assert res.stderr.splitlines() == [
+        f"python -m train.plot: error: {run / 'metrics.jsonl'} holds no metrics records (empty file?)"
+    ]
     res = _plot(str(tmp_path / "missing_run"))  # no such run folder: one line too
     assert res.returncode == 2 and len(res.stderr.splitlines()) == 1
     assert res.stderr.startswith("python -m train.plot: error: "), res.stderr

@@ -25,13 +25,25 @@ CONVERT = SLURM / "convert.sbatch"
 # as these scripts (its agreed interface: --preset smoke|paper --data DIR --out RUN_DIR --nproc-per-node N
 # --nnodes N --node-rank R --rdzv-endpoint HOST:PORT --resume auto --dry-run key=value...). Once
 # train/launch.py exists this could parse `python -m train.launch --help` like datagen.convert below.
-LAUNCH_FLAGS = {"--preset", "--data", "--out", "--nproc-per-node", "--nnodes", "--node-rank", "--rdzv-endpoint",
-                "--resume", "--dry-run", "--max-restarts", "--shutdown-timeout"}
+LAUNCH_FLAGS = {
+    "--preset",
+    "--data",
+    "--out",
+    "--nproc-per-node",
+    "--nnodes",
+    "--node-rank",
+    "--rdzv-endpoint",
+    "--resume",
+    "--dry-run",
+    "--max-restarts",
+    "--shutdown-timeout",
+}
 
 
 def _convert_flags() -> set[str]:
-    res = subprocess.run([sys.executable, "-m", "datagen.convert", "--help"], cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "datagen.convert", "--help"], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
     assert res.returncode == 0, res.stderr
     flags = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", res.stdout))
     assert {"--dataset", "--out", "--part", "--resume", "--workers"} <= flags, flags
@@ -51,7 +63,7 @@ def _commands(script: Path, module: str) -> list[str]:
     # A command starts a line, follows exec / && / the quote of bash -c; not a mention inside a message.
     start = r"(?:^[ \t]*|\bexec[ \t]+|&&[ \t]*|')"
     for m in re.finditer(rf"{start}python3? -m {re.escape(module)}\b", text, flags=re.M):
-        rest = text[m.end():]
+        rest = text[m.end() :]
         cmds.append(re.split(r"[\n;|&']", rest, maxsplit=1)[0])
     return cmds
 
@@ -94,8 +106,16 @@ def test_train_script_flags_exist():
     cmds = _commands(TRAIN, "train.launch")
     assert len(cmds) == 1, cmds
     used = _flags(cmds[0])
-    assert {"--preset", "--data", "--out", "--nnodes", "--node-rank", "--nproc-per-node", "--rdzv-endpoint",
-            "--resume"} <= used, used
+    assert {
+        "--preset",
+        "--data",
+        "--out",
+        "--nnodes",
+        "--node-rank",
+        "--nproc-per-node",
+        "--rdzv-endpoint",
+        "--resume",
+    } <= used, used
     assert used <= LAUNCH_FLAGS, f"flags train.launch does not have: {sorted(used - LAUNCH_FLAGS)}"
     text = TRAIN.read_text()
     for line in ("#SBATCH --ntasks-per-node=1", "#SBATCH --gpus-per-node=8", "#SBATCH --requeue"):
@@ -127,14 +147,26 @@ def test_train_script_runs_with_stubbed_slurm(tmp_path):
     _stub(bin_dir, "python", 'printf "%q " "$@" >> "$ARGV_LOG"; echo >> "$ARGV_LOG"\n')
     _stub(bin_dir, "scontrol", '[ "$1 $2" = "show hostnames" ] && printf "gpu-a017\\ngpu-a018\\ngpu-b001\\n"\n')
     # srun: drop its options, then run the command once per node with that node's SLURM_NODEID.
-    _stub(bin_dir, "srun", 'while [[ "$1" == --* ]]; do shift; done\n'
-                           'for ((n = 0; n < SLURM_NNODES; n++)); do SLURM_NODEID=$n "$@" || exit; done\n')
+    _stub(
+        bin_dir,
+        "srun",
+        'while [[ "$1" == --* ]]; do shift; done\n'
+        'for ((n = 0; n < SLURM_NNODES; n++)); do SLURM_NODEID=$n "$@" || exit; done\n',
+    )
     run_dir = tmp_path / "runs" / "paper run"  # a space: the paths must stay quoted
-    env = _fake_env(tmp_path, DATA=str(tmp_path / "data dir"), RUN_DIR=str(run_dir), SLURM_JOB_ID="4242",
-                    SLURM_NNODES="3", SLURM_JOB_NODELIST="gpu-a[017-018],gpu-b001", SLURM_CPUS_PER_TASK="96",
-                    SLURM_NODEID="0")
-    res = subprocess.run(["bash", str(TRAIN), "optim.lr=1e-4"], cwd=tmp_path, env=env, capture_output=True,
-                         text=True, timeout=60)
+    env = _fake_env(
+        tmp_path,
+        DATA=str(tmp_path / "data dir"),
+        RUN_DIR=str(run_dir),
+        SLURM_JOB_ID="4242",
+        SLURM_NNODES="3",
+        SLURM_JOB_NODELIST="gpu-a[017-018],gpu-b001",
+        SLURM_CPUS_PER_TASK="96",
+        SLURM_NODEID="0",
+    )
+    res = subprocess.run(
+        ["bash", str(TRAIN), "optim.lr=1e-4"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     assert run_dir.is_dir()
     argvs = _logged_argvs(tmp_path)
@@ -162,13 +194,24 @@ def test_train_script_requeues_after_a_preemption_checkpoint(tmp_path, status):
     assert EXIT_PREEMPTED == 75
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
-    _stub(bin_dir, "scontrol", 'if [ "$1 $2" = "show hostnames" ]; then echo gpu-a017; '
-                               'else echo "scontrol $*" >> "$ARGV_LOG"; fi\n')
+    _stub(
+        bin_dir,
+        "scontrol",
+        'if [ "$1 $2" = "show hostnames" ]; then echo gpu-a017; else echo "scontrol $*" >> "$ARGV_LOG"; fi\n',
+    )
     _stub(bin_dir, "srun", f"exit {status}\n")
-    env = _fake_env(tmp_path, DATA=str(tmp_path / "data"), RUN_DIR=str(tmp_path / "run"), SLURM_JOB_ID="4242",
-                    SLURM_NNODES="1", SLURM_JOB_NODELIST="gpu-a017", SLURM_CPUS_PER_TASK="96")
-    res = subprocess.run(["bash", str(TRAIN)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60,
-                         check=False)
+    env = _fake_env(
+        tmp_path,
+        DATA=str(tmp_path / "data"),
+        RUN_DIR=str(tmp_path / "run"),
+        SLURM_JOB_ID="4242",
+        SLURM_NNODES="1",
+        SLURM_JOB_NODELIST="gpu-a017",
+        SLURM_CPUS_PER_TASK="96",
+    )
+    res = subprocess.run(
+        ["bash", str(TRAIN)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60, check=False
+    )
     assert "#SBATCH --signal=USR1@120" in TRAIN.read_text()
     if status == 75:
         assert res.returncode == 0, res.stdout + res.stderr
@@ -190,13 +233,18 @@ def test_convert_script_runs_with_stubbed_slurm(tmp_path):
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     _stub(bin_dir, "python", 'printf "%q " "$@" >> "$ARGV_LOG"; echo >> "$ARGV_LOG"\n')
-    base = dict(DATASET="pointodyssey", ROOT=str(tmp_path / "raw po"), OUT=str(tmp_path / "out po"),
-                SLURM_ARRAY_TASK_MIN="0", SLURM_ARRAY_TASK_MAX="63", SLURM_ARRAY_TASK_COUNT="64",
-                SLURM_CPUS_PER_TASK="16")
+    base = dict(
+        DATASET="pointodyssey",
+        ROOT=str(tmp_path / "raw po"),
+        OUT=str(tmp_path / "out po"),
+        SLURM_ARRAY_TASK_MIN="0",
+        SLURM_ARRAY_TASK_MAX="63",
+        SLURM_ARRAY_TASK_COUNT="64",
+        SLURM_CPUS_PER_TASK="16",
+    )
     for task in (0, 17, 63):
         env = _fake_env(tmp_path, SLURM_ARRAY_TASK_ID=str(task), **base)
-        res = subprocess.run(["bash", str(CONVERT)], cwd=tmp_path, env=env, capture_output=True, text=True,
-                             timeout=60)
+        res = subprocess.run(["bash", str(CONVERT)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
         assert res.returncode == 0, res.stdout + res.stderr
     argvs = _logged_argvs(tmp_path)
     assert len(argvs) == 3
@@ -209,8 +257,11 @@ def test_convert_script_runs_with_stubbed_slurm(tmp_path):
         assert args.workers == 16 and args.part == (task, 64) and args.resume
 
     # A sub-array would change the slicing: refused.
-    env = _fake_env(tmp_path, SLURM_ARRAY_TASK_ID="17", **{**base, "SLURM_ARRAY_TASK_MIN": "5",
-                                                          "SLURM_ARRAY_TASK_MAX": "17", "SLURM_ARRAY_TASK_COUNT": "2"})
+    env = _fake_env(
+        tmp_path,
+        SLURM_ARRAY_TASK_ID="17",
+        **{**base, "SLURM_ARRAY_TASK_MIN": "5", "SLURM_ARRAY_TASK_MAX": "17", "SLURM_ARRAY_TASK_COUNT": "2"},
+    )
     res = subprocess.run(["bash", str(CONVERT)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "0-(n-1)" in res.stderr
     assert len(_logged_argvs(tmp_path)) == 3

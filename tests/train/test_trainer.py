@@ -26,8 +26,14 @@ FAST = ["mixture_overrides.resolution.base_size=56", "progress=false"]
 
 
 def launch(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    run = subprocess.run([sys.executable, "-m", "train.launch", *args], cwd=ROOT, capture_output=True, text=True,
-                         env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=600)
+    run = subprocess.run(
+        [sys.executable, "-m", "train.launch", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        timeout=600,
+    )
     if check and run.returncode != 0:
         raise AssertionError(f"exit {run.returncode}\n{run.stdout[-3000:]}\n{run.stderr[-3000:]}")
     return run
@@ -70,8 +76,13 @@ def test_overfit_one_batch(train_data):
     cfg = resolve_config("smoke", FAST, data=str(train_data), out="unused")
     torch.manual_seed(0)
     trainer = Trainer(cfg, DistContext(0, 1, 0, torch.device("cpu")))
-    loader = build_loader(load_mixture("synthetic", train_data, {"seed": 3, "resolution": {"base_size": 56},
-                                                                  "conditioning": {"any_probability": 0.0}}))
+    loader = build_loader(
+        load_mixture(
+            "synthetic",
+            train_data,
+            {"seed": 3, "resolution": {"base_size": 56}, "conditioning": {"any_probability": 0.0}},
+        )
+    )
     batch = next(iter(loader))
     trainer.total_steps, trainer.warmup_steps = 100, 5
     totals = [trainer.train_step(batch)["total"] for _ in range(100)]
@@ -82,14 +93,34 @@ def test_overfit_one_batch(train_data):
 def test_two_process_run_and_exact_resume(train_data, tmp_path):
     """Run A: 20 steps with 2 gloo processes. Run B: the same, killed after step 10 (its checkpoint
     written), resumed with --resume auto to 20. B's losses at steps 11-20 equal A's bit for bit."""
-    common = ["--preset", "smoke", "--data", str(train_data), "--nproc-per-node", "2", *FAST,
-              "epochs=2", "steps_per_epoch=10", "checkpoint_every=5"]
+    common = [
+        "--preset",
+        "smoke",
+        "--data",
+        str(train_data),
+        "--nproc-per-node",
+        "2",
+        *FAST,
+        "epochs=2",
+        "steps_per_epoch=10",
+        "checkpoint_every=5",
+    ]
     a, b = tmp_path / "a", tmp_path / "b"
     launch(*common, "--out", str(a))
     rec_a = metrics(a)
     assert [r["step"] for r in rec_a] == list(range(1, 21))
     for r in rec_a:
-        assert set(r) >= {"step", "epoch", "total", "terms", "lr", "grad_norm", "views_per_s", "data_wait", "peak_mem_gib"}
+        assert set(r) >= {
+            "step",
+            "epoch",
+            "total",
+            "terms",
+            "lr",
+            "grad_norm",
+            "views_per_s",
+            "data_wait",
+            "peak_mem_gib",
+        }
         assert all(map(lambda x: x == x and abs(x) != float("inf"), [r["total"], *r["terms"].values()]))
         assert set(r["lr"]) == {"network", "encoder", "flow_head"} and 0.0 <= r["data_wait"] <= 1.0
     assert rec_a[-1]["epoch"] == 1 and rec_a[0]["total"] != rec_a[-1]["total"]
@@ -112,8 +143,21 @@ def test_two_process_run_and_exact_resume(train_data, tmp_path):
 
 def test_corrupt_checkpoint_is_skipped_by_resume_auto(train_data, tmp_path):
     run = tmp_path / "run"
-    launch("--preset", "smoke", "--data", str(train_data), "--out", str(run), "--nproc-per-node", "1", *FAST,
-           "epochs=1", "steps_per_epoch=4", "checkpoint_every=2", "keep_checkpoints=3")
+    launch(
+        "--preset",
+        "smoke",
+        "--data",
+        str(train_data),
+        "--out",
+        str(run),
+        "--nproc-per-node",
+        "1",
+        *FAST,
+        "epochs=1",
+        "steps_per_epoch=4",
+        "checkpoint_every=2",
+        "keep_checkpoints=3",
+    )
     ckpts = sorted((run / "checkpoints").iterdir())
     assert [p.name for p in ckpts] == ["step_00000002", "step_00000004"]
     newest = read_checkpoint(ckpts[-1])
@@ -132,7 +176,9 @@ def test_corrupt_checkpoint_is_skipped_by_resume_auto(train_data, tmp_path):
 def test_checkpoint_round_trip(train_data, tmp_path):
     """A trainer resumed from a checkpoint holds the same weights, optimiser state, step and loader
     position as the one that wrote it."""
-    cfg = resolve_config("smoke", FAST + ["steps_per_epoch=3", "epochs=1"], data=str(train_data), out=str(tmp_path / "r"))
+    cfg = resolve_config(
+        "smoke", FAST + ["steps_per_epoch=3", "epochs=1"], data=str(train_data), out=str(tmp_path / "r")
+    )
     ctx = DistContext(0, 1, 0, torch.device("cpu"))
     first = Trainer(cfg, ctx)
     first.train()
@@ -151,7 +197,9 @@ def test_checkpoint_round_trip(train_data, tmp_path):
 
 def _nan_worker(rank: int, cfg_dict: dict, port: int, result: str) -> None:
     """One of 2 gloo ranks: 6 steps, with NaN targets on rank 1 at steps 3 and 4."""
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2", LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2", LOCAL_RANK=str(rank)
+    )
     torch.set_num_threads(1)
     from train.trainer import setup_distributed
 
@@ -200,23 +248,55 @@ def test_too_many_bad_steps_stop_the_run(train_data, tmp_path):
 
 
 def test_launch_dry_run_commands(tmp_path):
-    eight = launch("--preset", "paper", "--data", str(tmp_path), "--out", str(tmp_path / "p"), "--nproc-per-node", "8", "--dry-run")
-    assert "--nproc-per-node=8" in eight.stdout and "--standalone" in eight.stdout and "-m train.trainer" in eight.stdout
+    eight = launch(
+        "--preset", "paper", "--data", str(tmp_path), "--out", str(tmp_path / "p"), "--nproc-per-node", "8", "--dry-run"
+    )
+    assert (
+        "--nproc-per-node=8" in eight.stdout and "--standalone" in eight.stdout and "-m train.trainer" in eight.stdout
+    )
     cfg = json.loads(eight.stdout[: eight.stdout.index("\n# ")])
     assert cfg["model"] == "paper" and cfg["optim"]["encoder_lr"] == 5e-7 and cfg["epochs"] == 100
-    two = launch("--preset", "paper", "--data", str(tmp_path), "--out", str(tmp_path / "p"), "--nproc-per-node", "8",
-                 "--nnodes", "2", "--node-rank", "1", "--rdzv-endpoint", "node0:29500", "--dry-run", "optim.lr=2e-5")
+    two = launch(
+        "--preset",
+        "paper",
+        "--data",
+        str(tmp_path),
+        "--out",
+        str(tmp_path / "p"),
+        "--nproc-per-node",
+        "8",
+        "--nnodes",
+        "2",
+        "--node-rank",
+        "1",
+        "--rdzv-endpoint",
+        "node0:29500",
+        "--dry-run",
+        "optim.lr=2e-5",
+    )
     line = two.stdout.strip().splitlines()[-1]
-    for part in ("--nproc-per-node=8", "--nnodes=2", "--node-rank=1", "--rdzv-backend=c10d", "--rdzv-endpoint=node0:29500"):
+    for part in (
+        "--nproc-per-node=8",
+        "--nnodes=2",
+        "--node-rank=1",
+        "--rdzv-backend=c10d",
+        "--rdzv-endpoint=node0:29500",
+    ):
         assert part in line
     assert "# 16 processes (2 node(s) x 8)" in two.stdout and '"lr": 2e-05' in two.stdout
 
 
-@pytest.mark.parametrize("args,match", [
-    (["--preset", "huge"], "unknown training preset 'huge'"),
-    (["--preset", "smoke", "optim.learning_rate=1"], r"unknown key\(s\) \['learning_rate'\]"),
-    (["--preset", "smoke", "--data", "/nonexistent/data"], "data folder /nonexistent/data does not exist; make it with"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["--preset", "huge"], "unknown training preset 'huge'"),
+        (["--preset", "smoke", "optim.learning_rate=1"], r"unknown key\(s\) \['learning_rate'\]"),
+        (
+            ["--preset", "smoke", "--data", "/nonexistent/data"],
+            "data folder /nonexistent/data does not exist; make it with",
+        ),
+    ],
+)
 def test_launch_rejects_bad_input(args, match):
     run = launch(*args, check=False)
     assert run.returncode == 2 and __import__("re").search(match, run.stderr), run.stderr
@@ -234,10 +314,10 @@ def test_initialisation_from_official_and_dinov2_files(train_data, tmp_path):
     init.dinov2 load with their strict reports; the Doppler encoder and the flow head keep their
     initialisation; a file that does not match stops before training."""
     sys.path.insert(0, str(ROOT / "tests" / "model"))
+    from official_reference import dinov2_layout, random_official_state
     from safetensors.torch import save_file
 
     from model.config import make_config
-    from official_reference import dinov2_layout, random_official_state
 
     state = random_official_state(make_config("tiny"), "mapanything", seed=4, with_aliases=False)
     save_file({k: t.contiguous() for k, t in state.items()}, str(tmp_path / "mapanything.safetensors"))
@@ -248,16 +328,24 @@ def test_initialisation_from_official_and_dinov2_files(train_data, tmp_path):
     cfg = resolve_config("smoke", over, data=str(train_data), out=str(tmp_path / "run"))
     trainer = Trainer(cfg, DistContext(0, 1, 0, torch.device("cpu")))
     own = trainer.model.state_dict()
-    assert torch.equal(own["transformer.blocks.1.attn.qkv.weight"], state["info_sharing.self_attention_blocks.1.attn.qkv.weight"])
+    assert torch.equal(
+        own["transformer.blocks.1.attn.qkv.weight"], state["info_sharing.self_attention_blocks.1.attn.qkv.weight"]
+    )
     assert torch.equal(own["pose_head.fc_trans.bias"], state["pose_head.fc_t.bias"])
     assert torch.equal(own["encoder.blocks.0.mlp.fc1.weight"], dino["blocks.0.mlp.fc1.weight"])  # DINOv2 loaded last
     torch.manual_seed(cfg.seed)
-    fresh = Trainer(resolve_config("smoke", FAST, data=str(train_data), out=str(tmp_path / "fresh")),
-                    DistContext(0, 1, 0, torch.device("cpu"))).model.state_dict()
-    assert torch.equal(own["conditioning.doppler_encoder.conv_in.weight"], fresh["conditioning.doppler_encoder.conv_in.weight"])
+    fresh = Trainer(
+        resolve_config("smoke", FAST, data=str(train_data), out=str(tmp_path / "fresh")),
+        DistContext(0, 1, 0, torch.device("cpu")),
+    ).model.state_dict()
+    assert torch.equal(
+        own["conditioning.doppler_encoder.conv_in.weight"], fresh["conditioning.doppler_encoder.conv_in.weight"]
+    )
     bad = dict(state)
     bad.pop("pose_head.fc_rot.weight")
     save_file({k: t.contiguous() for k, t in bad.items()}, str(tmp_path / "bad.safetensors"))
-    cfg = resolve_config("smoke", FAST + [f"init.official={tmp_path / 'bad.safetensors'}"], data=str(train_data), out=str(tmp_path / "b"))
+    cfg = resolve_config(
+        "smoke", FAST + [f"init.official={tmp_path / 'bad.safetensors'}"], data=str(train_data), out=str(tmp_path / "b")
+    )
     with pytest.raises(ValueError, match=r"missing: pose_head\.fc_rot\.weight"):
         Trainer(cfg, DistContext(0, 1, 0, torch.device("cpu")))

@@ -78,8 +78,16 @@ class ProjectedMotion:
         return self.points_tgt - p_src
 
 
-def projected_motion(model, t_src: float, t_tgt: float, depth_z: np.ndarray, inst: np.ndarray,
-                     world_from_cam_src: np.ndarray, world_from_cam_tgt: np.ndarray, K_pix: np.ndarray) -> ProjectedMotion:
+def projected_motion(
+    model,
+    t_src: float,
+    t_tgt: float,
+    depth_z: np.ndarray,
+    inst: np.ndarray,
+    world_from_cam_src: np.ndarray,
+    world_from_cam_tgt: np.ndarray,
+    K_pix: np.ndarray,
+) -> ProjectedMotion:
     """Motion of frame ``t_src``'s pixels (one camera's depth_z (H, W) and inst (H, W) at world_from_cam_src)
     to frame ``t_tgt``: the analytic scene flow of ``model`` and its projection into the target camera
     world_from_cam_tgt (same K_pix) minus the pixel grid."""
@@ -89,8 +97,15 @@ def projected_motion(model, t_src: float, t_tgt: float, depth_z: np.ndarray, ins
     uv, z = geometry.project(p_tgt, K_pix)
     flow = uv - geometry.pixel_grid(*np.shape(depth_z))
     flow_valid = valid & (z > 0) & np.all(np.isfinite(flow), axis=-1)
-    return ProjectedMotion(X, np.asarray(world_from_cam_src, np.float64), flow_w, valid, p_tgt,
-                           np.where(flow_valid[..., None], flow, 0.0), flow_valid)
+    return ProjectedMotion(
+        X,
+        np.asarray(world_from_cam_src, np.float64),
+        flow_w,
+        valid,
+        p_tgt,
+        np.where(flow_valid[..., None], flow, 0.0),
+        flow_valid,
+    )
 
 
 def write_image(path: str | Path, img: np.ndarray, params=()) -> None:

@@ -53,8 +53,15 @@ def _row(values, fmt: str) -> str:
     return " ".join(fmt % float(v) for v in values) + " \n"
 
 
-def format_cam_txt(cam_from_world: np.ndarray, K_pix: np.ndarray, depth_min: float, depth_interval: float,
-                   depth_num: int, depth_max: float, fmt: str = "%g") -> str:
+def format_cam_txt(
+    cam_from_world: np.ndarray,
+    K_pix: np.ndarray,
+    depth_min: float,
+    depth_interval: float,
+    depth_num: int,
+    depth_max: float,
+    fmt: str = "%g",
+) -> str:
     """One ``%08d_cam.txt``: ``fmt`` ``%g`` prints 6 significant digits like the release."""
     lines = ["extrinsic\n"] + [_row(r, fmt) for r in np.asarray(cam_from_world)] + ["\n", "intrinsic\n"]
     lines += [_row(r, fmt) for r in np.asarray(K_pix)] + ["\n"]
@@ -62,8 +69,15 @@ def format_cam_txt(cam_from_world: np.ndarray, K_pix: np.ndarray, depth_min: flo
     return "".join(lines)
 
 
-def write_blendedmvs(scene, root: str | Path, pid: str = "5b7a3890fc8fcf6781e2593a", scale: float = 1.0,
-                     fmt: str = "%g", max_neighbours: int = 10, jpeg_quality: int = 95) -> Path:
+def write_blendedmvs(
+    scene,
+    root: str | Path,
+    pid: str = "5b7a3890fc8fcf6781e2593a",
+    scale: float = 1.0,
+    fmt: str = "%g",
+    max_neighbours: int = 10,
+    jpeg_quality: int = 95,
+) -> Path:
     """Write a static ``scene`` (:class:`~datagen.synthetic.SyntheticScene`, every frame one view) as
     ``<root>/<pid>/``; the world is scaled by ``scale`` (BlendedMVS is not metric): translations and depth
     are multiplied by it. ``fmt`` is the number format of the cam files (``%.17g`` for exact poses).
@@ -82,15 +96,20 @@ def write_blendedmvs(scene, root: str | Path, pid: str = "5b7a3890fc8fcf6781e259
         write_image(d / "blended_images" / f"{t:08d}_masked.jpg", np.where((depth[t] > 0)[..., None], bgr, 0), q)
         z = depth[t][depth[t] > 0]
         dmin, dmax = (float(z.min()), float(z.max())) if z.size else (0.0, 0.0)
-        (d / "cams" / f"{t:08d}_cam.txt").write_text(format_cam_txt(
-            geometry.invert_rigid(world_from_cam[t]), scene.K_pix[t], dmin, (dmax - dmin) / 127.0, 128, dmax, fmt))
+        (d / "cams" / f"{t:08d}_cam.txt").write_text(
+            format_cam_txt(
+                geometry.invert_rigid(world_from_cam[t]), scene.K_pix[t], dmin, (dmax - dmin) / 127.0, 128, dmax, fmt
+            )
+        )
         write_pfm(d / "rendered_depth_maps" / f"{t:08d}.pfm", depth[t])
     lines = [f"{T}\n"]
     for t in range(T):
         scores = []
         for j in range(T):
             if j != t:
-                s = geometry.covisibility_score(depth[t], scene.K_pix[t], world_from_cam[t], depth[j], scene.K_pix[j], world_from_cam[j])
+                s = geometry.covisibility_score(
+                    depth[t], scene.K_pix[t], world_from_cam[t], depth[j], scene.K_pix[j], world_from_cam[j]
+                )
                 if s > 0:
                     scores.append((1000.0 * s, j))
         scores = sorted(scores, key=lambda x: (-x[0], x[1]))[:max_neighbours]

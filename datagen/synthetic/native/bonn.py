@@ -34,9 +34,18 @@ def _stamp(t: float) -> str:
     return f"{t:.6f}"
 
 
-def write_bonn(scene, root: str | Path, seq: str, t0: float = 1548266469.0, fps: float = 30.0,
-               depth_offset: float = 0.004, gt_half_gap: float = 0.005, gt_spread=(0.0, 0.0, 0.0),
-               extra_rgb: bool = True, depth_scale: float = 5000.0) -> dict:
+def write_bonn(
+    scene,
+    root: str | Path,
+    seq: str,
+    t0: float = 1548266469.0,
+    fps: float = 30.0,
+    depth_offset: float = 0.004,
+    gt_half_gap: float = 0.005,
+    gt_spread=(0.0, 0.0, 0.0),
+    extra_rgb: bool = True,
+    depth_scale: float = 5000.0,
+) -> dict:
     """Write ``<root>/<seq>/`` from a :class:`~datagen.synthetic.SyntheticScene`. Returns the truth:
     ``rgb_stamps`` (T,), ``depth_stamps`` (T,), ``world_from_cam`` (T, 4, 4), ``K`` (3, 3), ``depth`` (T, H, W)
     float32 as the PNGs encode it (metres, 0 where not representable)."""
@@ -70,7 +79,14 @@ def write_bonn(scene, root: str | Path, seq: str, t0: float = 1548266469.0, fps:
         rgb_lines.append(f"{_stamp(te)} rgb/{_stamp(te)}.png\n")
     (d / "rgb.txt").write_text(HEADER.format(what="color images", cols="filename") + "".join(rgb_lines))
     (d / "depth.txt").write_text(HEADER.format(what="depth maps", cols="filename") + "".join(depth_lines))
-    (d / "groundtruth.txt").write_text(HEADER.format(what="ground truth trajectory", cols="tx ty tz qx qy qz qw")
-                                       + "".join(gt_lines))
-    return {"rgb_stamps": rgb_t, "depth_stamps": depth_t, "world_from_cam": np.asarray(scene.world_from_cam, np.float64),
-            "K": np.asarray(scene.K_pix[0], np.float64), "depth": np.stack(depth_out), "dir": d}
+    (d / "groundtruth.txt").write_text(
+        HEADER.format(what="ground truth trajectory", cols="tx ty tz qx qy qz qw") + "".join(gt_lines)
+    )
+    return {
+        "rgb_stamps": rgb_t,
+        "depth_stamps": depth_t,
+        "world_from_cam": np.asarray(scene.world_from_cam, np.float64),
+        "K": np.asarray(scene.K_pix[0], np.float64),
+        "depth": np.stack(depth_out),
+        "dir": d,
+    }

@@ -69,13 +69,24 @@ def _flow_png(flow: np.ndarray) -> np.ndarray:
 def _viewpoint(world_from_cam: np.ndarray, K: np.ndarray, W: int, H: int) -> dict:
     R, T = geometry.opencv_to_pytorch3d_RT(geometry.invert_rigid(world_from_cam))
     f, pp = geometry.pixel_to_ndc_intrinsics(K, W, H, "ndc_isotropic")
-    return {"R": R.tolist(), "T": T.tolist(), "focal_length": f.tolist(), "principal_point": pp.tolist(),
-            "intrinsics_format": "ndc_isotropic"}
+    return {
+        "R": R.tolist(),
+        "T": T.tolist(),
+        "focal_length": f.tolist(),
+        "principal_point": pp.tolist(),
+        "intrinsics_format": "ndc_isotropic",
+    }
 
 
-def write_dynamic_replica(scene, root: str | Path, split: str = "valid", sequence_name: str | None = None,
-                          baseline: float = 0.1, traj_2d_pixel_center: float = 0.5,
-                          cameras: tuple[str, ...] = ("left", "right")) -> WrittenSequence:
+def write_dynamic_replica(
+    scene,
+    root: str | Path,
+    split: str = "valid",
+    sequence_name: str | None = None,
+    baseline: float = 0.1,
+    traj_2d_pixel_center: float = 0.5,
+    cameras: tuple[str, ...] = ("left", "right"),
+) -> WrittenSequence:
     """Write one synthetic video (a :class:`~datagen.synthetic.SyntheticScene`) as a DR stereo sequence
     under ``root/split``, appending its records to the split's annotation file (created if missing).
 
@@ -113,8 +124,16 @@ def write_dynamic_replica(scene, root: str | Path, split: str = "valid", sequenc
                 if not 0 <= t2 < T:
                     flows[name] = flows[name + "_mask"] = None
                     continue
-                m = projected_motion(scene.model, t, t2, truth.depth_z[t], truth.inst[t], truth.world_from_cam[t],
-                                     truth.world_from_cam[t2], K)
+                m = projected_motion(
+                    scene.model,
+                    t,
+                    t2,
+                    truth.depth_z[t],
+                    truth.inst[t],
+                    truth.world_from_cam[t],
+                    truth.world_from_cam[t2],
+                    K,
+                )
                 flows[name] = {"path": f"{d}/{name}/{d}_{t:04d}.png"}
                 flows[name + "_mask"] = {"path": f"{d}/{name}_mask/{d}_{t:04d}.png"}
                 write_image(split_dir / flows[name]["path"], _flow_png(m.flow))
@@ -123,20 +142,22 @@ def write_dynamic_replica(scene, root: str | Path, split: str = "valid", sequenc
             if cam == "left":
                 traj = {"path": f"{d}/trajectories/{t:06d}.pth"}
                 _save_trajectory(split_dir / traj["path"], scene, t, traj_2d_pixel_center)
-            records.append({
-                "sequence_name": seq,
-                "frame_number": t,
-                "frame_timestamp": float(timestamps[t]),
-                "image": {"path": rel["image"], "size": [H, W]},
-                "depth": {"path": rel["depth"], "scale_adjustment": 1.0, "mask_path": None},
-                "mask": {"path": rel["mask"], "mass": float(fg.sum())},
-                "viewpoint": _viewpoint(truth.world_from_cam[t], K, W, H),
-                "meta": None,
-                "camera_name": cam,
-                "instance_id_map_path": rel["inst"],
-                **flows,
-                "trajectories": traj,
-            })
+            records.append(
+                {
+                    "sequence_name": seq,
+                    "frame_number": t,
+                    "frame_timestamp": float(timestamps[t]),
+                    "image": {"path": rel["image"], "size": [H, W]},
+                    "depth": {"path": rel["depth"], "scale_adjustment": 1.0, "mask_path": None},
+                    "mask": {"path": rel["mask"], "mass": float(fg.sum())},
+                    "viewpoint": _viewpoint(truth.world_from_cam[t], K, W, H),
+                    "meta": None,
+                    "camera_name": cam,
+                    "instance_id_map_path": rel["inst"],
+                    **flows,
+                    "trajectories": traj,
+                }
+            )
         (base / "images" / "done.ok").touch()  # present in real downloads; must not be read as a frame
     _append_records(annotation_path(root, split), records)
     return WrittenSequence(seq, split_dir, truths, timestamps)
@@ -147,16 +168,21 @@ def _save_trajectory(path: Path, scene, t: int, pixel_center: float) -> None:
 
     tr = scene.tracks
     xyz = tr.xyz[t]
-    _, z = geometry.project(geometry.transform_points(geometry.invert_rigid(scene.world_from_cam[t]), xyz), scene.K_pix[t])
+    _, z = geometry.project(
+        geometry.transform_points(geometry.invert_rigid(scene.world_from_cam[t]), xyz), scene.K_pix[t]
+    )
     traj_2d = np.concatenate([tr.uv[t] + pixel_center, z[:, None]], axis=1)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({
-        "traj_2d": torch.from_numpy(traj_2d.astype(np.float32)),
-        "traj_3d_world": torch.from_numpy(xyz.astype(np.float32)),
-        "verts_inds_vis": torch.from_numpy(tr.visible[t].copy()),
-        "instances": torch.from_numpy(tr.instance.astype(np.float32)),
-        "img": torch.from_numpy(np.ascontiguousarray(scene.rgb[t])),
-    }, path)
+    torch.save(
+        {
+            "traj_2d": torch.from_numpy(traj_2d.astype(np.float32)),
+            "traj_3d_world": torch.from_numpy(xyz.astype(np.float32)),
+            "verts_inds_vis": torch.from_numpy(tr.visible[t].copy()),
+            "instances": torch.from_numpy(tr.instance.astype(np.float32)),
+            "img": torch.from_numpy(np.ascontiguousarray(scene.rgb[t])),
+        },
+        path,
+    )
 
 
 def _append_records(path: Path, records: list[dict]) -> None:

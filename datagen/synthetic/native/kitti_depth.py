@@ -64,15 +64,31 @@ def calib_text(K: np.ndarray, W: int, H: int, baseline: float = 0.06) -> str:
     offsets = {0: 0.0, 1: -0.54, 2: baseline, 3: baseline - 0.54}
     for cam, b in offsets.items():
         P = np.hstack([K, K @ np.array([[b], [0.0], [0.0]])])
-        lines += [f"S_{cam:02d}: {_fmt([W + 50, H + 5])}", f"K_{cam:02d}: {_fmt(K)}", f"D_{cam:02d}: {_fmt(np.zeros(5))}",
-                  f"R_{cam:02d}: {_fmt(np.eye(3))}", f"T_{cam:02d}: {_fmt([b, 0, 0])}", f"S_rect_{cam:02d}: {_fmt([W, H])}",
-                  f"R_rect_{cam:02d}: {_fmt(np.eye(3))}", f"P_rect_{cam:02d}: {_fmt(P)}"]
+        lines += [
+            f"S_{cam:02d}: {_fmt([W + 50, H + 5])}",
+            f"K_{cam:02d}: {_fmt(K)}",
+            f"D_{cam:02d}: {_fmt(np.zeros(5))}",
+            f"R_{cam:02d}: {_fmt(np.eye(3))}",
+            f"T_{cam:02d}: {_fmt([b, 0, 0])}",
+            f"S_rect_{cam:02d}: {_fmt([W, H])}",
+            f"R_rect_{cam:02d}: {_fmt(np.eye(3))}",
+            f"P_rect_{cam:02d}: {_fmt(P)}",
+        ]
     return "\n".join(lines) + "\n"
 
 
-def write_kitti_depth(scene, root: str | Path, split: str = "val", date: str = "2011_09_26", number: int = 1,
-                      first_frame: int = 0, gt_skip: int = 0, lidar_fraction: float = 0.3, seed: int = 0,
-                      raw_dir: str = "raw") -> dict:
+def write_kitti_depth(
+    scene,
+    root: str | Path,
+    split: str = "val",
+    date: str = "2011_09_26",
+    number: int = 1,
+    first_frame: int = 0,
+    gt_skip: int = 0,
+    lidar_fraction: float = 0.3,
+    seed: int = 0,
+    raw_dir: str = "raw",
+) -> dict:
     """Write ``scene`` (its one K) as KITTI drive ``<date>_drive_<number>_sync``: raw images for every frame
     (numbered from ``first_frame``), ground truth for all but the first and last ``gt_skip`` frames, at a
     seeded ``lidar_fraction`` of the surface pixels. Returns {"gt_dir", "img_dir", "calib", "keep" (T, H, W)

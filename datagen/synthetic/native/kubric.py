@@ -89,8 +89,19 @@ from PIL import Image
 from datagen import geometry
 from datagen.synthetic.native import projected_motion, write_image
 
-__all__ = ["SENSOR_WIDTH_MM", "NO_SURFACE_DEPTH", "camera_metadata", "instances_metadata", "optical_flow",
-           "encode_flow", "write_kubric_frames", "write_kubric", "write_gcd", "write_cotracker", "segment_ids"]
+__all__ = [
+    "SENSOR_WIDTH_MM",
+    "NO_SURFACE_DEPTH",
+    "camera_metadata",
+    "instances_metadata",
+    "optical_flow",
+    "encode_flow",
+    "write_kubric_frames",
+    "write_kubric",
+    "write_gcd",
+    "write_cotracker",
+    "segment_ids",
+]
 
 SENSOR_WIDTH_MM = 32.0  # MOVi's camera (focal 35 mm, sensor 32 mm)
 NO_SURFACE_DEPTH = 1e10
@@ -105,15 +116,24 @@ def camera_metadata(world_from_cam: np.ndarray, K_pix: np.ndarray, width: int, h
     """Kubric ``camera`` block for OpenCV cameras world_from_cam (T, 4, 4) with one K_pix (square pixels,
     principal point at the image centre, as Kubric renders)."""
     K = np.asarray(K_pix, np.float64)
-    if not (np.isclose(K[0, 0], K[1, 1]) and np.isclose(K[0, 2], width / 2 - 0.5) and np.isclose(K[1, 2], height / 2 - 0.5)):
+    if not (
+        np.isclose(K[0, 0], K[1, 1]) and np.isclose(K[0, 2], width / 2 - 0.5) and np.isclose(K[1, 2], height / 2 - 0.5)
+    ):
         raise ValueError("Kubric cameras have square pixels and a centred principal point")
     gl = geometry.opencv_to_opengl_world_from_cam(world_from_cam)
     pos, quat = _quat_pos(gl)
     focal = K[0, 0] * SENSOR_WIDTH_MM / width
     sensor_height = SENSOR_WIDTH_MM / width * height
     Kn = [[focal / SENSOR_WIDTH_MM, 0.0, -0.5], [0.0, -focal / sensor_height, -0.5], [0.0, 0.0, -1.0]]
-    return {"focal_length": focal, "sensor_width": SENSOR_WIDTH_MM, "field_of_view": 2 * np.arctan2(SENSOR_WIDTH_MM / 2, focal),
-            "positions": pos.tolist(), "quaternions": quat.tolist(), "K": Kn, "R": gl[-1].tolist()}
+    return {
+        "focal_length": focal,
+        "sensor_width": SENSOR_WIDTH_MM,
+        "field_of_view": 2 * np.arctan2(SENSOR_WIDTH_MM / 2, focal),
+        "positions": pos.tolist(),
+        "quaternions": quat.tolist(),
+        "K": Kn,
+        "R": gl[-1].tolist(),
+    }
 
 
 def instances_metadata(model, frames) -> list[dict]:
@@ -127,9 +147,17 @@ def instances_metadata(model, frames) -> list[dict]:
         vel = np.gradient(pos, axis=0) if len(pos) > 1 else np.zeros_like(pos)
         corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
         moving = bool(np.abs(P - P[0]).max() > 1e-12)
-        out.append({"asset_id": f"synthetic_{k:03d}", "positions": pos.tolist(), "quaternions": quat.tolist(),
-                    "velocities": vel.tolist(), "bboxes_3d": [geometry.transform_points(p, corners).tolist() for p in P],
-                    "is_dynamic": moving, "mass": 1.0})
+        out.append(
+            {
+                "asset_id": f"synthetic_{k:03d}",
+                "positions": pos.tolist(),
+                "quaternions": quat.tolist(),
+                "velocities": vel.tolist(),
+                "bboxes_3d": [geometry.transform_points(p, corners).tolist() for p in P],
+                "is_dynamic": moving,
+                "mass": 1.0,
+            }
+        )
     return out
 
 
@@ -143,8 +171,16 @@ def segment_ids(model, inst: np.ndarray, depth_z: np.ndarray) -> np.ndarray:
     return np.where(np.asarray(depth_z) > 0, lut[np.clip(ids, 0, len(lut) - 1)], 0).astype(np.uint8)
 
 
-def optical_flow(model, t_src: float, t_tgt: float, depth_z: np.ndarray, inst: np.ndarray, world_from_cam_src: np.ndarray,
-                 world_from_cam_tgt: np.ndarray, K_pix: np.ndarray) -> np.ndarray:
+def optical_flow(
+    model,
+    t_src: float,
+    t_tgt: float,
+    depth_z: np.ndarray,
+    inst: np.ndarray,
+    world_from_cam_src: np.ndarray,
+    world_from_cam_tgt: np.ndarray,
+    K_pix: np.ndarray,
+) -> np.ndarray:
     """(H, W, 2) float64 Kubric optical flow [d-row, d-col] of frame t_src's pixels to t_tgt: the analytic
     scene flow projected into the target camera (:func:`~datagen.synthetic.native.projected_motion`; 0 where
     it is not known, e.g. where there is no surface)."""
@@ -180,9 +216,20 @@ def write_tiff(path: Path, depth_ray: np.ndarray) -> None:
     Image.fromarray(np.asarray(depth_ray, np.float32), mode="F").save(path, format="TIFF")
 
 
-def write_kubric_frames(model, out_dir: str | Path, world_from_cam: np.ndarray, K_pix: np.ndarray, width: int, height: int,
-                        frame_rate: float, frames=None, views=None, metadata_path: str | Path | None = None,
-                        layout: str = "raw", view: int = 0) -> dict:
+def write_kubric_frames(
+    model,
+    out_dir: str | Path,
+    world_from_cam: np.ndarray,
+    K_pix: np.ndarray,
+    width: int,
+    height: int,
+    frame_rate: float,
+    frames=None,
+    views=None,
+    metadata_path: str | Path | None = None,
+    layout: str = "raw",
+    view: int = 0,
+) -> dict:
     """Write one camera's raw Kubric worker files into ``out_dir`` and its metadata (``metadata.json`` in
     out_dir unless ``metadata_path`` names another file). world_from_cam (T, 4, 4) OpenCV; ``views`` =
     (rgb, depth_z, inst) arrays (T, ...) if already rendered, else rendered with ``model.render``.
@@ -206,9 +253,13 @@ def write_kubric_frames(model, out_dir: str | Path, world_from_cam: np.ndarray, 
     bwd = np.zeros((T, height, width, 2))
     for t in range(T):
         if t + 1 < T:
-            fwd[t] = optical_flow(model, frames[t], frames[t + 1], depth_z[t], inst[t], world_from_cam[t], world_from_cam[t + 1], K_pix)
+            fwd[t] = optical_flow(
+                model, frames[t], frames[t + 1], depth_z[t], inst[t], world_from_cam[t], world_from_cam[t + 1], K_pix
+            )
         if t > 0 and with_bwd:
-            bwd[t] = optical_flow(model, frames[t], frames[t - 1], depth_z[t], inst[t], world_from_cam[t], world_from_cam[t - 1], K_pix)
+            bwd[t] = optical_flow(
+                model, frames[t], frames[t - 1], depth_z[t], inst[t], world_from_cam[t], world_from_cam[t - 1], K_pix
+            )
     fwd16, fr = encode_flow(fwd)
     bwd16, br = encode_flow(bwd)
     zeros3 = np.zeros((height, width, 3), np.uint16)
@@ -225,18 +276,31 @@ def write_kubric_frames(model, out_dir: str | Path, world_from_cam: np.ndarray, 
         _write_png16_rgb(d / f"normal_{t:05d}.png", zeros3)
     ranges = {"forward_flow": fr, "backward_flow": br} if with_bwd else {"forward_flow": fr}
     (d / "data_ranges.json").write_text(json.dumps(ranges, indent=4, sort_keys=True))
-    scene_md = {"resolution": [width, height], "frame_rate": frame_rate, "step_rate": 240, "num_frames": T,
-                "gravity": [0.0, 0.0, -10.0], "num_instances": len(model.rigid_ids)}
+    scene_md = {
+        "resolution": [width, height],
+        "frame_rate": frame_rate,
+        "step_rate": 240,
+        "num_frames": T,
+        "gravity": [0.0, 0.0, -10.0],
+        "num_instances": len(model.rigid_ids),
+    }
     camera = camera_metadata(world_from_cam, K_pix, width, height)
     instances = instances_metadata(model, frames)
     if layout == "raw":  # movi_def_worker.py: kb.write_json({"flags", "metadata", "camera", "instances"})
-        meta = {"flags": {"frame_rate": frame_rate, "resolution": [width, height]}, "metadata": scene_md,
-                "camera": camera, "instances": instances}
+        meta = {
+            "flags": {"frame_rate": frame_rate, "resolution": [width, height]},
+            "metadata": scene_md,
+            "camera": camera,
+            "instances": instances,
+        }
     else:  # GCD kubric_sim.py get_metadata: scene, camera, instances, (collisions on view 0), dome, random_seed
-        meta = {"scene": dict(scene_md, background="synthetic", num_valo_instances=len(model.rigid_ids)),
-                "camera": camera, "instances": instances,
-                "dome": {"asset_id": "dome", "positions": [[0.0, 0.0, 0.0]] * T, "quaternions": [[1.0, 0.0, 0.0, 0.0]] * T},
-                "random_seed": 0}
+        meta = {
+            "scene": dict(scene_md, background="synthetic", num_valo_instances=len(model.rigid_ids)),
+            "camera": camera,
+            "instances": instances,
+            "dome": {"asset_id": "dome", "positions": [[0.0, 0.0, 0.0]] * T, "quaternions": [[1.0, 0.0, 0.0, 0.0]] * T},
+            "random_seed": 0,
+        }
         if view == 0:
             meta["collisions"] = []
     Path(metadata_path or d / "metadata.json").write_text(json.dumps(meta, indent=4, sort_keys=True))
@@ -248,8 +312,16 @@ def write_kubric(scene, root: str | Path, name: str | None = None) -> Path:
     in ``<root>/<name>/``; returns the folder."""
     d = Path(root) / (name or scene.name)
     T, H, W = scene.depth_z.shape
-    write_kubric_frames(scene.model, d, scene.world_from_cam, scene.K_pix[0], W, H, float(scene.model.fps),
-                        views=(scene.rgb, scene.depth_z, scene.inst))
+    write_kubric_frames(
+        scene.model,
+        d,
+        scene.world_from_cam,
+        scene.K_pix[0],
+        W,
+        H,
+        float(scene.model.fps),
+        views=(scene.rgb, scene.depth_z, scene.inst),
+    )
     return d
 
 
@@ -262,8 +334,16 @@ def gcd_cameras(model, num_views: int) -> np.ndarray:
     return traj[idx]
 
 
-def write_gcd(model, root: str | Path, scene_index: int, num_views: int, width: int, height: int, num_frames: int,
-              cameras: np.ndarray | None = None) -> tuple[Path, dict]:
+def write_gcd(
+    model,
+    root: str | Path,
+    scene_index: int,
+    num_views: int,
+    width: int,
+    height: int,
+    num_frames: int,
+    cameras: np.ndarray | None = None,
+) -> tuple[Path, dict]:
     """GCD Kubric-4D layout of ``model`` with ``num_views`` static cameras (default :func:`gcd_cameras`);
     K = ``model.default_K``: per view V, ``frames_p0_v{V}/`` (raw worker files) and ``scn%05d_p0_v{V}.json``
     in GCD's own keys (``scene``, ``camera``, ``instances``, ...; basilevh/gcd ``export_kub_mv.py``), plus
@@ -275,8 +355,18 @@ def write_gcd(model, root: str | Path, scene_index: int, num_views: int, width: 
     truth = {}
     for v in range(num_views):
         traj = np.broadcast_to(cameras[v], (num_frames, 4, 4)).copy()
-        truth[v] = write_kubric_frames(model, d / f"frames_p0_v{v}", traj, K, width, height, float(model.fps),
-                                       metadata_path=d / f"{scn}_p0_v{v}.json", layout="gcd", view=v)
+        truth[v] = write_kubric_frames(
+            model,
+            d / f"frames_p0_v{v}",
+            traj,
+            K,
+            width,
+            height,
+            float(model.fps),
+            metadata_path=d / f"{scn}_p0_v{v}.json",
+            layout="gcd",
+            view=v,
+        )
         truth[v]["world_from_cam"] = traj
         truth[v]["K"] = K
         for kind in ("rgb", "depth", "segm"):
@@ -285,8 +375,16 @@ def write_gcd(model, root: str | Path, scene_index: int, num_views: int, width: 
     return d, truth
 
 
-def write_cotracker(scene, root: str | Path, name: str | None = None, coords_depth_kind: str = "ray", pixel_offset: float = 0.5,
-                    depth_files: bool = True, with_rank: bool = False, dome_depth: float | None = None) -> Path:
+def write_cotracker(
+    scene,
+    root: str | Path,
+    name: str | None = None,
+    coords_depth_kind: str = "ray",
+    pixel_offset: float = 0.5,
+    depth_files: bool = True,
+    with_rank: bool = False,
+    dome_depth: float | None = None,
+) -> Path:
     """CoTracker3 Kubric layout of ``scene`` in ``<root>/<name>/``: frames/%03d.png, <name>.npy (pickled
     dict via ``np.save`` of a 0-d object array, as ``np.load(allow_pickle=True).item()`` expects) and
     depths/%03d.npy.
@@ -312,7 +410,9 @@ def write_cotracker(scene, root: str | Path, name: str | None = None, coords_dep
         raise ValueError(f"dome_depth {dome_depth} must lie beyond every surface (farthest {ray[has].max():.3f} m)")
     ray = np.where(has, ray, dome_depth)
     lo, hi = (float(np.float32(v)) for v in (ray.min(), ray.max()))  # depth_range is stored as float32, as in MOVi
-    depth16 = np.clip(np.round((ray - lo) / (hi - lo) * 65535), 0, 65535).astype(np.uint16)[..., None]  # movi_f.convert_float_to_uint16
+    depth16 = np.clip(np.round((ray - lo) / (hi - lo) * 65535), 0, 65535).astype(np.uint16)[
+        ..., None
+    ]  # movi_f.convert_float_to_uint16
     for t in range(T):
         write_image(d / "frames" / f"{t:03d}.png", cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR))
     if depth_files:
@@ -320,23 +420,38 @@ def write_cotracker(scene, root: str | Path, name: str | None = None, coords_dep
         for t in range(T):
             np.save(d / "depths" / f"{t:03d}.npy", np.where(has[t], z[t], NO_SURFACE_DEPTH).astype(np.float32))
     tr = scene.tracks
-    cam_pts = np.stack([geometry.transform_points(geometry.invert_rigid(scene.world_from_cam[t]), tr.xyz[t]) for t in range(T)])
+    cam_pts = np.stack(
+        [geometry.transform_points(geometry.invert_rigid(scene.world_from_cam[t]), tr.xyz[t]) for t in range(T)]
+    )
     cd = np.linalg.norm(cam_pts, axis=-1) if coords_depth_kind == "ray" else cam_pts[..., 2]
     cd = np.where(tr.valid, cd, 0.0)
     uv, _ = zip(*[geometry.project(cam_pts[t], K) for t in range(T)])
     coords = np.where(tr.valid[..., None], np.stack(uv) + pixel_offset, 0.0)
     seg = np.stack([segment_ids(scene.model, scene.inst[t], scene.depth_z[t]) for t in range(T)])[..., None]
     cam = camera_metadata(scene.world_from_cam, K, W, H)
-    annot = {"coords": np.transpose(coords, (1, 0, 2)).astype(np.float32),
-             "visibility": np.transpose(~np.asarray(tr.visible, bool)),  # an OCCLUSION flag, as released
-             "coords_depth": np.transpose(cd).astype(np.float32),
-             "depth": depth16, "segmentations": seg,
-             "metadata": {"width": W, "height": H, "num_frames": T, "depth_range": np.array([lo, hi], np.float32)},
-             "camera": {"positions": np.asarray(cam["positions"], np.float32), "quaternions": np.asarray(cam["quaternions"], np.float32),
-                        "focal_length": float(cam["focal_length"]), "sensor_width": float(cam["sensor_width"])}}
-    np.save(d / f"{name}.npy", np.array(annot, dtype=object), allow_pickle=True)  # a 0-d object array: .item() is the dict
+    annot = {
+        "coords": np.transpose(coords, (1, 0, 2)).astype(np.float32),
+        "visibility": np.transpose(~np.asarray(tr.visible, bool)),  # an OCCLUSION flag, as released
+        "coords_depth": np.transpose(cd).astype(np.float32),
+        "depth": depth16,
+        "segmentations": seg,
+        "metadata": {"width": W, "height": H, "num_frames": T, "depth_range": np.array([lo, hi], np.float32)},
+        "camera": {
+            "positions": np.asarray(cam["positions"], np.float32),
+            "quaternions": np.asarray(cam["quaternions"], np.float32),
+            "focal_length": float(cam["focal_length"]),
+            "sensor_width": float(cam["sensor_width"]),
+        },
+    }
+    np.save(
+        d / f"{name}.npy", np.array(annot, dtype=object), allow_pickle=True
+    )  # a 0-d object array: .item() is the dict
     if with_rank:
         w2c = geometry.invert_rigid(scene.world_from_cam)[:, :3, :]
-        np.savez(d / f"{name}_with_rank.npz", shared_intrinsics=K.astype(np.float32), extrinsics=w2c.astype(np.float32),
-                 ranking=np.zeros((T, T), np.float32))
+        np.savez(
+            d / f"{name}_with_rank.npz",
+            shared_intrinsics=K.astype(np.float32),
+            extrinsics=w2c.astype(np.float32),
+            ranking=np.zeros((T, T), np.float32),
+        )
     return d

@@ -38,8 +38,17 @@ from datagen import geometry
 __all__ = ["write_lsfodyssey"]
 
 
-def write_lsfodyssey(scene, root: str | Path, split: str = "test", sequence: str | None = None, sample: str = "000000",
-                     fps: float = 30.0, deps_dtype=np.float16, track_dtype=np.float32, drop: tuple[str, ...] = ()) -> Path:
+def write_lsfodyssey(
+    scene,
+    root: str | Path,
+    split: str = "test",
+    sequence: str | None = None,
+    sample: str = "000000",
+    fps: float = 30.0,
+    deps_dtype=np.float16,
+    track_dtype=np.float32,
+    drop: tuple[str, ...] = (),
+) -> Path:
     """Write ``scene`` as ``<root>/<split>/<sequence>/<sample>/``; returns the sample folder. ``drop`` names
     files to leave out (failure fixtures)."""
     sequence = scene.name if sequence is None else sequence
@@ -61,8 +70,9 @@ def write_lsfodyssey(scene, root: str | Path, split: str = "test", sequence: str
     ok = np.asarray(tr.valid, bool) & np.all(np.isfinite(tr.uv), axis=-1)
     uv = np.where(ok[..., None], tr.uv + 0.5, 0.0)
     z = np.where(ok, p_cam[..., 2], 0.0)
-    track = np.concatenate([uv, z[..., None], np.asarray(tr.visible, bool)[..., None] & ok[..., None],
-                            ok[..., None]], axis=-1).astype(track_dtype)
+    track = np.concatenate(
+        [uv, z[..., None], np.asarray(tr.visible, bool)[..., None] & ok[..., None], ok[..., None]], axis=-1
+    ).astype(track_dtype)
     if "track.npz" not in drop:
         np.savez(d / "track.npz", track_g=track)
     if "intris.npz" not in drop:

@@ -52,19 +52,33 @@ import numpy as np
 from datagen import geometry
 from datagen.synthetic.native import write_image
 
-__all__ = ["CAMERAS_HEADER", "IMAGES_HEADER", "POINTS_HEADER", "DenseView", "SfMCameraSpec", "render_views",
-           "sfm_img_from_cam", "write_megadepth"]
+__all__ = [
+    "CAMERAS_HEADER",
+    "IMAGES_HEADER",
+    "POINTS_HEADER",
+    "DenseView",
+    "SfMCameraSpec",
+    "render_views",
+    "sfm_img_from_cam",
+    "write_megadepth",
+]
 
-CAMERAS_HEADER = ("# Camera list with one line of data per camera:\n"
-                  "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
-                  "# Number of cameras: {n}\n")
-IMAGES_HEADER = ("# Image list with two lines of data per image:\n"
-                 "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
-                 "#   POINTS2D[] as (X, Y, POINT3D_ID)\n"
-                 "# Number of images: {n}, mean observations per image: {m}\n")
-POINTS_HEADER = ("# 3D point list with one line of data per point:\n"
-                 "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
-                 "# Number of points: {n}, mean track length: {m}\n")
+CAMERAS_HEADER = (
+    "# Camera list with one line of data per camera:\n"
+    "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
+    "# Number of cameras: {n}\n"
+)
+IMAGES_HEADER = (
+    "# Image list with two lines of data per image:\n"
+    "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
+    "#   POINTS2D[] as (X, Y, POINT3D_ID)\n"
+    "# Number of images: {n}, mean observations per image: {m}\n"
+)
+POINTS_HEADER = (
+    "# 3D point list with one line of data per point:\n"
+    "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n"
+    "# Number of points: {n}, mean track length: {m}\n"
+)
 
 
 def _g(x) -> str:
@@ -126,15 +140,26 @@ def render_views(scene, cameras: Sequence[tuple[np.ndarray, int, int]]) -> list[
     dense views of a COLMAP-undistorted camera (``scene.model.render``, exact depth)."""
     out = []
     for t, (K, W, H) in enumerate(cameras):
-        r = scene.model.render(float(scene.timestamps[t]), scene.world_from_cam[t], np.asarray(K, np.float64), int(W), int(H))
+        r = scene.model.render(
+            float(scene.timestamps[t]), scene.world_from_cam[t], np.asarray(K, np.float64), int(W), int(H)
+        )
         out.append(DenseView(r.rgb, r.depth_z, np.asarray(K, np.float64)))
     return out
 
 
-def write_megadepth(scene, root: str | Path, name: str = "0015", dense: int = 0, scale: float = 1.0,
-                    sfm_cameras: Sequence[SfMCameraSpec] | None = None, views: Sequence[DenseView] | None = None,
-                    ordinal_view: int | None = None, point_stride: int = 6, jpeg_quality: int = 95,
-                    observations: bool = True) -> Path:
+def write_megadepth(
+    scene,
+    root: str | Path,
+    name: str = "0015",
+    dense: int = 0,
+    scale: float = 1.0,
+    sfm_cameras: Sequence[SfMCameraSpec] | None = None,
+    views: Sequence[DenseView] | None = None,
+    ordinal_view: int | None = None,
+    point_stride: int = 6,
+    jpeg_quality: int = 95,
+    observations: bool = True,
+) -> Path:
     """Write a static ``scene`` (every frame one view) as MegaDepth scene ``name`` with one dense
     reconstruction ``dense``; the world is scaled by ``scale`` (SfM units).
 
@@ -160,8 +185,11 @@ def write_megadepth(scene, root: str | Path, name: str = "0015", dense: int = 0,
         sfm_cameras = []
         for v in views:
             K_r = geometry.opencv_to_raster_K(v.K)
-            sfm_cameras.append(SfMCameraSpec("PINHOLE", v.depth_z.shape[1], v.depth_z.shape[0],
-                                             (K_r[0, 0], K_r[1, 1], K_r[0, 2], K_r[1, 2])))
+            sfm_cameras.append(
+                SfMCameraSpec(
+                    "PINHOLE", v.depth_z.shape[1], v.depth_z.shape[0], (K_r[0, 0], K_r[1, 1], K_r[0, 2], K_r[1, 2])
+                )
+            )
     if len(sfm_cameras) != T or any(len(c.params) != _NUM_PARAMS[c.model] for c in sfm_cameras):
         raise ValueError("write_megadepth: need one SfM camera per view with its model's number of params")
     depth = [(v.depth_z * np.float32(scale)).astype(np.float32) for v in views]
@@ -171,7 +199,7 @@ def write_megadepth(scene, root: str | Path, name: str = "0015", dense: int = 0,
     pts = []
     for t in range(T):
         H, W = depth[t].shape
-        ys, xs = np.mgrid[point_stride // 2:H:point_stride, point_stride // 2:W:point_stride]
+        ys, xs = np.mgrid[point_stride // 2 : H : point_stride, point_stride // 2 : W : point_stride]
         z = depth[t][ys, xs]
         ok = z > 0
         X = geometry.unproject_depth_z(depth[t], views[t].K, world_from_cam[t])[ys[ok], xs[ok]]
@@ -226,8 +254,11 @@ def write_megadepth(scene, root: str | Path, name: str = "0015", dense: int = 0,
     pl = []
     for i in np.flatnonzero(keep):
         tr = tracks.get(int(pid[i]), [])
-        pl.append(f"{pid[i]} {_g(P[i, 0])} {_g(P[i, 1])} {_g(P[i, 2])} 128 128 128 0.5 "
-                  + " ".join(f"{a} {b}" for a, b in tr) + "\n")
+        pl.append(
+            f"{pid[i]} {_g(P[i, 0])} {_g(P[i, 1])} {_g(P[i, 2])} 128 128 128 0.5 "
+            + " ".join(f"{a} {b}" for a, b in tr)
+            + "\n"
+        )
     mean_track = sum(len(v) for v in tracks.values()) / max(len(tracks), 1)
     (sp / "points3D.txt").write_text(POINTS_HEADER.format(n=len(pl), m=_g(mean_track)) + "".join(pl))
     return d

@@ -72,7 +72,9 @@ def encode_depth(depth_z: np.ndarray) -> np.ndarray:
 
 def palette(n: int) -> list[int]:
     """Flat RGB palette of 256 entries: 0 black, 1..n evenly spaced hues (like the generator's hls palette)."""
-    colours = [(0, 0, 0)] + [tuple(round(255 * c) for c in colorsys.hls_to_rgb(i / max(n, 1), 0.5, 0.8)) for i in range(n)]
+    colours = [(0, 0, 0)] + [
+        tuple(round(255 * c) for c in colorsys.hls_to_rgb(i / max(n, 1), 0.5, 0.8)) for i in range(n)
+    ]
     colours += [(0, 0, 0)] * (256 - len(colours))
     return [c for rgb in colours[:256] for c in rgb]
 
@@ -97,8 +99,15 @@ def _normals_cam(depth_z: np.ndarray, K_pix: np.ndarray) -> np.ndarray:
     return np.where((np.asarray(depth_z) > 0)[..., None], n, 0.0)
 
 
-def write_pointodyssey(scene, root: str | Path, split: str = "train", name: str | None = None,
-                       anno_dtype=np.float16, jpeg_quality: int = 95, write_normals: bool = True) -> Path:
+def write_pointodyssey(
+    scene,
+    root: str | Path,
+    split: str = "train",
+    name: str | None = None,
+    anno_dtype=np.float16,
+    jpeg_quality: int = 95,
+    write_normals: bool = True,
+) -> Path:
     """Write ``scene`` (:class:`~datagen.synthetic.SyntheticScene`) as ``<root>/<split>/<name>/`` in the
     PointOdyssey v1.2 layout; returns the scene folder.
 
@@ -116,14 +125,19 @@ def write_pointodyssey(scene, root: str | Path, split: str = "train", name: str 
     assets = ["background"] + [f"object_{k:03d}" for k in range(1, n_assets)]
     pal = palette(len(assets))
     for t in range(T):
-        write_image(d / "rgbs" / f"rgb_{t:05d}.jpg", cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR),
-                    [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        write_image(
+            d / "rgbs" / f"rgb_{t:05d}.jpg",
+            cv2.cvtColor(scene.rgb[t], cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)],
+        )
         write_image(d / "depths" / f"depth_{t:05d}.png", encode_depth(scene.depth_z[t]))
         m = Image.fromarray(mask_ids(scene.inst[t], scene.depth_z[t]), mode="P")
         m.putpalette(pal)
         m.save(d / "masks" / f"mask_{t:05d}.png")
         if write_normals:
-            n8 = np.clip(np.rint((_normals_cam(scene.depth_z[t], scene.K_pix[t]) + 1.0) * 127.5), 0, 255).astype(np.uint8)
+            n8 = np.clip(np.rint((_normals_cam(scene.depth_z[t], scene.K_pix[t]) + 1.0) * 127.5), 0, 255).astype(
+                np.uint8
+            )
             write_image(d / "normals" / f"normal_{t:05d}.jpg", cv2.cvtColor(n8, cv2.COLOR_RGB2BGR))
 
     tr = scene.tracks
@@ -145,7 +159,13 @@ def write_pointodyssey(scene, root: str | Path, split: str = "train", name: str 
     }
     np.savez(d / "anno.npz", **anno)
     np.savez(d / "info.npz", trajs_3d=np.array(anno["trajs_3d"].shape, dtype=np.int64))
-    info = {"assets": assets, "character": None, "scene": name, "num_frames": int(T), "resolution": [int(W), int(H)],
-            "note": "synthetic PointOdyssey-layout fixture (datagen.synthetic.native.pointodyssey)"}
+    info = {
+        "assets": assets,
+        "character": None,
+        "scene": name,
+        "num_frames": int(T),
+        "resolution": [int(W), int(H)],
+        "note": "synthetic PointOdyssey-layout fixture (datagen.synthetic.native.pointodyssey)",
+    }
     (d / "scene_info.json").write_text(json.dumps(info, indent=1))
     return d

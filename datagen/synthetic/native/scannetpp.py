@@ -50,11 +50,19 @@ from PIL import Image
 from datagen import geometry
 from datagen.synthetic.native.megadepth import CAMERAS_HEADER, IMAGES_HEADER
 
-__all__ = ["NS_WORLD_PERMUTATION", "DEFAULT_FISHEYE", "DEFAULT_MESH_FROM_WORLD", "write_scannetpp",
-           "transform_matrix_from_c2w", "fisheye_K"]
+__all__ = [
+    "NS_WORLD_PERMUTATION",
+    "DEFAULT_FISHEYE",
+    "DEFAULT_MESH_FROM_WORLD",
+    "write_scannetpp",
+    "transform_matrix_from_c2w",
+    "fisheye_K",
+]
 
 #: transforms.json world = P mesh world (a rotation by 180 degrees about (1, 1, 0) / sqrt(2); its own inverse).
-NS_WORLD_PERMUTATION = np.array([[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+NS_WORLD_PERMUTATION = np.array(
+    [[0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
 
 #: (focal / width, k1, k2, k3, k4, principal point offset from the centre in px): a strong fisheye like
 #: the DSLR's (focal 0.5 W here, horizontal field of view ~100 degrees).
@@ -79,7 +87,9 @@ def fisheye_K(width: int, height: int, fisheye: dict = DEFAULT_FISHEYE) -> tuple
     """(K (3, 3) in OpenCV pixel centres, D (4,)) of the fixture's fisheye camera."""
     f = fisheye["focal_over_width"] * width
     dx, dy = fisheye["pp_offset"]
-    return geometry.make_K(f, f * 1.001, (width - 1) / 2 + dx, (height - 1) / 2 + dy), np.asarray(fisheye["k"], np.float64)
+    return geometry.make_K(f, f * 1.001, (width - 1) / 2 + dx, (height - 1) / 2 + dy), np.asarray(
+        fisheye["k"], np.float64
+    )
 
 
 def _wide_pinhole(K: np.ndarray, D: np.ndarray, width: int, height: int, supersample: int):
@@ -104,8 +114,16 @@ def _anon_mask(rng: np.random.Generator, width: int, height: int, blobs: int) ->
     return m
 
 
-def _write_colmap(d: Path, K_colmap: np.ndarray, D: np.ndarray, width: int, height: int, names: list[str],
-                  cam_from_world_mesh: np.ndarray, points: np.ndarray) -> None:
+def _write_colmap(
+    d: Path,
+    K_colmap: np.ndarray,
+    D: np.ndarray,
+    width: int,
+    height: int,
+    names: list[str],
+    cam_from_world_mesh: np.ndarray,
+    points: np.ndarray,
+) -> None:
     d.mkdir(parents=True, exist_ok=True)
     fx, fy, cx, cy = K_colmap[0, 0], K_colmap[1, 1], K_colmap[0, 2], K_colmap[1, 2]
     params = " ".join(repr(float(p)) for p in (fx, fy, cx, cy, *D))
@@ -116,16 +134,29 @@ def _write_colmap(d: Path, K_colmap: np.ndarray, D: np.ndarray, width: int, heig
         vals = " ".join(repr(float(x)) for x in (*q, *T[:3, 3]))
         lines.append(f"{i + 1} {vals} 1 {name}\n\n")  # an empty POINTS2D line
     (d / "images.txt").write_text(IMAGES_HEADER.format(n=len(names), m=0) + "".join(lines))
-    pl = ["# 3D point list with one line of data per point:",
-          "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)", f"# Number of points: {len(points)}"]
+    pl = [
+        "# 3D point list with one line of data per point:",
+        "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
+        f"# Number of points: {len(points)}",
+    ]
     pl += [f"{i + 1} {p[0]!r} {p[1]!r} {p[2]!r} 128 128 128 0.5" for i, p in enumerate(points.astype(float))]
     (d / "points3D.txt").write_text("\n".join(pl) + "\n")
 
 
-def write_scannetpp(scene, root: str | Path, scene_id: str, width: int = 120, height: int = 80,
-                    mesh_from_world: np.ndarray = DEFAULT_MESH_FROM_WORLD, fisheye: dict = DEFAULT_FISHEYE,
-                    test_frames: int = 2, first_number: int = 101, anon_blobs: int = 2, supersample: int = 3,
-                    seed: int = 0) -> Path:
+def write_scannetpp(
+    scene,
+    root: str | Path,
+    scene_id: str,
+    width: int = 120,
+    height: int = 80,
+    mesh_from_world: np.ndarray = DEFAULT_MESH_FROM_WORLD,
+    fisheye: dict = DEFAULT_FISHEYE,
+    test_frames: int = 2,
+    first_number: int = 101,
+    anon_blobs: int = 2,
+    supersample: int = 3,
+    seed: int = 0,
+) -> Path:
     """Write ``<root>/data/<scene_id>/`` from a static :class:`~datagen.synthetic.SyntheticScene` (its
     default trajectory's poses; its own images are not used): ``width`` x ``height`` fisheye images
     ``DSC%05d.JPG`` numbered from ``first_number`` in steps of 2; the last ``test_frames`` go to
@@ -153,18 +184,45 @@ def write_scannetpp(scene, root: str | Path, scene_id: str, width: int = 120, he
         Image.fromarray(_anon_mask(rng, width, height, anon_blobs)).save(dslr / "resized_anon_masks" / f"{name}.png")
 
     K_colmap = geometry.opencv_to_raster_K(K)  # COLMAP: the top-left pixel's centre is at (0.5, 0.5)
-    frames = [{"file_path": f"{n}.JPG", "mask_path": f"{n}.png", "is_bad": False,
-               "transform_matrix": transform_matrix_from_c2w(c2w_mesh[t]).tolist()} for t, n in enumerate(names)]
+    frames = [
+        {
+            "file_path": f"{n}.JPG",
+            "mask_path": f"{n}.png",
+            "is_bad": False,
+            "transform_matrix": transform_matrix_from_c2w(c2w_mesh[t]).tolist(),
+        }
+        for t, n in enumerate(names)
+    ]
     n_test = min(test_frames, max(0, T - 1))
-    transforms = {"fl_x": float(K_colmap[0, 0]), "fl_y": float(K_colmap[1, 1]), "cx": float(K_colmap[0, 2]),
-                  "cy": float(K_colmap[1, 2]), "w": width, "h": height, "camera_model": "OPENCV_FISHEYE",
-                  "k1": float(D[0]), "k2": float(D[1]), "k3": float(D[2]), "k4": float(D[3]),
-                  "frames": frames[:T - n_test], "test_frames": frames[T - n_test:], "has_mask": True}
+    transforms = {
+        "fl_x": float(K_colmap[0, 0]),
+        "fl_y": float(K_colmap[1, 1]),
+        "cx": float(K_colmap[0, 2]),
+        "cy": float(K_colmap[1, 2]),
+        "w": width,
+        "h": height,
+        "camera_model": "OPENCV_FISHEYE",
+        "k1": float(D[0]),
+        "k2": float(D[1]),
+        "k3": float(D[2]),
+        "k4": float(D[3]),
+        "frames": frames[: T - n_test],
+        "test_frames": frames[T - n_test :],
+        "has_mask": True,
+    }
     (dslr / "nerfstudio" / "transforms.json").write_text(json.dumps(transforms, indent=4))
 
     mesh = model.static_mesh()
     mesh.vertices = geometry.transform_points(mesh_from_world, np.asarray(mesh.vertices, np.float64))
-    _write_colmap(dslr / "colmap", K_colmap, D, width, height, [f"{n}.JPG" for n in names],
-                  geometry.invert_rigid(c2w_mesh), np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 50)])
+    _write_colmap(
+        dslr / "colmap",
+        K_colmap,
+        D,
+        width,
+        height,
+        [f"{n}.JPG" for n in names],
+        geometry.invert_rigid(c2w_mesh),
+        np.asarray(mesh.vertices)[:: max(1, len(mesh.vertices) // 50)],
+    )
     mesh.export(base / "scans" / "mesh_aligned_0.05.ply")
     return base

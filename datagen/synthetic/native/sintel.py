@@ -40,8 +40,11 @@ def write_dpt(path: str | Path, depth: np.ndarray, tag: float = TAG_FLOAT) -> No
 def write_cam(path: str | Path, K: np.ndarray, cam_from_world: np.ndarray) -> None:
     """K (3, 3) and the world-to-camera (3 or 4, 4) extrinsic -> a Sintel ``.cam``."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_bytes(np.array([TAG_FLOAT], "<f4").tobytes() + np.asarray(K, "<f8").reshape(9).tobytes()
-                           + np.asarray(cam_from_world, "<f8")[:3, :4].reshape(12).tobytes())
+    Path(path).write_bytes(
+        np.array([TAG_FLOAT], "<f4").tobytes()
+        + np.asarray(K, "<f8").reshape(9).tobytes()
+        + np.asarray(cam_from_world, "<f8")[:3, :4].reshape(12).tobytes()
+    )
 
 
 def write_sintel(scene, root: str | Path, seq: str, scale: float = 1.0, passes=("final", "clean")) -> Path:

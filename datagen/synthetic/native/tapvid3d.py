@@ -57,8 +57,15 @@ def tapvid3d_track_rows(scene) -> np.ndarray:
     return rows
 
 
-def write_tapvid3d(scene, root: str | Path, subset: str, filename: str | None = None, extrinsics: bool | None = None,
-                   drop_keys: tuple[str, ...] = (), jpeg_quality: int = 95) -> Path:
+def write_tapvid3d(
+    scene,
+    root: str | Path,
+    subset: str,
+    filename: str | None = None,
+    extrinsics: bool | None = None,
+    drop_keys: tuple[str, ...] = (),
+    jpeg_quality: int = 95,
+) -> Path:
     """Write ``scene`` as one ``subset`` npz under ``root`` (created); returns its path. ``extrinsics``:
     None = the subset's own layout (DriveTrack yes, PStudio and ADT no). ``drop_keys`` leaves keys out (a
     broken file). Uncompressed ``np.savez``, as the generators."""
@@ -78,8 +85,10 @@ def write_tapvid3d(scene, root: str | Path, subset: str, filename: str | None = 
     with_extrinsics = bool(extrinsics)
     C = scene.world_from_cam
     if subset == "pstudio" and not with_extrinsics and not np.allclose(C, C[0], atol=1e-12):
-        raise ValueError("a PStudio file has no extrinsics_w2c (static dome camera): generate the scene with "
-                         "SceneConfig(static_camera=True)")
+        raise ValueError(
+            "a PStudio file has no extrinsics_w2c (static dome camera): generate the scene with "
+            "SceneConfig(static_camera=True)"
+        )
     K = scene.K_pix[0]
     if not np.allclose(scene.K_pix, K):
         raise ValueError("TAPVid-3D has one K per file: the synthetic camera's K must be constant")
@@ -94,8 +103,13 @@ def write_tapvid3d(scene, root: str | Path, subset: str, filename: str | None = 
     f = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], np.float64)
     if subset == "adt":
         f[2:] += 0.5  # OpenCV centres -> ADT's pixel-corner convention
-    a = {"images_jpeg_bytes": pack_jpegs(scene.rgb, jpeg_quality), "queries_xyt": queries.astype(np.float64),
-         "tracks_XYZ": xyz_cam.astype(np.float64), "visibility": vis, "fx_fy_cx_cy": f}
+    a = {
+        "images_jpeg_bytes": pack_jpegs(scene.rgb, jpeg_quality),
+        "queries_xyt": queries.astype(np.float64),
+        "tracks_XYZ": xyz_cam.astype(np.float64),
+        "visibility": vis,
+        "fx_fy_cx_cy": f,
+    }
     if with_extrinsics:
         a["extrinsics_w2c"] = cam_from_world.astype(np.float64)
     for k in drop_keys:

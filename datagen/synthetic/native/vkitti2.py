@@ -46,8 +46,16 @@ from PIL import Image
 from datagen import geometry
 from datagen.synthetic.native import CameraTruth, projected_motion, scene_camera, shifted_camera, write_image
 
-__all__ = ["BASELINE_M", "CameraTruth", "WrittenVariation", "write_vkitti2", "rotmat_to_euler_yxz",
-           "encode_optical_flow", "encode_scene_flow", "CLASS_COLOURS"]
+__all__ = [
+    "BASELINE_M",
+    "CameraTruth",
+    "WrittenVariation",
+    "write_vkitti2",
+    "rotmat_to_euler_yxz",
+    "encode_optical_flow",
+    "encode_scene_flow",
+    "CLASS_COLOURS",
+]
 
 BASELINE_M = 0.532725
 SCENE_FLOW_RANGE_M = 10.0
@@ -56,9 +64,11 @@ CLASS_COLOURS = {"Terrain": (210, 0, 200), "Sky": (90, 200, 255), "Car": (255, 1
 
 INTRINSIC_HEADER = "frame cameraID K[0,0] K[1,1] K[0,2] K[1,2]"
 EXTRINSIC_HEADER = "frame cameraID r1,1 r1,2 r1,3 t1 r2,1 r2,2 r2,3 t2 r3,1 r3,2 r3,3 t3 0 0 0 1"
-POSE_HEADER = ("frame cameraID trackID alpha width height length world_space_X world_space_Y world_space_Z "
-               "rotation_world_space_y rotation_world_space_x rotation_world_space_z camera_space_X camera_space_Y "
-               "camera_space_Z rotation_camera_space_y rotation_camera_space_x rotation_camera_space_z")
+POSE_HEADER = (
+    "frame cameraID trackID alpha width height length world_space_X world_space_Y world_space_Z "
+    "rotation_world_space_y rotation_world_space_x rotation_world_space_z camera_space_X camera_space_Y "
+    "camera_space_Z rotation_camera_space_y rotation_camera_space_x rotation_camera_space_z"
+)
 BBOX_HEADER = "frame cameraID trackID left right top bottom number_pixels truncation_ratio occupancy_ratio isMoving"
 
 
@@ -119,8 +129,9 @@ def _depth_png(depth_z: np.ndarray) -> np.ndarray:
     return np.where(depth_z > 0, np.clip(cm, 1, 65534), 65535).astype(np.uint16)
 
 
-def write_vkitti2(scene, root: str | Path, scene_id: str = "Scene01", variation: str = "clone",
-                  baseline: float = BASELINE_M) -> WrittenVariation:
+def write_vkitti2(
+    scene, root: str | Path, scene_id: str = "Scene01", variation: str = "clone", baseline: float = BASELINE_M
+) -> WrittenVariation:
     """Write one synthetic video (rigid objects only) as ``root/scene_id/variation`` with both cameras.
 
     Camera_0 is the scene's own camera (its renders are used as they are); Camera_1 is rendered from
@@ -134,7 +145,9 @@ def write_vkitti2(scene, root: str | Path, scene_id: str = "Scene01", variation:
     K = cam0.K_pix
     cams = [cam0, shifted_camera(model, cam0, baseline)]
     poses = {k: np.stack([model.instance_pose(k, t) for t in range(T)]) for k in model.rigid_ids}
-    dims = {k: np.ptp(model.vertices(k, 0) @ poses[k][0][:3, :3], axis=0) for k in model.rigid_ids}  # object-frame extents
+    dims = {
+        k: np.ptp(model.vertices(k, 0) @ poses[k][0][:3, :3], axis=0) for k in model.rigid_ids
+    }  # object-frame extents
 
     intr, extr, pose_rows, bbox_rows = [INTRINSIC_HEADER], [EXTRINSIC_HEADER], [POSE_HEADER], [BBOX_HEADER]
     for t in range(T):
@@ -157,35 +170,49 @@ def write_vkitti2(scene, root: str | Path, scene_id: str = "Scene01", variation:
                 rows, cols = np.nonzero(cam.inst[t] == k)
                 t2 = t + 1 if t + 1 < T else t - 1
                 moving = bool(np.abs(poses[k][t2] - wfo).max() > 1e-12) if T > 1 else False
-                bbox_rows.append(f"{t} {c} {k - 1} {cols.min()} {cols.max()} {rows.min()} {rows.max()} {n_pix} 0 1 "
-                                 f"{'True' if moving else 'False'}")
+                bbox_rows.append(
+                    f"{t} {c} {k - 1} {cols.min()} {cols.max()} {rows.min()} {rows.max()} {n_pix} 0 1 "
+                    f"{'True' if moving else 'False'}"
+                )
             _write_frame(d, model, cam, c, t, T)
     d.mkdir(parents=True, exist_ok=True)
     for name, lines in (("intrinsic", intr), ("extrinsic", extr), ("pose", pose_rows), ("bbox", bbox_rows)):
         (d / f"{name}.txt").write_text("\n".join(lines) + "\n")
-    (d / "info.txt").write_text("trackID label model color\n" + "".join(f"{k - 1} Car Sedan4Door Red\n" for k in model.rigid_ids))
-    (d / "colors.txt").write_text("Category r g b\n" + "".join(f"{n} {r} {g} {b}\n" for n, (r, g, b) in CLASS_COLOURS.items()))
+    (d / "info.txt").write_text(
+        "trackID label model color\n" + "".join(f"{k - 1} Car Sedan4Door Red\n" for k in model.rigid_ids)
+    )
+    (d / "colors.txt").write_text(
+        "Category r g b\n" + "".join(f"{n} {r} {g} {b}\n" for n, (r, g, b) in CLASS_COLOURS.items())
+    )
     return WrittenVariation(d, cams, poses)
 
 
 def _write_frame(d: Path, model, cam: CameraTruth, c: int, t: int, T: int) -> None:
     f = d / "frames"
     cdir = f"Camera_{c}"
-    write_image(f / "rgb" / cdir / f"rgb_{t:05d}.jpg", cv2.cvtColor(cam.rgb[t], cv2.COLOR_RGB2BGR),
-                [cv2.IMWRITE_JPEG_QUALITY, 95])
+    write_image(
+        f / "rgb" / cdir / f"rgb_{t:05d}.jpg",
+        cv2.cvtColor(cam.rgb[t], cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, 95],
+    )
     write_image(f / "depth" / cdir / f"depth_{t:05d}.png", _depth_png(cam.depth_z[t]))
     cls = np.zeros(cam.depth_z[t].shape + (3,), np.uint8)
     cls[:] = CLASS_COLOURS["Terrain"]
     cls[cam.inst[t] > 0] = CLASS_COLOURS["Car"]
     cls[cam.depth_z[t] <= 0] = CLASS_COLOURS["Sky"]
     write_image(f / "classSegmentation" / cdir / f"classgt_{t:05d}.png", cv2.cvtColor(cls, cv2.COLOR_RGB2BGR))
-    _palette_png(f / "instanceSegmentation" / cdir / f"instancegt_{t:05d}.png", np.where(cam.depth_z[t] > 0, cam.inst[t], 0))
-    for t2, of_dir, of_name, sf_dir, sf_name in ((t + 1, "forwardFlow", "flow", "forwardSceneFlow", "sceneFlow"),
-                                                 (t - 1, "backwardFlow", "backwardFlow", "backwardSceneFlow", "backwardSceneFlow")):
+    _palette_png(
+        f / "instanceSegmentation" / cdir / f"instancegt_{t:05d}.png", np.where(cam.depth_z[t] > 0, cam.inst[t], 0)
+    )
+    for t2, of_dir, of_name, sf_dir, sf_name in (
+        (t + 1, "forwardFlow", "flow", "forwardSceneFlow", "sceneFlow"),
+        (t - 1, "backwardFlow", "backwardFlow", "backwardSceneFlow", "backwardSceneFlow"),
+    ):
         if not 0 <= t2 < T:
             continue
-        m = projected_motion(model, t, t2, cam.depth_z[t], cam.inst[t], cam.world_from_cam[t], cam.world_from_cam[t2],
-                             cam.K_pix)
+        m = projected_motion(
+            model, t, t2, cam.depth_z[t], cam.inst[t], cam.world_from_cam[t], cam.world_from_cam[t2], cam.K_pix
+        )
         ego = np.where(m.valid[..., None], m.egocentric_scene_flow(), 0.0)
         write_image(f / of_dir / cdir / f"{of_name}_{t:05d}.png", encode_optical_flow(m.flow, m.flow_valid))
         write_image(f / sf_dir / cdir / f"{sf_name}_{t:05d}.png", encode_scene_flow(ego, m.valid))

@@ -43,8 +43,9 @@ from datagen import geometry
 __all__ = ["write_drivetrack", "drivetrack_filename", "pack_jpegs", "pick_vehicle"]
 
 
-def drivetrack_filename(segment: str = "10017090168044687777_6380_000_6400_000", camera: int = 1,
-                        obj: str = "AAAAAAAAAAAAAAAAAAAAAA") -> str:
+def drivetrack_filename(
+    segment: str = "10017090168044687777_6380_000_6400_000", camera: int = 1, obj: str = "AAAAAAAAAAAAAAAAAAAAAA"
+) -> str:
     """``tapvid3d_<segment>_<camera>_<object>.npz`` (segment = Waymo context name, camera = Waymo camera
     id 1..5, object = the 22-character URL-safe base64 object id, as in tapvid3d_splits.py)."""
     return f"tapvid3d_{segment}_{camera}_{obj}.npz"
@@ -98,11 +99,13 @@ def write_drivetrack(scene, root: str | Path, filename: str | None = None, jpeg_
     K = scene.K_pix[0]
     if not np.allclose(scene.K_pix, K):
         raise ValueError("DriveTrack has one K per file: the synthetic camera's K must be constant")
-    np.savez(path,
-             images_jpeg_bytes=pack_jpegs(scene.rgb, jpeg_quality),
-             fx_fy_cx_cy=np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], np.float64),
-             tracks_XYZ=xyz_cam.astype(np.float64),
-             visibility=vis,
-             queries_xyt=queries.astype(np.float64),
-             extrinsics_w2c=cam_from_world.astype(np.float64))
+    np.savez(
+        path,
+        images_jpeg_bytes=pack_jpegs(scene.rgb, jpeg_quality),
+        fx_fy_cx_cy=np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], np.float64),
+        tracks_XYZ=xyz_cam.astype(np.float64),
+        visibility=vis,
+        queries_xyt=queries.astype(np.float64),
+        extrinsics_w2c=cam_from_world.astype(np.float64),
+    )
     return path
