@@ -509,10 +509,12 @@ def part_targets_tf32(r: Run) -> dict:
     ref = expand_batch(packed, "cpu")
     keys = [k for k in ("gt_pts3d", "gt_scene_flow", "images", "gt_depth_along_ray", "gt_ray_dirs") if k in ref]
     out: dict = {"device": str(s.device)}
-    old = torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32
+    old = torch.backends.cuda.matmul.fp32_precision, torch.backends.cudnn.conv.fp32_precision
     try:
-        for tf32 in (False, True):
-            torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = tf32
+        for tf32 in (False, True):  # the process-wide setting; expand_batch must give the same targets
+            torch.backends.cuda.matmul.fp32_precision = torch.backends.cudnn.conv.fp32_precision = (
+                "tf32" if tf32 else "ieee"
+            )
             got = expand_batch(packed, s.device)
             rec = {}
             for k in keys:
@@ -520,7 +522,7 @@ def part_targets_tf32(r: Run) -> dict:
                 rec[k] = float(((a - b).abs() / b.abs().clamp_min(1e-6)).max())
             out["tf32_on" if tf32 else "tf32_off"] = {"max_rel_diff_vs_cpu": rec}
     finally:
-        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = old
+        torch.backends.cuda.matmul.fp32_precision, torch.backends.cudnn.conv.fp32_precision = old
     return out
 
 

@@ -43,23 +43,27 @@ from .sensors import SensorInputs, apply_sensors, sensor_groups
 COND_KEYS = ("cond_ray_dirs", "cond_depth_along_ray", "cond_cam_quats", "cond_cam_trans", "cond_doppler")
 
 
+#: The float32 precision settings of torch's per-backend API (``fp32_precision``: "ieee" or "tf32"). Only
+#: this API is used in the project: torch raises when the legacy pair (``allow_tf32`` /
+#: ``set_float32_matmul_precision``) is read after the other was written.
+FP32_KNOBS = (torch.backends.cuda.matmul, torch.backends.cudnn.conv, torch.backends.cudnn.rnn)
+
+
 @contextlib.contextmanager
 def exact_float32() -> Iterator[None]:
     """Full float32 matmuls and convolutions inside, whatever the process chose for the model (the trainer
-    turns TF32 on, ~5e-4 relative): the targets never depend on the model's precision setting. Saves and
-    restores ``torch.backends.cuda.matmul.allow_tf32``, ``torch.backends.cudnn.allow_tf32`` and
-    ``torch.get_float32_matmul_precision()``. The expansion itself is written with elementwise float32
-    arithmetic (no einsum on float32), so this guards what later edits add; host-side flags only, no sync."""
-    matmul, cudnn = torch.backends.cuda.matmul, torch.backends.cudnn
-    saved = (matmul.allow_tf32, cudnn.allow_tf32, torch.get_float32_matmul_precision())
-    torch.backends.cuda.matmul.allow_tf32 = False
-    torch.backends.cudnn.allow_tf32 = False
-    torch.set_float32_matmul_precision("highest")
+    turns TF32 on, ~5e-4 relative): the targets never depend on the model's precision setting. Sets and
+    restores the float32 precision of CUDA matmuls and cuDNN convolutions / RNNs (``FP32_KNOBS``). The
+    expansion itself is written with elementwise float32 arithmetic (no einsum on float32), so this guards
+    what later edits add; host-side flags only, no sync."""
+    saved = [knob.fp32_precision for knob in FP32_KNOBS]
+    for knob in FP32_KNOBS:
+        knob.fp32_precision = "ieee"
     try:
         yield
     finally:
-        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved[:2]
-        torch.set_float32_matmul_precision(saved[2])
+        for knob, value in zip(FP32_KNOBS, saved):
+            knob.fp32_precision = value
 
 
 def _to_device(t: torch.Tensor, dev: torch.device, non_blocking: bool) -> torch.Tensor:

@@ -42,17 +42,15 @@ def resize_bilinear_matmul(x: torch.Tensor, size: tuple[int, int]) -> torch.Tens
     ``F.interpolate`` (to float32 rounding); its backward is matmuls too, deterministic on CUDA, where the
     backward of ``upsample_bilinear2d`` accumulates with atomics in a varying order."""
     (H, W), (Ho, Wo) = x.shape[-2:], size
-    saved = (torch.backends.cuda.matmul.allow_tf32, torch.get_float32_matmul_precision())
-    torch.backends.cuda.matmul.allow_tf32 = False
-    torch.set_float32_matmul_precision("highest")
+    saved = torch.backends.cuda.matmul.fp32_precision  # per-backend API only (loaders.expand.FP32_KNOBS)
+    torch.backends.cuda.matmul.fp32_precision = "ieee"
     try:
         with torch.autocast(x.device.type, enabled=False):
             Ah = _interp_matrix(H, Ho, x.device, torch.float32)
             Aw = _interp_matrix(W, Wo, x.device, torch.float32)
             y = Ah @ (x.float() @ Aw.T)
     finally:
-        torch.backends.cuda.matmul.allow_tf32 = saved[0]
-        torch.set_float32_matmul_precision(saved[1])
+        torch.backends.cuda.matmul.fp32_precision = saved
     return y.to(x.dtype)
 
 

@@ -116,10 +116,9 @@ def setup_distributed(device: str, timeout_s: float | None = None) -> DistContex
 def configure_precision(device: torch.device) -> None:
     """On CUDA: the model's float32 matmuls and convolutions (the heads) in TF32, as the official code. Process
     wide; the loader's targets are computed with it locally off (``loaders.expand.exact_float32``)."""
-    if device.type == "cuda":
-        torch.backends.cuda.matmul.allow_tf32 = True
-        torch.backends.cudnn.allow_tf32 = True
-        torch.set_float32_matmul_precision("high")
+    if device.type == "cuda":  # torch's per-backend API only (see loaders.expand.FP32_KNOBS)
+        torch.backends.cuda.matmul.fp32_precision = "tf32"
+        torch.backends.cudnn.conv.fp32_precision = "tf32"
 
 
 def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:

@@ -30,40 +30,30 @@ def trainer_tf32():
     """The process-wide precision settings of a CUDA trainer (train.trainer.configure_precision), restored after."""
     from train.trainer import configure_precision
 
-    saved = (
-        torch.backends.cuda.matmul.allow_tf32,
-        torch.backends.cudnn.allow_tf32,
-        torch.get_float32_matmul_precision(),
-    )
+    saved = [knob.fp32_precision for knob in expand.FP32_KNOBS]
     configure_precision(torch.device("cuda"))
     yield
-    torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved[:2]
-    torch.set_float32_matmul_precision(saved[2])
+    for knob, value in zip(expand.FP32_KNOBS, saved):
+        knob.fp32_precision = value
 
 
 def test_targets_are_full_float32_under_tf32(packed, trainer_tf32, monkeypatch):
     """With TF32 on for the process, the expansion runs with it off (seen from inside) and restores it; the
     points and depths along the ray equal a float64 reference (K^-1 (u, v, 1) z, then ref_from_view) to 1e-6
     of the point's distance."""
-    assert torch.backends.cuda.matmul.allow_tf32 and torch.get_float32_matmul_precision() == "high"
+    tf32 = ["tf32", "tf32"]
+    assert [torch.backends.cuda.matmul.fp32_precision, torch.backends.cudnn.conv.fp32_precision] == tf32
     seen = []
     real = expand.resample_views
 
     def spy(*a, **k):
-        seen.append(
-            (
-                torch.backends.cuda.matmul.allow_tf32,
-                torch.backends.cudnn.allow_tf32,
-                torch.get_float32_matmul_precision(),
-            )
-        )
+        seen.append([knob.fp32_precision for knob in expand.FP32_KNOBS])
         return real(*a, **k)
 
     monkeypatch.setattr(expand, "resample_views", spy)
     out = expand.expand_batch(packed)
-    assert seen == [(False, False, "highest")]
-    assert torch.backends.cuda.matmul.allow_tf32 and torch.backends.cudnn.allow_tf32
-    assert torch.get_float32_matmul_precision() == "high"
+    assert seen == [["ieee", "ieee", "ieee"]]
+    assert [torch.backends.cuda.matmul.fp32_precision, torch.backends.cudnn.conv.fp32_precision] == tf32
 
     H, W = packed["shape"][2:]
     depth_z = real(packed, torch.device("cpu"))["depth_z"].numpy().astype(np.float64)  # nearest picks: exact
