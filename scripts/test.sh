@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# Installs what the tests need, then runs the whole suite.
+# Installs what the tests need, then runs the suite on one pytest-xdist worker per core
+# (ANY4D_TEST_WORKERS=0 runs it in this process). The fault tier (tests/faults, real processes and signals)
+# is left out by pyproject's addopts: `bash scripts/test.sh -m faults -n 0` runs it (.ci/run runs both).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 source .venv/bin/activate
 export PYOPENGL_PLATFORM=egl
-python3 -m pytest -q "$@"
+python3 -m pytest -q -n "${ANY4D_TEST_WORKERS:-auto}" "$@"

@@ -30,7 +30,7 @@ from loaders import Loader, build_loader
 from loaders.pipeline import MixtureDataset
 
 CYCLES = int(os.environ.get("ANY4D_SHUTDOWN_CYCLES", "20"))
-BUDGET_S = float(os.environ.get("ANY4D_SHUTDOWN_BUDGET_S", "40"))
+BUDGET_S = float(os.environ.get("ANY4D_SHUTDOWN_BUDGET_S", "12"))
 MIN_CYCLES = 3
 BALLAST_BYTES = 64 << 20
 
