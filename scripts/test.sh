@@ -4,7 +4,8 @@
 # is left out by pyproject's addopts: `bash scripts/test.sh -m faults -n 0` runs it (.ci/run runs both).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+# the viz extra too: the viewer's and the track video's tests read what rerun / imageio-ffmpeg wrote
+ANY4D_EXTRAS=test,viz bash scripts/setup.sh
 source .venv/bin/activate
 export PYOPENGL_PLATFORM=egl
 python3 -m pytest -q -n "${ANY4D_TEST_WORKERS:-auto}" "$@"
