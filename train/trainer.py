@@ -410,14 +410,6 @@ class Trainer:
             )
         return records
 
-    def _settle_due(self) -> bool:
-        """Whether a checkpoint or the testing exit follows this step (they read the skip counts)."""
-        return (
-            self.step % self.cfg.checkpoint_every == 0
-            or self.step % self.steps_per_epoch == 0
-            or self.cfg.exit_after_step == self.step
-        )
-
     def _rates(self, window: "_Window") -> dict:
         """views_per_s (all ranks) and data_wait (this rank) over the steps since the last logged one."""
         dt = max(time.perf_counter() - window.start, 1e-9)
@@ -456,20 +448,19 @@ class Trainer:
                 window.views += b * v
                 self.train_step(batch, sync=False)
                 log_now = self.step % self.cfg.log_every == 0 or self.step == self.total_steps
-                if log_now or self._settle_due():
-                    records = self.settle()  # one host sync per log_every steps (and before a checkpoint)
-                    if log_now:
-                        record = records[-1]
-                        record.update(self._rates(window), peak_mem_gib=_peak_mem_gib(self.ctx.device))
-                        record["bad_shards"] = self._sync_bad_shards()
-                        self._write_metrics(record)
-                        bar.set_postfix(loss=f"{record['total']:.4g}", wait=f"{record['data_wait']:.0%}")
-                        window = _Window()
+                if log_now:  # one host sync per log_every steps (save() settles before a checkpoint)
+                    record = self.settle()[-1]
+                    record.update(self._rates(window), peak_mem_gib=_peak_mem_gib(self.ctx.device))
+                    record["bad_shards"] = self._sync_bad_shards()
+                    self._write_metrics(record)
+                    bar.set_postfix(loss=f"{record['total']:.4g}", wait=f"{record['data_wait']:.0%}")
+                    window = _Window()
                 bar.update(1)
                 end_of_epoch = self.step % self.steps_per_epoch == 0
                 if self.step % self.cfg.checkpoint_every == 0 or end_of_epoch:
                     self.save(wait=self.step == self.total_steps)
                 if self.cfg.exit_after_step == self.step:
+                    self.settle()
                     self.writer.wait()
                     self.log(f"exit_after_step={self.step}: ending the process abruptly")
                     sys.stderr.flush()
