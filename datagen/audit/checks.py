@@ -35,6 +35,12 @@ Checks (docs/audit.md gives the thresholds and their justification):
   to their camera z; median; attributed like ``flow_depth``.
 * ``dynamic_mask``: fraction of the pixels (and visible tracks) that move between t and its next frame
   (the previous at a clip's end) by more than 2 % of their depth but lack the dynamic mask bit.
+* ``dynamic_still``: the reverse of ``dynamic_mask``: the fraction of frame t's points with the dynamic
+  bit whose motion over the clip is known that never move: the largest displacement from t to any other
+  frame of the clip is at most STILL_REL of their depth. Known motion: grid pixels on the static world
+  (inst.png id 0, which never moves by the format's definition), grid pixels on a rigid instance with a
+  pose at t and at another frame, and visible tracks valid at another frame. A frame whose dynamic mask
+  covers still surfaces (a mask from another frame, a box mask, the static world marked) stands out.
 * ``principal_point``: max(|cx - (W - 1)/2| / (W/2), |cy - (H - 1)/2| / (H/2)): above 1 = outside the image.
 * ``focal``: horizontal field of view, degrees; ``pixel_aspect``: |log(fy / fx)|.
 * ``pose_jump_t`` / ``pose_jump_r``: the camera centre's second difference (relative to the scene's median
@@ -62,6 +68,7 @@ CHECKS = (
     "flow_silhouette",
     "flow_tracks",
     "dynamic_mask",
+    "dynamic_still",
     "principal_point",
     "focal",
     "pixel_aspect",
@@ -88,6 +95,11 @@ FLOW_MISS = 1.0
 #: thresholds (DriveTrack: 5 cm of median track motion per frame), so a stricter test would flag slow
 #: objects that are legitimately left unmarked.
 MOVING_REL = 0.02
+#: ``dynamic_still``: a point never moves when its largest displacement from frame t to any other frame of
+#: the clip is at most this fraction of its depth (0.06 degrees of visual angle over the whole clip); a slow
+#: object still moves more over a clip, and a still one stays far below it (float32 poses: ~1e-7; float16
+#: tracks of a still point repeat the same rounded value).
+STILL_REL = 1e-3
 
 
 @dataclass
@@ -408,6 +420,50 @@ def _flow_pair(a: _Frame, b: _Frame, want_mask: bool, want_flow: bool = True) ->
     return flow_depth, flow_miss, flow_tracks, dyn
 
 
+def _still_dynamic(frames: list[_Frame], i: int) -> float:
+    """``dynamic_still`` of frame i of a video clip (see the module doc): NaN below MIN_POINTS points with
+    the dynamic bit and known motion."""
+    a = frames[i]
+    n_still = n = 0
+    if a.grid_dyn is not None and a.inst is not None and not a.sparse_depth:
+        dyn = np.nonzero(a.grid_dyn)[0]
+        k = a.grid_k[dyn]
+        n_world = int((k == 0).sum())  # the static world marked dynamic: never moves
+        n_still, n = n_world, n_world
+        for kid in np.unique(k[k > 0]).tolist():
+            P = a.instance_poses.get(kid)
+            others = [f.instance_poses[kid] for j, f in enumerate(frames) if j != i and kid in f.instance_poses]
+            if P is None or not others:
+                continue  # no rigid motion known (an instance without a pose: non-rigid or unknown)
+            sel = dyn[k == kid]
+            X = a.grid_X[sel]
+            M = np.stack(others) @ geometry.invert_rigid(P)  # (S, 4, 4): the object's world motion t -> s
+            disp = np.einsum("sij,nj->sni", M[:, :3, :3], X) + M[:, None, :3, 3] - X[None]
+            moved = np.sqrt((disp * disp).sum(axis=2)).max(axis=0)
+            n_still += int((moved <= STILL_REL * a.grid_z[sel]).sum())
+            n += len(sel)
+    if a.tracks is not None and a.mask is not None:
+        t = a.tracks
+        ok, row, col = a.trk_px
+        idx = np.nonzero(t["visible"] & t["valid"] & ok & (a.trk_cam[:, 2] > 0))[0]
+        idx = idx[(a.mask[row[idx], col[idx]] & MASK_DYNAMIC) > 0]
+        if len(idx):
+            xa = t["xyz"][idx].astype(np.float64)
+            moved = np.zeros(len(idx))
+            known = np.zeros(len(idx), bool)
+            for j, f in enumerate(frames):
+                if j == i or f.tracks is None:
+                    continue
+                v = f.tracks["valid"][idx]
+                d = np.linalg.norm(f.tracks["xyz"][idx].astype(np.float64) - xa, axis=1)
+                moved = np.where(v, np.maximum(moved, d), moved)
+                known |= v
+            z = a.trk_cam[idx, 2]
+            n_still += int((known & (moved <= STILL_REL * z)).sum())
+            n += int(known.sum())
+    return n_still / n if n >= MIN_POINTS else float("nan")
+
+
 def _rotation_angle_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
 
@@ -488,6 +544,8 @@ def clip_residuals(clip: Clip, rays_cache: dict | None = None) -> ClipResiduals:
         values["flow_silhouette"] = _min_of_pairs(fm, L, nb)
         values["flow_tracks"] = _min_of_pairs(ft, L, nb)
         values["dynamic_mask"] = np.array([dm[i] for i in range(L)])
+    if video and L >= 2 and want_mask:
+        values["dynamic_still"] = np.array([_still_dynamic(frames, i) for i in range(L)])
 
     # 4. intrinsics and pose jumps
     for i, f in enumerate(frames):

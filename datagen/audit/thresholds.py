@@ -37,7 +37,7 @@ class Rule:
 
 
 #: Units: reprojection, depth_scale, track_depth, flow_depth: |log ratio| of depths (0.01 ~ 1 %);
-#: track_projection: pixels; flow_tracks: metres per metre of depth; flow_silhouette, dynamic_mask: fractions;
+#: track_projection: pixels; flow_tracks: metres per metre of depth; flow_silhouette, dynamic_mask, dynamic_still: fractions;
 #: principal_point: half-image sizes off the centre; focal: degrees of horizontal field of view;
 #: pixel_aspect: |log(fy / fx)|; pose_jump_t: scene median camera steps; pose_jump_r: degrees.
 RULES: dict[str, Rule] = {
@@ -49,6 +49,7 @@ RULES: dict[str, Rule] = {
     "flow_silhouette": Rule(floor=0.35),
     "flow_tracks": Rule(floor=0.01),
     "dynamic_mask": Rule(floor=0.25),
+    "dynamic_still": Rule(floor=0.25),
     "principal_point": Rule(floor=1.0, robust=False),
     "focal": Rule(floor=170.0, low=5.0, robust=False),
     "pixel_aspect": Rule(floor=float(np.log(2.0)), robust=False),

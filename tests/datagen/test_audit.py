@@ -19,6 +19,7 @@ from datagen.audit import checks
 from datagen.audit.__main__ import main as audit_main
 from datagen.audit.driver import audit_dataset
 from datagen.audit.thresholds import RULES, Rule, robust_threshold
+from datagen.format import MASK_DYNAMIC, MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
 from datagen.synthetic.native.catalog import write_clean_fixture
 from datagen.synthetic.native.pointodyssey import write_pointodyssey
@@ -28,7 +29,7 @@ POSE, DEPTH, TRACKS = 2, 5, 11  # defect frames, >= 3 apart (pair residuals reac
 #: Converters whose clean fixture is written from the shared scene in the false-alarm test (PointOdyssey's
 #: is the clean copy beside the defective scene; the static multi-view ones need a static scene and
 #: DynamicReplica, VKITTI2 and Parallel Domain render more cameras: bench/audit.py --clean covers every
-#: converter).
+#: converter, and test_every_converter_has_a_clean_fixture keeps the catalog complete).
 CLEAN = (
     "kubric",
     "waymo_drivetrack",
@@ -38,6 +39,15 @@ CLEAN = (
     "sintel",
     "bonn",
     "sailvos3d",
+    "kubric_gcd",
+    "kubric_cotracker3",
+    "tartanair",
+    "spring",
+    "mvssynth",
+    "bedlam",
+    "stereo4d",
+    "omniworld_game",
+    "dynpose100k",
 )
 
 
@@ -137,6 +147,18 @@ def test_clean_fixtures_raise_no_flag(dataset, scene, tmp_path):
     assert doc["flags"] == [], [(f["frame_index"], f["check"], f["value"], f["threshold"]) for f in doc["flags"]]
 
 
+def test_every_converter_has_a_clean_fixture():
+    """The calibration sweep (bench/audit.py --clean) and this file's false-alarm test cover every registered
+    converter: a converter added without a clean fixture fails here, not silently outside the sweep."""
+    from datagen.converters import REGISTRY
+    from datagen.synthetic.native.catalog import DATASETS, STATIC_DATASETS
+
+    assert sorted(DATASETS) == sorted(set(REGISTRY) - {"synthetic"})
+    assert set(CLEAN) | set(STATIC_DATASETS) | {"pointodyssey", "dynamicreplica", "vkitti2", "paralleldomain4d"} == set(
+        DATASETS
+    )
+
+
 def test_workers_and_parts_give_the_same_flags(defective, tmp_path):
     one, _ = audit_dataset(defective)
     two, _ = audit_dataset(defective, workers=2)
@@ -158,6 +180,70 @@ def test_workers_and_parts_give_the_same_flags(defective, tmp_path):
     )
     for f in defective.glob("audit-part*"):
         f.unlink()
+
+
+def test_a_dynamic_mask_on_still_surfaces_is_flagged_at_its_frame(scene, tmp_path):
+    """OmniWorld-Game's dynamic masks are files of their own (gdino_mask/), beside the flow its converter
+    turns into two-frame tracks. At frame 6 the static world in the top half of the image is marked
+    dynamic too (a box-like mask): the tracks there never move, and only that frame is flagged."""
+    bad_frame = 6
+    bad = dataclasses.replace(scene, dynamic=scene.dynamic.copy())
+    world = (scene.inst[bad_frame] == 0) & (scene.depth_z[bad_frame] > 0)
+    world[H // 2 :] = False
+    bad.dynamic[bad_frame] |= world
+    extra = write_clean_fixture("omniworld_game", tmp_path / "root", scene=bad)
+    assert (
+        run_convert("omniworld_game", tmp_path / "root", tmp_path / "out", *extra, "--flow-stride", "2", clip_length=L)
+        == 0
+    )
+    doc, _ = audit_dataset(tmp_path / "out")
+    assert {(f["frame_index"], f["check"]) for f in doc["flags"]} == {(bad_frame, "dynamic_still")}
+    # the other frames' values were computed (not NaN) and are those of a clean mask
+    assert doc["per_check"]["dynamic_still"]["frames"] >= T - 4 and doc["per_check"]["dynamic_still"]["median"] == 0.0
+
+
+def _still_frames(inst_moves: bool, L: int = 3):
+    """Three frames of a plane at z = 2 m seen by a camera at rest (24x32 px: every pixel is a grid sample):
+    columns 16.. show instance 1, the rest the static world (id 0). The dynamic bit is set on instance 1 and
+    on rows 0..5 of the static world. Instance 1 moves 10 cm per frame along x, or stays put."""
+    Hs, Ws = 24, 32
+    K = geometry.make_K(30.0, 30.0, 15.5, 11.5)
+    inst = np.zeros((Hs, Ws), np.uint16)
+    inst[:, 16:] = 1
+    mask = np.full((Hs, Ws), MASK_VALID, np.uint8)
+    mask[:, 16:] |= MASK_DYNAMIC
+    mask[:6, :16] |= MASK_DYNAMIC
+    frames = []
+    for t in range(L):
+        P = np.eye(4)
+        P[0, 3] = 0.1 * t if inst_moves else 0.0
+        f = checks._Frame(
+            f"k{t}", t, K, np.eye(4), Hs, Ws, {1: P}, depth=np.full((Hs, Ws), 2.0, np.float32), mask=mask, inst=inst
+        )
+        checks._prepare(f, {})
+        frames.append(f)
+    return frames
+
+
+def test_dynamic_still_counts_the_still_points_marked_dynamic():
+    """By hand: 6 x 16 = 96 static-world pixels and 24 x 16 = 384 instance pixels carry the dynamic bit; the
+    static world never moves, instance 1 moves 10 cm per frame (5 % of its depth) or not at all."""
+    moving = _still_frames(inst_moves=True)
+    assert checks._still_dynamic(moving, 1) == pytest.approx(96 / (96 + 384))
+    still = _still_frames(inst_moves=False)
+    assert checks._still_dynamic(still, 1) == pytest.approx(1.0)
+    # tracks: 40 visible tracks at dynamic pixels of instance 1; 10 of them never move over the clip
+    for f in moving:
+        f.inst = None  # tracks only
+        f.grid_dyn = None
+    n = 40
+    uv = np.stack([np.linspace(17, 30, n), np.linspace(1, 22, n)], 1).astype(np.float32)
+    xyz0 = np.concatenate([(uv - [15.5, 11.5]) / 30.0 * 2.0, np.full((n, 1), 2.0)], 1)
+    for t, f in enumerate(moving):
+        xyz = xyz0 + np.where(np.arange(n)[:, None] < 10, 0.0, [0.01 * t, 0.0, 0.0])  # 30 move 1 cm per frame
+        f.tracks = {"xyz": xyz.astype(np.float32), "uv": uv, "visible": np.ones(n, bool), "valid": np.ones(n, bool)}
+        checks._prepare(f, {})
+    assert checks._still_dynamic(moving, 0) == pytest.approx(10 / 40)
 
 
 def test_cli_refuses_what_is_not_a_converted_dataset(tmp_path, capsys):

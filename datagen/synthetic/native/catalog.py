@@ -16,7 +16,7 @@ from datagen.synthetic import SceneConfig, generate_scene
 #: The datasets whose releases hold no moving objects.
 STATIC_DATASETS = ("blendedmvs", "megadepth", "scannetpp")
 #: The fixture writers that model rigid objects only.
-RIGID_ONLY = ("kubric", "vkitti2")
+RIGID_ONLY = ("kubric", "kubric_gcd", "kubric_cotracker3", "vkitti2", "tartanair", "spring", "mvssynth", "bedlam")
 
 
 def _scene(dataset: str, seed: int, width: int, height: int, frames: int, name: str):
@@ -74,6 +74,21 @@ def _writer(dataset: str) -> Callable:
         "bonn": bonn,
         "paralleldomain4d": lambda sc, root: (mod("paralleldomain4d").write_paralleldomain4d(sc, root / "data"), [])[1],
         "sailvos3d": lambda sc, root: (mod("sailvos3d").write_sailvos3d(sc, root, "ah_3a_ext"), [])[1],
+        "kubric_gcd": lambda sc, root: (
+            mod("kubric").write_gcd(sc.model, root, 0, 2, sc.depth_z.shape[2], sc.depth_z.shape[1], len(sc.depth_z)),
+            [],
+        )[1],
+        "kubric_cotracker3": lambda sc, root: (mod("kubric").write_cotracker(sc, root), [])[1],
+        "tartanair": lambda sc, root: (
+            mod("tartanair").write_tartanair(sc, root),
+            mod("tartanair").raster_intrinsics(sc.K_pix[0]),
+        )[1],
+        "spring": lambda sc, root: (mod("spring").write_spring(sc, root), [])[1],
+        "mvssynth": lambda sc, root: (mod("mvssynth").write_mvssynth(sc, root), [])[1],
+        "bedlam": lambda sc, root: (mod("bedlam").write_bedlam(sc, root), [])[1],
+        "stereo4d": lambda sc, root: (mod("stereo4d").write_stereo4d(sc, root), [])[1],
+        "omniworld_game": lambda sc, root: (mod("omniworld_game").write_omniworld_game(sc, root), [])[1],
+        "dynpose100k": lambda sc, root: (mod("dynpose100k").write_dynpose100k(sc, root, drop=()), [])[1],
     }
     return writers[dataset]
 
@@ -95,6 +110,15 @@ DATASETS = (
     "bonn",
     "paralleldomain4d",
     "sailvos3d",
+    "kubric_gcd",
+    "kubric_cotracker3",
+    "tartanair",
+    "spring",
+    "mvssynth",
+    "bedlam",
+    "stereo4d",
+    "omniworld_game",
+    "dynpose100k",
 )
 
 
