@@ -1,6 +1,7 @@
 """Benchmark and threshold calibration of ``python -m datagen.audit``.
 
-    python bench/audit.py [--width 518 --height 392 --frames 24 --clip-length 8] [--baseline REV]  # speed
+    python bench/audit.py [--width 518 --height 392 --frames 24 --clip-length 8] [--exr-compression zip|zstd]
+                          [--baseline REV]  # speed
     python bench/audit.py --clean [--width 160 --height 120 --frames 12] [DATASET ...] # false alarms
 
 Speed: one synthetic scene (rigid and non-rigid objects, tracks, instance poses: every check runs) is
@@ -50,7 +51,7 @@ def speed(args, base: Path) -> None:
     t0 = time.perf_counter()
     argv = ["--dataset", "synthetic", "--out", str(out), "--no-progress", "--num-scenes", "1"]
     argv += ["--width", str(args.width), "--height", str(args.height), "--num-frames", str(args.frames)]
-    argv += ["--clip-length", str(args.clip_length)]
+    argv += ["--clip-length", str(args.clip_length), "--exr-compression", args.exr_compression]
     assert run(argv) == 0
     t_fix = time.perf_counter() - t0
     _pin(1)
@@ -77,8 +78,8 @@ def speed(args, base: Path) -> None:
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, python {platform.python_version()}; load before: {load:.2f}"
     )
     print(
-        f"fixture: 1 synthetic scene, {n} frames at {args.width}x{args.height}, clips of {args.clip_length} "
-        f"(made in {t_fix:.1f} s, not timed)"
+        f"fixture: 1 synthetic scene, {n} frames at {args.width}x{args.height}, clips of {args.clip_length}, "
+        f"{args.exr_compression.upper()} depth.exr (made in {t_fix:.1f} s, not timed)"
     )
     print(
         f"audit_scene on 1 CPU, best of {args.repeat}: {n / best_cpu:.1f} frames/s per core of CPU time "
@@ -163,6 +164,7 @@ def stages(scene: str, shards: list[str], n: int, repeat: int) -> None:
         "_pair_stats": "reprojection + depth_scale (per pair)",
         "_track_checks": "track_depth + track_projection",
         "_flow_pair": "flow_* + dynamic_mask (per consecutive pair)",
+        "still_dynamic": "dynamic_still (per clip)",
         "_intrinsics": "principal_point, focal, pixel_aspect",
     }
     acc: Counter = Counter()
@@ -274,6 +276,9 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--baseline", default=None, metavar="REV", help="speed: also time git revision REV's audit")
     p.add_argument("--top", type=int, default=15)
+    p.add_argument(
+        "--exr-compression", default="zip", choices=["zip", "zstd"], help="speed: the EXR codec of the timed shards"
+    )
     p.add_argument("--keep", type=Path, default=None, help="write fixtures and outputs here instead of a temp dir")
     args = p.parse_args()
     defaults = (160, 120, 12, None) if args.clean else (518, 392, 24, 8)

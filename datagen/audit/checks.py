@@ -420,48 +420,69 @@ def _flow_pair(a: _Frame, b: _Frame, want_mask: bool, want_flow: bool = True) ->
     return flow_depth, flow_miss, flow_tracks, dyn
 
 
-def _still_dynamic(frames: list[_Frame], i: int) -> float:
-    """``dynamic_still`` of frame i of a video clip (see the module doc): NaN below MIN_POINTS points with
-    the dynamic bit and known motion."""
-    a = frames[i]
-    n_still = n = 0
-    if a.grid_dyn is not None and a.inst is not None and not a.sparse_depth:
-        dyn = np.nonzero(a.grid_dyn)[0]
-        k = a.grid_k[dyn]
-        n_world = int((k == 0).sum())  # the static world marked dynamic: never moves
-        n_still, n = n_world, n_world
+def _still(d2: np.ndarray, other: np.ndarray, lim: np.ndarray) -> np.ndarray:
+    """(n,) bool: a point's squared displacement to every other frame where its position is known
+    (``other`` (n, L)) is at most ``lim`` (n,), and there is at least one such frame (``d2`` (n, L))."""
+    return other.any(axis=1) & ((d2 <= lim[:, None]) | ~other).all(axis=1)
+
+
+def still_dynamic(frames: list[_Frame]) -> np.ndarray:
+    """``dynamic_still`` of every frame of a video clip (see the module doc): (L,) float64, NaN where fewer
+    than MIN_POINTS points carry the dynamic bit and have a known motion. Vectorised over the clip: the
+    points of all frames are moved together (one group per instance), not frame by frame."""
+    L = len(frames)
+    n_still, n = np.zeros(L), np.zeros(L)
+    not_self = ~np.eye(L, dtype=bool)
+    a0 = frames[0]
+    if a0.inst is not None and a0.grid_dyn is not None and not a0.sparse_depth:
+        dyn = [np.nonzero(f.grid_dyn)[0] for f in frames]
+        fi = np.concatenate([np.full(len(d), i) for i, d in enumerate(dyn)]).astype(np.int64)
+        k = np.concatenate([f.grid_k[d] for f, d in zip(frames, dyn)])
+        X = np.concatenate([f.grid_X[d] for f, d in zip(frames, dyn)]).reshape(-1, 3)
+        z = np.concatenate([f.grid_z[d] for f, d in zip(frames, dyn)])
+        world = np.bincount(fi[k == 0], minlength=L)  # the static world marked dynamic: never moves
+        n_still += world
+        n += world
         for kid in np.unique(k[k > 0]).tolist():
-            P = a.instance_poses.get(kid)
-            others = [f.instance_poses[kid] for j, f in enumerate(frames) if j != i and kid in f.instance_poses]
-            if P is None or not others:
+            has = np.array([kid in f.instance_poses for f in frames])
+            m = np.nonzero((k == kid) & has[fi])[0]  # points on instance kid at a frame where it has a pose
+            if not len(m) or has.sum() < 2:
                 continue  # no rigid motion known (an instance without a pose: non-rigid or unknown)
-            sel = dyn[k == kid]
-            X = a.grid_X[sel]
-            M = np.stack(others) @ geometry.invert_rigid(P)  # (S, 4, 4): the object's world motion t -> s
-            disp = np.einsum("sij,nj->sni", M[:, :3, :3], X) + M[:, None, :3, 3] - X[None]
-            moved = np.sqrt((disp * disp).sum(axis=2)).max(axis=0)
-            n_still += int((moved <= STILL_REL * a.grid_z[sel]).sum())
-            n += len(sel)
-    if a.tracks is not None and a.mask is not None:
-        t = a.tracks
-        ok, row, col = a.trk_px
-        idx = np.nonzero(t["visible"] & t["valid"] & ok & (a.trk_cam[:, 2] > 0))[0]
-        idx = idx[(a.mask[row[idx], col[idx]] & MASK_DYNAMIC) > 0]
-        if len(idx):
-            xa = t["xyz"][idx].astype(np.float64)
-            moved = np.zeros(len(idx))
-            known = np.zeros(len(idx), bool)
-            for j, f in enumerate(frames):
-                if j == i or f.tracks is None:
-                    continue
-                v = f.tracks["valid"][idx]
-                d = np.linalg.norm(f.tracks["xyz"][idx].astype(np.float64) - xa, axis=1)
-                moved = np.where(v, np.maximum(moved, d), moved)
-                known |= v
-            z = a.trk_cam[idx, 2]
-            n_still += int((known & (moved <= STILL_REL * z)).sum())
-            n += int(known.sum())
-    return n_still / n if n >= MIN_POINTS else float("nan")
+            P = np.stack([f.instance_poses[kid] if h else np.eye(4) for f, h in zip(frames, has)])
+            Pinv = geometry.invert_rigid(P)  # (L, 4, 4) object_from_world
+            Y = np.einsum("mij,mj->mi", Pinv[fi[m], :3, :3], X[m]) + Pinv[fi[m], :3, 3]  # object coordinates
+            at = Y[None] @ np.swapaxes(P[:, :3, :3], 1, 2) + P[:, None, :3, 3]  # (L, m, 3): the point at each frame
+            d = at - X[m][None]
+            d2 = np.einsum("lmk,lmk->ml", d, d)
+            still = _still(d2, has[None] & not_self[fi[m]], (STILL_REL * z[m]) ** 2)
+            n_still += np.bincount(fi[m][still], minlength=L)
+            n += np.bincount(fi[m][(has[None] & not_self[fi[m]]).any(axis=1)], minlength=L)
+    if a0.tracks is not None and a0.mask is not None:
+        # rows aligned across the clip (docs/format.md); sel (N, L): visible, valid, in front and marked dynamic
+        valid = np.stack([f.tracks["valid"] for f in frames], axis=1)
+        sel = np.zeros_like(valid)
+        zc = np.zeros(valid.shape)
+        for i, a in enumerate(frames):
+            ok, row, col = a.trk_px
+            zc[:, i] = a.trk_cam[:, 2]
+            s_i = a.tracks["visible"] & a.tracks["valid"] & ok & (zc[:, i] > 0)
+            idx = np.nonzero(s_i)[0]
+            sel[idx[(a.mask[row[idx], col[idx]] & MASK_DYNAMIC) > 0], i] = True
+        rows = np.nonzero(sel.any(axis=1))[0]
+        if len(rows):
+            xyz = np.stack([f.tracks["xyz"][rows] for f in frames], axis=1).astype(np.float64)  # (R, L, 3)
+            v, sl, zr = valid[rows], sel[rows], zc[rows]
+            step = max(1, 1_000_000 // (L * L))  # (rows, L, L) chunks of at most ~1e6 elements
+            for c in range(0, len(rows), step):
+                x = xyz[c : c + step]
+                d = x[:, :, None] - x[:, None]  # (r, L_i, L_j, 3)
+                d2 = np.einsum("rijk,rijk->rij", d, d)
+                ri, ii = np.nonzero(sl[c : c + step])  # (track, frame) pairs to decide
+                other = v[c : c + step][ri] & not_self[ii]
+                still = _still(d2[ri, ii], other, (STILL_REL * zr[c : c + step][ri, ii]) ** 2)
+                n_still += np.bincount(ii[still], minlength=L)
+                n += np.bincount(ii[other.any(axis=1)], minlength=L)
+    return np.where(n >= MIN_POINTS, n_still / np.maximum(n, 1), np.nan)
 
 
 def _rotation_angle_deg(R: np.ndarray) -> float:
@@ -545,7 +566,7 @@ def clip_residuals(clip: Clip, rays_cache: dict | None = None) -> ClipResiduals:
         values["flow_tracks"] = _min_of_pairs(ft, L, nb)
         values["dynamic_mask"] = np.array([dm[i] for i in range(L)])
     if video and L >= 2 and want_mask:
-        values["dynamic_still"] = np.array([_still_dynamic(frames, i) for i in range(L)])
+        values["dynamic_still"] = still_dynamic(frames)
 
     # 4. intrinsics and pose jumps
     for i, f in enumerate(frames):

@@ -229,9 +229,9 @@ def test_dynamic_still_counts_the_still_points_marked_dynamic():
     """By hand: 6 x 16 = 96 static-world pixels and 24 x 16 = 384 instance pixels carry the dynamic bit; the
     static world never moves, instance 1 moves 10 cm per frame (5 % of its depth) or not at all."""
     moving = _still_frames(inst_moves=True)
-    assert checks._still_dynamic(moving, 1) == pytest.approx(96 / (96 + 384))
+    assert checks.still_dynamic(moving)[1] == pytest.approx(96 / (96 + 384))
     still = _still_frames(inst_moves=False)
-    assert checks._still_dynamic(still, 1) == pytest.approx(1.0)
+    assert checks.still_dynamic(still)[1] == pytest.approx(1.0)
     # tracks: 40 visible tracks at dynamic pixels of instance 1; 10 of them never move over the clip
     for f in moving:
         f.inst = None  # tracks only
@@ -243,7 +243,7 @@ def test_dynamic_still_counts_the_still_points_marked_dynamic():
         xyz = xyz0 + np.where(np.arange(n)[:, None] < 10, 0.0, [0.01 * t, 0.0, 0.0])  # 30 move 1 cm per frame
         f.tracks = {"xyz": xyz.astype(np.float32), "uv": uv, "visible": np.ones(n, bool), "valid": np.ones(n, bool)}
         checks._prepare(f, {})
-    assert checks._still_dynamic(moving, 0) == pytest.approx(10 / 40)
+    assert checks.still_dynamic(moving)[0] == pytest.approx(10 / 40)
 
 
 def test_cli_refuses_what_is_not_a_converted_dataset(tmp_path, capsys):
