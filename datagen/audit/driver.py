@@ -1,8 +1,10 @@
 """The audit driver: a dataset's scenes (optionally a deterministic slice ``part = (i, n)``), each audited in
 isolation (``workers`` processes), gathered into the audit.json document.
 
-A scene is the unit of work because its thresholds are statistics of its own frames. The shards of
-index.json are scanned once for the scene of each clip (member names only, nothing decoded).
+A scene is the unit of work because its thresholds are statistics of its own frames. Which shards hold a
+scene comes from index.json (the writer's shards hold one scene each and name it); shards whose entry names
+no scene (tars indexed by ``datagen.reindex``) are scanned for the scenes of their clips (member names only,
+nothing decoded). The dataset may be local or in an object store (``s3://...``: ``datagen.format.storage``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..format import iter_clips
+from ..format import FormatError, iter_clips, storage
 from ..format.index import read_index
 from .checks import CHECKS, ClipResiduals, clip_residuals
 from .thresholds import check_statistics, scene_flags
@@ -30,34 +32,50 @@ class SceneAudit:
     clips: list[ClipResiduals]
 
 
+def shard_url(root: str | Path, path: str) -> str:
+    """A shard's path or URL from the dataset root and index.json's relative ``path``."""
+    return storage.join(str(root), path) if storage.uses_fsspec(root) else str(Path(root) / path)
+
+
 def scene_shards(root: str | Path) -> dict[str, list[str]]:
-    """{scene (as in the keys): [shard paths]} of a converted dataset, in index.json's shard order (each
-    shard's member names are scanned; nothing is decoded)."""
-    root = Path(root)
+    """{scene (as in the keys): [shard paths or URLs]} of a converted dataset, in index.json's shard order:
+    from each shard entry's ``scene`` (nothing but index.json is read), or, for an entry without one, from
+    the scenes of the shard's clips (its member names scanned; nothing decoded)."""
     out: dict[str, list[str]] = {}
     for s in read_index(root)["shards"]:
-        p = str(root / s["path"])
-        for clip in iter_clips(p):
-            lst = out.setdefault(clip.scene, [])
+        p = shard_url(root, s["path"])
+        named = s.get("scene")
+        scenes = [named] if isinstance(named, str) else list(dict.fromkeys(c.scene for c in iter_clips(p)))
+        for scene in scenes:
+            lst = out.setdefault(scene, [])
             if not lst or lst[-1] != p:
                 lst.append(p)
     return out
 
 
-def audit_scene(scene: str, shards: list[str]) -> SceneAudit:
-    """Every clip of one scene checked, then flagged against the scene's own statistics."""
+def audit_scene(scene: str, shards: list[str], strict: bool = False) -> SceneAudit:
+    """Every clip of one scene checked, then flagged against the scene's own statistics. ``strict``: the
+    shards were assigned to the scene by index.json, so a clip of another scene in them, or a shard without
+    a clip of the scene, is an index / shard disagreement (FormatError naming the shard); otherwise clips of
+    other scenes are passed over (a shard holding several)."""
     clips, dataset = [], ""
     for url in shards:
+        found = False
         for clip in iter_clips(url):
             if clip.scene != scene:
+                if strict:
+                    raise FormatError(f"{url}: holds a clip of scene {clip.scene!r}; index.json names {scene!r}")
                 continue
+            found = True
             dataset = clip.dataset
             clips.append(clip_residuals(clip))
+        if strict and not found:
+            raise FormatError(f"{url}: no clip of scene {scene!r}, which index.json names for it")
     flags, thr = scene_flags(dataset, scene, clips)
     return SceneAudit(scene, sum(len(c.keys) for c in clips), flags, thr, clips)
 
 
-def _audit_one(args: tuple[str, list[str]]) -> SceneAudit:
+def _audit_one(args: tuple[str, list[str], bool]) -> SceneAudit:
     import cv2
 
     cv2.setNumThreads(1)  # one scene per process
@@ -66,12 +84,12 @@ def _audit_one(args: tuple[str, list[str]]) -> SceneAudit:
 
 def audit_dataset(root: str | Path, workers: int = 1, part: tuple[int, int] = (0, 1)) -> tuple[dict, list[SceneAudit]]:
     """Audit the scenes ``i, i + n, ...`` (sorted by name) of the converted dataset in ``root``. Returns
-    (the audit.json document, the per-scene outcomes)."""
-    root = Path(root)
+    (the audit.json document, the per-scene outcomes). ``root``: a folder or an object-store URL."""
     index = read_index(root)
     i, n = part
     scenes = scene_shards(root)
-    todo = [(s, scenes[s]) for s in sorted(scenes)[i::n]]
+    strict = all(isinstance(s.get("scene"), str) for s in index["shards"])
+    todo = [(s, scenes[s], strict) for s in sorted(scenes)[i::n]]
     if workers > 1 and len(todo) > 1:
         with mp.get_context("spawn").Pool(min(workers, len(todo))) as pool:
             results = pool.map(_audit_one, todo, chunksize=1)

@@ -13,6 +13,7 @@ import json
 import numpy as np
 import pytest
 from convert_testlib import run_convert
+from s3_testlib import object_bytes, upload_tree
 
 from datagen import geometry
 from datagen.audit import checks
@@ -244,6 +245,49 @@ def test_dynamic_still_counts_the_still_points_marked_dynamic():
         f.tracks = {"xyz": xyz.astype(np.float32), "uv": uv, "visible": np.ones(n, bool), "valid": np.ones(n, bool)}
         checks._prepare(f, {})
     assert checks.still_dynamic(moving)[0] == pytest.approx(10 / 40)
+
+
+def test_an_s3_dataset_is_audited_like_its_local_copy(defective, s3_bucket, capsys):
+    """The PointOdyssey dataset with defects, uploaded to a real S3 server (moto, 127.0.0.1): the same flags
+    and statistics as the local copy; audit.json and the parts go to the bucket, and --merge reads them there."""
+    url = f"{s3_bucket}/po"
+    upload_tree(defective, url)
+    local, _ = audit_dataset(defective)
+    remote, _ = audit_dataset(url)
+    assert remote == local and len(local["flags"]) > 0
+    assert audit_main([url]) == 0
+    assert json.loads(object_bytes(f"{url}/audit.json")) == json.loads(json.dumps(local))
+    for i in range(2):
+        assert audit_main([url, "--part", f"{i}/2"]) == 0
+    assert audit_main([url, "--merge", "--out", f"{url}/merged.json"]) == 0
+    merged = json.loads(object_bytes(f"{url}/merged.json"))
+    assert merged["frames_checked"] == 2 * T and len(merged["flags"]) == len(local["flags"])
+    with pytest.raises(SystemExit) as e:
+        audit_main([f"{s3_bucket}/nothing"])
+    assert e.value.code == 2 and "no index.json" in capsys.readouterr().err
+
+
+def test_index_and_shard_disagreeing_on_a_scene_is_an_error(defective, tmp_path, capsys):
+    """index.json names each shard's scene, so the audit reads no shard to find them; a shard whose clips
+    belong to another scene than its entry names fails loudly, naming the shard, instead of being skipped."""
+    import shutil
+
+    copy = tmp_path / "po"
+    shutil.copytree(defective, copy)
+    idx = json.loads((copy / "index.json").read_text())
+    victim = idx["shards"][0]
+    other = next(s["scene"] for s in idx["shards"] if s["scene"] != victim["scene"])
+    victim["scene"] = other
+    (copy / "index.json").write_text(json.dumps(idx))
+    assert audit_main([str(copy), "--out", str(tmp_path / "a.json")]) == 1
+    err = capsys.readouterr().err
+    assert victim["path"] in err and "index.json names" in err
+    # an entry without a scene (a tar indexed from elsewhere) is scanned for its clips' scenes instead
+    del victim["scene"]
+    (copy / "index.json").write_text(json.dumps(idx))
+    doc, _ = audit_dataset(copy)
+    ref, _ = audit_dataset(defective)
+    assert doc == ref
 
 
 def test_cli_refuses_what_is_not_a_converted_dataset(tmp_path, capsys):
