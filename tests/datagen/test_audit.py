@@ -29,8 +29,8 @@ T, W, H, L = 16, 64, 48, 8  # two clips of 8 frames
 POSE, DEPTH, TRACKS = 2, 5, 11  # defect frames, >= 3 apart (pair residuals reach 2 frames)
 #: Converters whose clean fixture is written from the shared scene in the false-alarm test (PointOdyssey's
 #: is the clean copy beside the defective scene; the static multi-view ones need a static scene and
-#: DynamicReplica, VKITTI2 and Parallel Domain render more cameras: bench/audit.py --clean covers every
-#: converter, and test_every_converter_has_a_clean_fixture keeps the catalog complete).
+#: DynamicReplica, VKITTI2 and Parallel Domain render more cameras: OWN_SCENE below; bench/audit.py --clean
+#: covers every converter at a larger size, and test_every_converter_has_a_clean_fixture keeps it complete).
 CLEAN = (
     "kubric",
     "waymo_drivetrack",
@@ -148,6 +148,20 @@ def test_clean_fixtures_raise_no_flag(dataset, scene, tmp_path):
     assert doc["flags"] == [], [(f["frame_index"], f["check"], f["value"], f["threshold"]) for f in doc["flags"]]
 
 
+#: The clean fixtures the shared scene cannot make (a static scene for the static multi-view datasets; more
+#: cameras rendered): written from the catalog's own scene (64x48, 6 frames), one clip each.
+OWN_SCENE = ("blendedmvs", "megadepth", "scannetpp", "dynamicreplica", "vkitti2", "paralleldomain4d")
+
+
+@pytest.mark.parametrize("dataset", OWN_SCENE)
+def test_clean_fixtures_of_their_own_scene_raise_no_flag(dataset, tmp_path):
+    extra = write_clean_fixture(dataset, tmp_path / "root")
+    assert run_convert(dataset, tmp_path / "root", tmp_path / "out", *extra, clip_length=6) == 0
+    doc, _ = audit_dataset(tmp_path / "out")
+    assert doc["frames_checked"] > 0 and doc["per_check"]["reprojection"]["frames"] > 0
+    assert doc["flags"] == [], [(f["frame_index"], f["check"], f["value"], f["threshold"]) for f in doc["flags"]]
+
+
 def test_every_converter_has_a_clean_fixture():
     """The calibration sweep (bench/audit.py --clean) and this file's false-alarm test cover every registered
     converter: a converter added without a clean fixture fails here, not silently outside the sweep."""
@@ -155,9 +169,8 @@ def test_every_converter_has_a_clean_fixture():
     from datagen.synthetic.native.catalog import DATASETS, STATIC_DATASETS
 
     assert sorted(DATASETS) == sorted(set(REGISTRY) - {"synthetic"})
-    assert set(CLEAN) | set(STATIC_DATASETS) | {"pointodyssey", "dynamicreplica", "vkitti2", "paralleldomain4d"} == set(
-        DATASETS
-    )
+    assert set(STATIC_DATASETS) <= set(OWN_SCENE)
+    assert set(CLEAN) | set(OWN_SCENE) | {"pointodyssey"} == set(DATASETS)  # PointOdyssey: the clean copy above
 
 
 def test_workers_and_parts_give_the_same_flags(defective, tmp_path):
