@@ -37,6 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("dir", help="converted dataset folder or object-store URL (holding index.json)")
     p.add_argument("--out", default=None, help="audit.json path or URL (default DIR/audit.json)")
     p.add_argument("--report", type=Path, default=None, help="also write this audit.md (PNG plots beside it)")
+    p.add_argument(
+        "--max-plots",
+        type=int,
+        default=None,
+        help="--report: plot the N scenes with the most flagged frames, summarise the others (default 100)",
+    )
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one scene each)")
     p.add_argument("--part", type=parse_part, default=(0, 1), help="audit only scenes i, i+n, ... (sorted by name)")
     p.add_argument(
@@ -45,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.workers < 1:
         p.error("--workers must be >= 1")
+    if args.max_plots is not None and args.max_plots < 0:
+        p.error("--max-plots must be >= 0")
     remote = storage.uses_fsspec(args.dir)
     if not remote and not Path(args.dir).is_dir():
         p.exit(2, f"{p.prog}: error: {args.dir}: no such directory\n")
@@ -75,9 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or storage.join(args.dir, "audit.json" if n == 1 else f"audit-part{i}of{n}.json")
     _write_json(out, json.loads(json.dumps(doc)))
     if args.report is not None:
-        from .report import write_report
+        from .report import MAX_PLOTS, write_report
 
-        write_report(doc, results, args.report)
+        write_report(doc, results, args.report, MAX_PLOTS if args.max_plots is None else args.max_plots)
     print(
         f"{args.dir}: {doc['scenes']} scenes, {doc['frames_checked']} frames checked; "
         f"{doc['flagged_frames']} frames flagged ({len(doc['flags'])} flags) -> {out}"

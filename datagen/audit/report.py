@@ -1,6 +1,10 @@
 """audit.md: the per-check statistics, the flagged frames, and a plot per flagged scene (PNG beside it:
 each flagged check's value per frame with the scene's threshold). matplotlib's object API (no pyplot, no
-global backend switch)."""
+global backend switch).
+
+At scale the report stays readable: the ``max_plots`` scenes with the most flagged frames get a plot and
+their flags' table; every other flagged scene gets one summary row (its flagged frames and checks), and
+audit.json keeps every flag."""
 
 from __future__ import annotations
 
@@ -41,9 +45,16 @@ def plot_scene(result: SceneAudit, path: Path) -> None:
     fig.savefig(path, dpi=90)
 
 
-def write_report(doc: dict, results: list[SceneAudit], path: str | Path) -> list[Path]:
-    """Write audit.md to ``path`` and ``<stem>_<scene>.png`` beside it for every flagged scene; returns the
-    PNG paths."""
+#: Flagged scenes plotted (and their flags tabulated) in audit.md by default.
+MAX_PLOTS = 100
+
+
+def write_report(doc: dict, results: list[SceneAudit], path: str | Path, max_plots: int = MAX_PLOTS) -> list[Path]:
+    """Write audit.md to ``path`` and ``<stem>_<scene>.png`` beside it for each of the ``max_plots`` flagged
+    scenes with the most flagged frames (ties: by name), a summary row for every other flagged scene;
+    returns the PNG paths."""
+    if max_plots < 0:
+        raise ValueError(f"max_plots must be >= 0, got {max_plots}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     lines = [
@@ -62,10 +73,21 @@ def write_report(doc: dict, results: list[SceneAudit], path: str | Path) -> list
             f"{floor} | {_fmt(s['k'])} |"
         )
     pngs = []
-    flagged = [r for r in results if r.flags]
+
+    def n_frames(r: SceneAudit) -> int:
+        return len({f["key"] for f in r.flags})
+
+    flagged = sorted((r for r in results if r.flags), key=lambda r: (-n_frames(r), r.scene))
+    shown, rest = flagged[:max_plots], flagged[max_plots:]
     if flagged:
         lines += ["", "## Flagged scenes", ""]
-    for r in flagged:
+    if rest:
+        lines += [
+            f"{len(flagged)} scenes have flags; the {len(shown)} with the most flagged frames are plotted below, "
+            f"the other {len(rest)} are summarised at the end (audit.json lists every flag).",
+            "",
+        ]
+    for r in shown:
         png = path.with_name(f"{path.stem}_{r.scene}.png")
         plot_scene(r, png)
         pngs.append(png)
@@ -81,6 +103,11 @@ def write_report(doc: dict, results: list[SceneAudit], path: str | Path) -> list
             lines.append(
                 f"| {f['key']} | {f['frame_index']} | {f['check']} | {_fmt(f['value'])} | {_fmt(f['threshold'])} |"
             )
+        lines.append("")
+    if rest:
+        lines += ["## Other flagged scenes", "", "| scene | flagged frames | checks |", "|---|---|---|"]
+        for r in rest:
+            lines.append(f"| {r.scene} | {n_frames(r)} | {', '.join(sorted({f['check'] for f in r.flags}))} |")
         lines.append("")
     path.write_text("\n".join(lines) + "\n")
     return pngs

@@ -16,7 +16,7 @@ from convert_testlib import run_convert
 from s3_testlib import object_bytes, upload_tree
 
 from datagen import geometry
-from datagen.audit import checks
+from datagen.audit import checks, thresholds
 from datagen.audit.__main__ import main as audit_main
 from datagen.audit.driver import audit_dataset
 from datagen.audit.thresholds import RULES, Rule, robust_threshold
@@ -301,6 +301,47 @@ def test_index_and_shard_disagreeing_on_a_scene_is_an_error(defective, tmp_path,
     doc, _ = audit_dataset(copy)
     ref, _ = audit_dataset(defective)
     assert doc == ref
+
+
+def test_report_plots_the_most_flagged_scenes_and_summarises_the_rest(tmp_path):
+    """Three flagged scenes (3, 2 and 1 flagged frames) and a clean one, max_plots=2: the two most flagged
+    get a plot and their flag tables, the third a summary row, the clean one nothing."""
+    from datagen.audit.driver import SceneAudit
+    from datagen.audit.report import write_report
+
+    def scene(name, bad):
+        L = 6
+        values = {c: np.zeros(L) for c in checks.CHECKS}
+        values["reprojection"][list(bad)] = 0.5
+        clip = checks.ClipResiduals(name, [f"ds/{name}/c00000_f{i:05d}" for i in range(L)], list(range(L)), values)
+        flags = [
+            {
+                "scene": name,
+                "key": clip.keys[i],
+                "frame_index": i,
+                "check": "reprojection",
+                "value": 0.5,
+                "threshold": 0.01,
+            }
+            for i in bad
+        ]
+        return SceneAudit(name, L, flags, {"reprojection": 0.01}, [clip])
+
+    results = [scene("a_one", [1]), scene("b_three", [0, 2, 4]), scene("c_clean", []), scene("d_two", [3, 5])]
+    flags = [f for r in results for f in r.flags]
+    doc = {"dataset": "ds", "scenes": 4, "frames_checked": 24, "flags": flags, "flagged_frames": 6}
+    doc["per_check"] = thresholds.check_statistics(
+        {"reprojection": [r.clips[0].values["reprojection"] for r in results]}, flags
+    )
+    pngs = write_report(doc, results, tmp_path / "audit.md", max_plots=2)
+    assert [p.name for p in pngs] == ["audit_b_three.png", "audit_d_two.png"] and all(
+        p.stat().st_size > 1000 for p in pngs
+    )
+    md = (tmp_path / "audit.md").read_text()
+    assert "### b_three" in md and "### d_two" in md and "### a_one" not in md and "c_clean" not in md
+    assert "| a_one | 1 | reprojection |" in md.split("## Other flagged scenes")[1]
+    assert md.count("| ds/") == 5  # the flag rows of the plotted scenes only
+    assert not (tmp_path / "audit_a_one.png").exists()
 
 
 def test_cli_refuses_what_is_not_a_converted_dataset(tmp_path, capsys):
