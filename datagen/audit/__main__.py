@@ -41,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         "--max-plots",
         type=int,
         default=None,
-        help="--report: plot the N scenes with the most flagged frames, summarise the others (default 100)",
+        help="--report: plot only the N scenes with the most flagged frames, one summary row for each other "
+        "(default: every flagged scene; a plot takes ~0.17 s)",
     )
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one scene each)")
     p.add_argument("--part", type=parse_part, default=(0, 1), help="audit only scenes i, i+n, ... (sorted by name)")
@@ -83,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or storage.join(args.dir, "audit.json" if n == 1 else f"audit-part{i}of{n}.json")
     _write_json(out, json.loads(json.dumps(doc)))
     if args.report is not None:
-        from .report import MAX_PLOTS, write_report
+        from .report import write_report
 
-        write_report(doc, results, args.report, MAX_PLOTS if args.max_plots is None else args.max_plots)
+        write_report(doc, results, args.report, args.max_plots)
     print(
         f"{args.dir}: {doc['scenes']} scenes, {doc['frames_checked']} frames checked; "
         f"{doc['flagged_frames']} frames flagged ({len(doc['flags'])} flags) -> {out}"

@@ -2,9 +2,9 @@
 each flagged check's value per frame with the scene's threshold). matplotlib's object API (no pyplot, no
 global backend switch).
 
-At scale the report stays readable: the ``max_plots`` scenes with the most flagged frames get a plot and
-their flags' table; every other flagged scene gets one summary row (its flagged frames and checks), and
-audit.json keeps every flag."""
+At scale (a plot costs ~0.17 s) ``max_plots`` bounds it: the ``max_plots`` scenes with the most flagged
+frames get a plot and their flags' table, every other flagged scene one summary row (its flagged frames and
+checks); audit.json keeps every flag. By default every flagged scene is plotted."""
 
 from __future__ import annotations
 
@@ -45,15 +45,11 @@ def plot_scene(result: SceneAudit, path: Path) -> None:
     fig.savefig(path, dpi=90)
 
 
-#: Flagged scenes plotted (and their flags tabulated) in audit.md by default.
-MAX_PLOTS = 100
-
-
-def write_report(doc: dict, results: list[SceneAudit], path: str | Path, max_plots: int = MAX_PLOTS) -> list[Path]:
-    """Write audit.md to ``path`` and ``<stem>_<scene>.png`` beside it for each of the ``max_plots`` flagged
-    scenes with the most flagged frames (ties: by name), a summary row for every other flagged scene;
-    returns the PNG paths."""
-    if max_plots < 0:
+def write_report(doc: dict, results: list[SceneAudit], path: str | Path, max_plots: int | None = None) -> list[Path]:
+    """Write audit.md to ``path`` and ``<stem>_<scene>.png`` beside it for every flagged scene, or, with
+    ``max_plots``, for the ``max_plots`` flagged scenes with the most flagged frames (ties: by name) and a
+    summary row for every other; returns the PNG paths."""
+    if max_plots is not None and max_plots < 0:
         raise ValueError(f"max_plots must be >= 0, got {max_plots}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -78,7 +74,7 @@ def write_report(doc: dict, results: list[SceneAudit], path: str | Path, max_plo
         return len({f["key"] for f in r.flags})
 
     flagged = sorted((r for r in results if r.flags), key=lambda r: (-n_frames(r), r.scene))
-    shown, rest = flagged[:max_plots], flagged[max_plots:]
+    shown, rest = (flagged, []) if max_plots is None else (flagged[:max_plots], flagged[max_plots:])
     if flagged:
         lines += ["", "## Flagged scenes", ""]
     if rest:
