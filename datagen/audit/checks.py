@@ -470,8 +470,9 @@ def still_dynamic(frames: list[_Frame]) -> np.ndarray:
             sel[idx[(a.mask[row[idx], col[idx]] & MASK_DYNAMIC) > 0], i] = True
         rows = np.nonzero(sel.any(axis=1))[0]
         if len(rows):
-            xyz = np.stack([f.tracks["xyz"][rows] for f in frames], axis=1).astype(np.float64)  # (R, L, 3)
             v, sl, zr = valid[rows], sel[rows], zc[rows]
+            xyz = np.stack([f.tracks["xyz"][rows] for f in frames], axis=1).astype(np.float64)  # (R, L, 3)
+            xyz = np.where(v[..., None], xyz, 0.0)  # xyz is unspecified where not valid (docs/format.md)
             step = max(1, 1_000_000 // (L * L))  # (rows, L, L) chunks of at most ~1e6 elements
             for c in range(0, len(rows), step):
                 x = xyz[c : c + step]

@@ -258,6 +258,12 @@ def test_dynamic_still_counts_the_still_points_marked_dynamic():
         f.tracks = {"xyz": xyz.astype(np.float32), "uv": uv, "visible": np.ones(n, bool), "valid": np.ones(n, bool)}
         checks._prepare(f, {})
     assert checks.still_dynamic(moving)[0] == pytest.approx(10 / 40)
+    # 5 moving tracks unknown at frames 1 and 2 (xyz unspecified there: inf): no motion known from frame 0
+    for f in moving[1:]:
+        f.tracks["valid"][30:35] = False
+        f.tracks["xyz"][30:35] = np.inf
+    with np.errstate(all="raise"):
+        assert checks.still_dynamic(moving)[0] == pytest.approx(10 / 35)
 
 
 def test_an_s3_dataset_is_audited_like_its_local_copy(defective, s3_bucket, capsys):
