@@ -22,34 +22,18 @@ from datagen.audit.driver import audit_dataset
 from datagen.audit.thresholds import RULES, Rule, robust_threshold
 from datagen.format import MASK_DYNAMIC, MASK_VALID
 from datagen.synthetic import SceneConfig, generate_scene
-from datagen.synthetic.native.catalog import write_clean_fixture
+from datagen.synthetic.native.catalog import DATASETS, write_clean_fixture
 from datagen.synthetic.native.pointodyssey import write_pointodyssey
 
 T, W, H, L = 16, 64, 48, 8  # two clips of 8 frames
 POSE, DEPTH, TRACKS = 2, 5, 11  # defect frames, >= 3 apart (pair residuals reach 2 frames)
-#: Converters whose clean fixture is written from the shared scene in the false-alarm test (PointOdyssey's
-#: is the clean copy beside the defective scene; the static multi-view ones need a static scene and
-#: DynamicReplica, VKITTI2 and Parallel Domain render more cameras: OWN_SCENE below; bench/audit.py --clean
-#: covers every converter at a larger size, and test_every_converter_has_a_clean_fixture keeps it complete).
-CLEAN = (
-    "kubric",
-    "waymo_drivetrack",
-    "tapvid3d",
-    "kitti_depth",
-    "lsfodyssey",
-    "sintel",
-    "bonn",
-    "sailvos3d",
-    "kubric_gcd",
-    "kubric_cotracker3",
-    "tartanair",
-    "spring",
-    "mvssynth",
-    "bedlam",
-    "stereo4d",
-    "omniworld_game",
-    "dynpose100k",
-)
+#: The false-alarm test covers every converter's clean fixture (the catalog's DATASETS: every registered
+#: converter but ``synthetic``, kept complete by test_every_converter_has_a_clean_fixture). OWN_SCENE: written
+#: from the catalog's own scene (64x48, 6 frames): the static multi-view ones need a static scene, and
+#: DynamicReplica, VKITTI2 and Parallel Domain render more cameras. CLEAN: from the shared scene below.
+#: PointOdyssey's is the clean copy beside the defective scene. bench/audit.py --clean covers all at 160x120.
+OWN_SCENE = ("blendedmvs", "megadepth", "scannetpp", "dynamicreplica", "vkitti2", "paralleldomain4d")
+CLEAN = tuple(d for d in DATASETS if d not in OWN_SCENE and d != "pointodyssey")
 
 
 @pytest.fixture(scope="module")
@@ -148,11 +132,6 @@ def test_clean_fixtures_raise_no_flag(dataset, scene, tmp_path):
     assert doc["flags"] == [], [(f["frame_index"], f["check"], f["value"], f["threshold"]) for f in doc["flags"]]
 
 
-#: The clean fixtures the shared scene cannot make (a static scene for the static multi-view datasets; more
-#: cameras rendered): written from the catalog's own scene (64x48, 6 frames), one clip each.
-OWN_SCENE = ("blendedmvs", "megadepth", "scannetpp", "dynamicreplica", "vkitti2", "paralleldomain4d")
-
-
 @pytest.mark.parametrize("dataset", OWN_SCENE)
 def test_clean_fixtures_of_their_own_scene_raise_no_flag(dataset, tmp_path):
     extra = write_clean_fixture(dataset, tmp_path / "root")
@@ -166,11 +145,11 @@ def test_every_converter_has_a_clean_fixture():
     """The calibration sweep (bench/audit.py --clean) and this file's false-alarm test cover every registered
     converter: a converter added without a clean fixture fails here, not silently outside the sweep."""
     from datagen.converters import REGISTRY
-    from datagen.synthetic.native.catalog import DATASETS, STATIC_DATASETS
+    from datagen.synthetic.native.catalog import STATIC_DATASETS
 
     assert sorted(DATASETS) == sorted(set(REGISTRY) - {"synthetic"})
-    assert set(STATIC_DATASETS) <= set(OWN_SCENE)
-    assert set(CLEAN) | set(OWN_SCENE) | {"pointodyssey"} == set(DATASETS)  # PointOdyssey: the clean copy above
+    assert set(STATIC_DATASETS) <= set(OWN_SCENE) <= set(DATASETS)
+    assert len(CLEAN) == len(DATASETS) - len(OWN_SCENE) - 1  # PointOdyssey's is the clean copy above
 
 
 def test_workers_and_parts_give_the_same_flags(defective, tmp_path):
