@@ -19,17 +19,9 @@ from pathlib import Path
 
 from ..cli import parse_part
 from ..format import FormatError, storage
-from ..format.index import write_json_atomic
+from ..format.index import write_json
 
 PART_RE = re.compile(r"audit-part\d+of\d+\.json")
-
-
-def _write_json(out: str, doc: dict) -> None:
-    """audit.json to a local path (through a temporary file and a rename) or an object-store URL."""
-    if storage.uses_fsspec(out):
-        storage.write_bytes(out, (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode())
-    else:
-        write_json_atomic(Path(out), doc)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             p.exit(2, f"{p.prog}: error: {args.dir}: {e}\n")
         out = args.out or storage.join(args.dir, "audit.json")
-        _write_json(out, doc)
+        write_json(out, doc)
         print(
             f"{args.dir}: merged {len(files)} parts: {doc['scenes']} scenes, {doc['flagged_frames']} frames flagged -> {out}"
         )
@@ -82,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     i, n = args.part
     out = args.out or storage.join(args.dir, "audit.json" if n == 1 else f"audit-part{i}of{n}.json")
-    _write_json(out, json.loads(json.dumps(doc)))
+    write_json(out, json.loads(json.dumps(doc)))
     if args.report is not None:
         from .report import write_report
 

@@ -14,14 +14,27 @@ from . import storage
 from .spec import FORMAT_VERSION, READABLE_FORMAT_VERSIONS
 
 
+def json_bytes(obj) -> bytes:
+    """The bytes :func:`write_json_atomic` writes (indent 1, sorted keys, a final newline)."""
+    return (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode()
+
+
+def write_json(path: str | Path, obj) -> None:
+    """:func:`write_json_atomic` for a local path; one whole-object PUT (``storage.write_bytes``, retried) of
+    the same bytes for an object-store URL."""
+    if storage.uses_fsspec(path):
+        storage.write_bytes(str(path), json_bytes(obj))
+    else:
+        write_json_atomic(Path(path), obj)
+
+
 def write_json_atomic(path: Path, obj) -> None:
     """Write JSON to ``path`` through a temporary file and a rename (never a half-written file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=True)
-        f.write("\n")
+    with open(tmp, "wb") as f:
+        f.write(json_bytes(obj))
     os.replace(tmp, path)
 
 

@@ -263,15 +263,19 @@ def first_difference(table: MemberTable, scanned: MemberTable) -> str:
     return f"{len(a)} members in the table, {len(b)} in the tar"
 
 
+def table_bytes(table: MemberTable) -> bytes:
+    """A table file's bytes (compact JSON and a final newline)."""
+    return (json.dumps(table.to_json(), separators=(",", ":")) + "\n").encode()
+
+
 def write_table(root: Path, table: MemberTable, rel_path: str | None = None) -> str:
     """Write ``table`` to ``root / rel_path`` (default :func:`table_path_for`) through a rename; the path."""
     rel = rel_path or table_path_for(table.shard)
     p = Path(root) / rel
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(p.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(table.to_json(), f, separators=(",", ":"))
-        f.write("\n")
+    with open(tmp, "wb") as f:
+        f.write(table_bytes(table))
     os.replace(tmp, p)
     return rel
 

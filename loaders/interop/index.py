@@ -23,8 +23,8 @@ and the shard. Clip order: index.json's shard order (sorted by path), then the c
 index.json and the member tables are read from it, the shard's size is one HEAD request when the shard is
 first used, and ``clip(i)`` is one ranged GET (``fs.cat_file(path, start, end)``, retried) from the first
 member's tar header to the last member's end: the clip's bytes only, with the headers checked as for a
-mapped shard. A remote shard without a member table is refused (``python -m datagen.reindex`` the local
-copy, or the dataset, before uploading): scanning it would read the whole object.
+mapped shard. A remote shard without a member table is refused (``python -m datagen.reindex`` the dataset's
+URL writes the tables in the store): scanning it would read the whole object.
 """
 
 from __future__ import annotations
@@ -151,8 +151,8 @@ class ClipIndex:
                     self._warned = True
         if t is None and self._remote:
             raise FormatError(
-                f"{self._shard_path(k)}: no member table in the store (python -m datagen.reindex the dataset, "
-                f"then upload its members/): a remote shard is not scanned"
+                f"{self._shard_path(k)}: no member table in the store (python -m datagen.reindex {self.root} "
+                f"writes them there): a remote shard is not scanned"
             )
         if t is None:  # no table (an older writer, another tool, a copy without members/): scan once
             path = self._shard_path(k)

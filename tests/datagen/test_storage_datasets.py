@@ -3,6 +3,7 @@ local copy's verdict and counts, and names the object of a changed shard; ``data
 writes the bytes of a local conversion (shards, member tables, index.json) and resumes from the records there."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,7 @@ from s3_testlib import object_bytes, put_object, upload_tree
 
 from datagen import validate
 from datagen.convert import run
-from datagen.format import storage
+from datagen.format import FormatError, storage
 
 TINY = ["--dataset", "synthetic", "--no-progress", "--max-shard-mb", "0.03", "--num-scenes", "2"]
 TINY += ["--width", "32", "--height", "24", "--num-frames", "8", "--clip-length", "4"]
@@ -104,3 +105,48 @@ def test_convert_out_s3_writes_a_local_conversions_bytes_and_resumes(tiny, s3_bu
     assert "1 converted" in capsys.readouterr().out
     assert {k: _remote_files(url)[k] for k in data} == {k: local[k] for k in data}
     assert validate.validate_dataset(url, pairs_per_clip=0).ok
+
+
+def test_reindex_writes_member_tables_in_the_store(tiny, s3_bucket, tmp_path, capsys):
+    """A dataset uploaded without member tables (an older conversion): ClipIndex refuses its remote shards;
+    ``datagen.reindex s3://...`` writes the tables there (the bytes the writer wrote locally), names them in
+    the scene records and index.json (as the local conversion does), and ClipIndex then serves the clips;
+    a table that disagrees with its shard is an error naming both objects."""
+    from datagen import reindex
+    from loaders.interop import ClipIndex
+
+    old = tmp_path / "old"
+    shutil.copytree(tiny, old)
+    shutil.rmtree(old / "members")
+    for p in [old / "index.json", *sorted((old / "scenes").glob("*.json"))]:
+        doc = json.loads(p.read_text())
+        for e in doc["shards"]:
+            e.pop("members")
+        p.write_text(json.dumps(doc))
+    url = f"{s3_bucket}/old/synthetic"
+    upload_tree(old, url)
+    with pytest.raises(FormatError, match="no member table in the store"):
+        ClipIndex(url).clip(0)
+    assert reindex.main([url]) == 0
+    n = json.loads((tiny / "index.json").read_text())["num_shards"]
+    assert f"{n} member tables written, 0 checked" in capsys.readouterr().out
+    local, remote = _files(tiny), _remote_files(url)
+    tables = sorted(k for k in local if k.startswith("members/"))
+    assert len(tables) == n and {k: remote.get(k) for k in tables} == {k: local[k] for k in tables}
+    assert json.loads(remote["index.json"]) == json.loads(local["index.json"])
+    for k in (k for k in local if k.startswith("scenes/")):
+        assert [s["members"] for s in json.loads(remote[k])["shards"]] == [
+            s["members"] for s in json.loads(local[k])["shards"]
+        ]
+    index, ref = ClipIndex(url), ClipIndex(tiny)
+    assert len(index) == len(ref) and index.clip(1).raw == ref.clip(1).raw
+    assert reindex.main([url, "--workers", "2"]) == 0
+    assert f"0 member tables written, {n} checked" in capsys.readouterr().out
+
+    table = f"{url}/{tables[0]}"
+    doc = json.loads(remote[tables[0]])
+    doc["size"][0] += 1
+    put_object(table, json.dumps(doc).encode())
+    assert reindex.main([url]) == 1
+    shard = f"{url}/{doc['shard']}"
+    assert f"ERROR {table} disagrees with its shard {shard}" in capsys.readouterr().out
