@@ -253,6 +253,7 @@ def test_an_s3_dataset_is_audited_like_its_local_copy(defective, s3_bucket, caps
     local, _ = audit_dataset(defective)
     remote, _ = audit_dataset(url)
     assert remote == local and len(local["flags"]) > 0
+    assert audit_dataset(url, workers=2)[0] == local  # worker processes open their own connections
     assert audit_main([url]) == 0
     assert json.loads(object_bytes(f"{url}/audit.json")) == json.loads(json.dumps(local))
     for i in range(2):
