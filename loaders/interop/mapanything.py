@@ -43,8 +43,12 @@ from .common import InteropError, check_zoom, choose_frames, non_ambiguous_mask
 from .dust3r import clip_views
 from .index import ClipIndex
 
-#: Rendered / simulated datasets (True) and captured ones (False), by shard dataset name. BlendedMVS
-#: counts as real, as MapAnything's own BlendedMVS class says (``wai/blendedmvs.py`` line 57).
+#: Rendered / simulated datasets (True) and captured ones (False), by shard dataset name, one per registered
+#: converter (a test keeps it complete). BlendedMVS counts as real, as MapAnything's own BlendedMVS class says
+#: (``wai/blendedmvs.py`` line 57); its TartanAirV2 and MVS-Synth classes set ``self.is_synthetic = True`` in
+#: their ``__init__`` (``wai/tav2_wb.py``, ``wai/mvs_synth.py``). Spring (Blender), SAIL-VOS 3D and MVS-Synth
+#: (GTA V), Parallel Domain (its simulator), BEDLAM (Unreal) and OmniWorld-Game (game engines) are rendered;
+#: Stereo4D and DynPose-100K are internet videos.
 SYNTHETIC = {
     "synthetic": True,
     "pointodyssey": True,
@@ -62,6 +66,15 @@ SYNTHETIC = {
     "kitti_depth": False,
     "waymo_drivetrack": False,
     "tapvid3d": False,
+    "paralleldomain4d": True,
+    "sailvos3d": True,
+    "tartanair": True,
+    "spring": True,
+    "mvssynth": True,
+    "bedlam": True,
+    "omniworld_game": True,
+    "stereo4d": False,
+    "dynpose100k": False,
 }
 PRIORS = ("depth",)
 

@@ -230,3 +230,13 @@ def test_zoom_augmentations_draw_and_stay_exact(data_root, synth_scenes):
         ClipViews(synth, profile="monst3r", aug_focal=1.5)
     with pytest.raises(InteropError, match="aug_crop must be an int"):
         MapAnythingViews(synth, aug_crop=-1)
+
+
+def test_every_converter_is_classed_rendered_or_captured():
+    """MapAnythingViews looks is_synthetic up by dataset name: a converter registered without an entry would
+    make its shards fail there (the lookup refuses unknown names)."""
+    from datagen.converters import REGISTRY
+    from loaders.interop.mapanything import SYNTHETIC
+
+    assert set(SYNTHETIC) == set(REGISTRY)
+    assert SYNTHETIC["blendedmvs"] is False and SYNTHETIC["tartanair"] is True and SYNTHETIC["stereo4d"] is False
