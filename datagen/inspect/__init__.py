@@ -1,7 +1,8 @@
 """Look at a shard: ``python -m datagen.inspect PATH [--out sheet.png] [--glb cloud.glb] [--video tracks.mp4]
 [--clip N] [--pair S T] [--max-frames 8]`` (at least one of --out, --glb, --video).
 
-PATH is a shard ``.tar`` or a converted dataset folder (then the first shard of its ``index.json``);
+PATH is a shard ``.tar`` or a converted dataset folder (then the first shard of its ``index.json``), or the
+object-store URL of either (``s3://...``, read through ``datagen.format.storage``);
 ``--clip`` picks the N-th clip of that shard, ``--pair`` the scene-flow frame pair within the clip
 (default: first and last frame).
 

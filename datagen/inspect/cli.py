@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cv2
 
+from ..format import storage
 from ..format.index import read_index
 from ..format.reader import Clip, FormatError, iter_clips
 from . import cloud, video
@@ -18,8 +19,30 @@ class InspectError(Exception):
     """A user-facing failure: the message names the offending path."""
 
 
-def resolve_shard(path: str | Path) -> Path:
-    """A shard ``.tar`` as given, or the first shard listed in a dataset folder's index.json."""
+def _resolve_remote(url: str) -> str:
+    """An object-store shard URL as given, or the first shard of the dataset at that URL."""
+    if storage.is_file(url):
+        return url
+    index = storage.join(url, "index.json")
+    if not storage.is_file(index):
+        raise InspectError(f"{url}: no such object, nor a dataset prefix (no index.json)")
+    try:
+        shards = read_index(url).get("shards") or []
+    except ValueError as e:
+        raise InspectError(str(e)) from None
+    if not shards:
+        raise InspectError(f"{index}: lists no shards")
+    shard = storage.join(url, shards[0]["path"])
+    if not storage.is_file(shard):
+        raise InspectError(f"{shard}: first shard of {index} does not exist")
+    return shard
+
+
+def resolve_shard(path: str | Path) -> Path | str:
+    """A shard ``.tar`` as given, or the first shard listed in a dataset folder's index.json; the same for an
+    object-store URL (``s3://...``: a shard object or a dataset prefix), returned as the URL."""
+    if storage.uses_fsspec(path):
+        return _resolve_remote(str(path))
     p = Path(path)
     if not p.exists():
         raise InspectError(f"{p}: no such file or directory")
@@ -70,7 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m datagen.inspect",
         description="Contact sheet (PNG) and optional point cloud (GLB) of one clip of a shard.",
     )
-    p.add_argument("path", type=Path, help="a shard .tar, or a converted dataset folder (its index.json's first shard)")
+    p.add_argument(
+        "path",
+        help="a shard .tar, or a converted dataset folder (its index.json's first shard); either may be an "
+        "object-store URL (s3://...)",
+    )
     p.add_argument("--out", type=Path, default=None, help="contact sheet PNG to write")
     p.add_argument(
         "--glb", type=Path, default=None, help="write the clip's coloured point cloud and flow vectors as GLB"
@@ -123,7 +150,11 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         try:
             sheet, layout = render_sheet(
-                clip, (src, tgt), args.max_frames, args.tile_width, title=f"(#{args.clip} of {count} in {shard.name})"
+                clip,
+                (src, tgt),
+                args.max_frames,
+                args.tile_width,
+                title=f"(#{args.clip} of {count} in {storage.name_of(shard)})",
             )
         except FormatError as e:
             raise InspectError(f"format error: {e}") from None

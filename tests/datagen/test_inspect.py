@@ -1,6 +1,7 @@
 """python -m datagen.inspect on hand-built shards: sheet layout, flow tile against the known motion, GLB
 points against an independent unprojection, datasets without optional fields, error exits."""
 
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -10,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 import trimesh
+from s3_testlib import upload_tree
 
 from datagen import geometry as g
 from datagen.format import ClipSample, Coverage, FrameSample, SceneWriter, Tracks, iter_clips
@@ -323,6 +325,31 @@ def test_subprocess_dataset_folder_clip_and_pair(toy, tmp_path):
     img = read_png(out)
     _, lay = render_sheet(load_clip(d / shards[0].path, 1)[0], (1, 0), max_frames=1)
     assert lay.frames == (1,) and img.shape[:2] == lay.size  # one row: the flow source f1
+
+
+def test_an_s3_shard_or_dataset_is_inspected_like_a_local_one(toy, tmp_path, s3_bucket, capsys):
+    """A shard object and a dataset prefix in a real S3 server (moto, 127.0.0.1) give the local shard's
+    sheet, pixel for pixel; a URL that is neither names itself (exit 2)."""
+    d, _, shards, _ = toy
+    ds = tmp_path / "ds"
+    (ds / "shards").mkdir(parents=True)
+    for sh in shards:
+        (ds / sh.path).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(d / sh.path, ds / sh.path)
+    write_json_atomic(scene_record_path(ds, "scene-a"), {"status": "done", "shards": [x.to_json() for x in shards]})
+    write_json_atomic(ds / "index.json", build_index(ds, "toy", None, list(FIELDS), COV.to_json()))
+    local = tmp_path / "local.png"
+    assert main([str(ds / shards[0].path), "--out", str(local), "--clip", "1"]) == 0
+    url = f"{s3_bucket}/toy"
+    upload_tree(ds, url)
+    for src in (f"{url}/{shards[0].path}", url):
+        out = tmp_path / "remote.png"
+        assert main([src, "--out", str(out), "--clip", "1"]) == 0
+        np.testing.assert_array_equal(read_png(out), read_png(local))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main([f"{url}/nothing", "--out", str(tmp_path / "x.png")])
+    assert e.value.code == 2 and f"{url}/nothing: no such object" in capsys.readouterr().err
 
 
 def test_dataset_without_optional_fields(tmp_path, capsys):
