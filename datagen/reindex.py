@@ -29,7 +29,7 @@ from pathlib import Path
 
 from .cli import report_errors
 from .format import storage
-from .format.index import read_index, write_json
+from .format.index import read_index, write_json_atomic
 from .format.members import (
     MemberTable,
     MemberTableError,
@@ -61,10 +61,7 @@ def _scan(path: str, entry: dict, dataset: str, size: int) -> MemberTable:
     with tempfile.TemporaryDirectory(prefix="any4d-reindex-") as tmp:
         local = os.path.join(tmp, "shard.tar")
         storage.get_file(path, local)
-        try:
-            return table_from_spans(iter_member_spans(local), entry["path"], size, dataset, path)
-        except (FormatError, tarfile.ReadError) as e:
-            raise type(e)(str(e).replace(local, path)) from None
+        return table_from_spans(iter_member_spans(local, where=path), entry["path"], size, dataset, path)
 
 
 def reindex_shard(
@@ -140,7 +137,7 @@ def reindex(root: str | Path, workers: int = 1, rebuild: bool = False) -> Reinde
             changed = True
     if changed:
         _update_scene_records(root, named)
-        write_json(storage.join(root, "index.json"), index)
+        write_json_atomic(storage.join(root, "index.json"), index)
     return rep
 
 
@@ -161,7 +158,7 @@ def _update_scene_records(root: str, named: dict[str, str]) -> None:
                 s["members"] = named[s["path"]]
                 dirty = True
         if dirty:
-            write_json(p, rec)
+            write_json_atomic(p, rec)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..cli import parse_part
 from ..format import FormatError, storage
-from ..format.index import write_json
+from ..format.index import write_json_atomic
 
 PART_RE = re.compile(r"audit-part\d+of\d+\.json")
 
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             p.exit(2, f"{p.prog}: error: {args.dir}: {e}\n")
         out = args.out or storage.join(args.dir, "audit.json")
-        write_json(out, doc)
+        write_json_atomic(out, doc)
         print(
             f"{args.dir}: merged {len(files)} parts: {doc['scenes']} scenes, {doc['flagged_frames']} frames flagged -> {out}"
         )
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     i, n = args.part
     out = args.out or storage.join(args.dir, "audit.json" if n == 1 else f"audit-part{i}of{n}.json")
-    write_json(out, json.loads(json.dumps(doc)))
+    write_json_atomic(out, json.loads(json.dumps(doc)))
     if args.report is not None:
         from .report import write_report
 

@@ -32,18 +32,14 @@ class SceneAudit:
     clips: list[ClipResiduals]
 
 
-def shard_url(root: str | Path, path: str) -> str:
-    """A shard's path or URL from the dataset root and index.json's relative ``path``."""
-    return storage.join(str(root), path) if storage.uses_fsspec(root) else str(Path(root) / path)
-
-
-def scene_shards(root: str | Path) -> dict[str, list[str]]:
+def scene_shards(root: str | Path, index: dict | None = None) -> dict[str, list[str]]:
     """{scene (as in the keys): [shard paths or URLs]} of a converted dataset, in index.json's shard order:
     from each shard entry's ``scene`` (nothing but index.json is read), or, for an entry without one, from
-    the scenes of the shard's clips (its member names scanned; nothing decoded)."""
+    the scenes of the shard's clips (its member names scanned; nothing decoded). ``index``: index.json
+    already read."""
     out: dict[str, list[str]] = {}
-    for s in read_index(root)["shards"]:
-        p = shard_url(root, s["path"])
+    for s in (read_index(root) if index is None else index)["shards"]:
+        p = storage.join(str(root), s["path"])
         named = s.get("scene")
         scenes = [named] if isinstance(named, str) else list(dict.fromkeys(c.scene for c in iter_clips(p)))
         for scene in scenes:
@@ -87,7 +83,7 @@ def audit_dataset(root: str | Path, workers: int = 1, part: tuple[int, int] = (0
     (the audit.json document, the per-scene outcomes). ``root``: a folder or an object-store URL."""
     index = read_index(root)
     i, n = part
-    scenes = scene_shards(root)
+    scenes = scene_shards(root, index)
     strict = all(isinstance(s.get("scene"), str) for s in index["shards"])
     todo = [(s, scenes[s], strict) for s in sorted(scenes)[i::n]]
     if workers > 1 and len(todo) > 1:

@@ -7,7 +7,6 @@ scene is complete, so several ``--part i/n`` runs into one output tree compose i
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 from . import storage
@@ -19,23 +18,10 @@ def json_bytes(obj) -> bytes:
     return (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode()
 
 
-def write_json(path: str | Path, obj) -> None:
-    """:func:`write_json_atomic` for a local path; one whole-object PUT (``storage.write_bytes``, retried) of
-    the same bytes for an object-store URL."""
-    if storage.uses_fsspec(path):
-        storage.write_bytes(str(path), json_bytes(obj))
-    else:
-        write_json_atomic(Path(path), obj)
-
-
-def write_json_atomic(path: Path, obj) -> None:
-    """Write JSON to ``path`` through a temporary file and a rename (never a half-written file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(json_bytes(obj))
-    os.replace(tmp, path)
+def write_json_atomic(path: str | Path, obj) -> None:
+    """Write JSON (:func:`json_bytes`) to a local path through a temporary file and a rename, or to an
+    object-store URL in one whole-object PUT (``storage.write_bytes``): never a half-written file."""
+    storage.write_bytes(str(path), json_bytes(obj))
 
 
 def scene_record_path(out_dir: Path, scene: str) -> Path:

@@ -271,12 +271,7 @@ def table_bytes(table: MemberTable) -> bytes:
 def write_table(root: Path, table: MemberTable, rel_path: str | None = None) -> str:
     """Write ``table`` to ``root / rel_path`` (default :func:`table_path_for`) through a rename; the path."""
     rel = rel_path or table_path_for(table.shard)
-    p = Path(root) / rel
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(table_bytes(table))
-    os.replace(tmp, p)
+    storage.write_bytes(str(Path(root) / rel), table_bytes(table))
     return rel
 
 

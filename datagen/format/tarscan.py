@@ -112,10 +112,11 @@ class _SpanBuffer:
         return _Span(self.fd, s.start, s.stop - s.start)
 
 
-def iter_member_spans(path: str | Path) -> Iterator[tuple[str, int, int]]:
+def iter_member_spans(path: str | Path, where: str | None = None) -> Iterator[tuple[str, int, int]]:
     """(member name, data offset, size) of the regular files of a local tar, in order, reading headers only
-    (the same parsing and checks as :func:`iter_local_members`): an index for random access to members."""
-    where = str(path)
+    (the same parsing and checks as :func:`iter_local_members`): an index for random access to members.
+    ``where``: the name errors give the tar (default ``path``; e.g. the URL of a downloaded object)."""
+    where = str(path) if where is None else where
     with open(path, "rb") as f:
         size = os.fstat(f.fileno()).st_size
         if size == 0:

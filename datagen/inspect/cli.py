@@ -19,45 +19,24 @@ class InspectError(Exception):
     """A user-facing failure: the message names the offending path."""
 
 
-def _resolve_remote(url: str) -> str:
-    """An object-store shard URL as given, or the first shard of the dataset at that URL."""
-    if storage.is_file(url):
-        return url
-    index = storage.join(url, "index.json")
-    if not storage.is_file(index):
-        raise InspectError(f"{url}: no such object, nor a dataset prefix (no index.json)")
+def resolve_shard(path: str | Path) -> str:
+    """A shard ``.tar`` as given, or the first shard listed in a dataset folder's index.json; either may be
+    an object-store URL (``s3://...``: a shard object or a dataset prefix), read through ``storage``."""
+    p = str(path)
+    if storage.is_file(p):
+        return p
+    if not storage.exists(p):
+        raise InspectError(f"{p}: no such file or directory")
+    index = storage.join(p, "index.json")
     try:
-        shards = read_index(url).get("shards") or []
-    except ValueError as e:
+        shards = read_index(p).get("shards") or []
+    except (FileNotFoundError, ValueError) as e:
         raise InspectError(str(e)) from None
     if not shards:
         raise InspectError(f"{index}: lists no shards")
-    shard = storage.join(url, shards[0]["path"])
+    shard = storage.join(p, shards[0]["path"])
     if not storage.is_file(shard):
         raise InspectError(f"{shard}: first shard of {index} does not exist")
-    return shard
-
-
-def resolve_shard(path: str | Path) -> Path | str:
-    """A shard ``.tar`` as given, or the first shard listed in a dataset folder's index.json; the same for an
-    object-store URL (``s3://...``: a shard object or a dataset prefix), returned as the URL."""
-    if storage.uses_fsspec(path):
-        return _resolve_remote(str(path))
-    p = Path(path)
-    if not p.exists():
-        raise InspectError(f"{p}: no such file or directory")
-    if p.is_file():
-        return p
-    try:
-        idx = read_index(p)
-    except (FileNotFoundError, ValueError) as e:
-        raise InspectError(str(e)) from None
-    shards = idx.get("shards") or []
-    if not shards:
-        raise InspectError(f"{p / 'index.json'}: lists no shards")
-    shard = p / shards[0]["path"]
-    if not shard.is_file():
-        raise InspectError(f"{shard}: first shard of {p / 'index.json'} does not exist")
     return shard
 
 

@@ -227,8 +227,7 @@ def test_dynamic_still_counts_the_still_points_marked_dynamic():
     assert checks.still_dynamic(still)[1] == pytest.approx(1.0)
     # tracks: 40 visible tracks at dynamic pixels of instance 1; 10 of them never move over the clip
     for f in moving:
-        f.inst = None  # tracks only
-        f.grid_dyn = None
+        f.inst = None  # tracks only (the grid needs instance ids)
     n = 40
     uv = np.stack([np.linspace(17, 30, n), np.linspace(1, 22, n)], 1).astype(np.float32)
     xyz0 = np.concatenate([(uv - [15.5, 11.5]) / 30.0 * 2.0, np.full((n, 1), 2.0)], 1)

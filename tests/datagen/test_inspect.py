@@ -349,7 +349,7 @@ def test_an_s3_shard_or_dataset_is_inspected_like_a_local_one(toy, tmp_path, s3_
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
         main([f"{url}/nothing", "--out", str(tmp_path / "x.png")])
-    assert e.value.code == 2 and f"{url}/nothing: no such object" in capsys.readouterr().err
+    assert e.value.code == 2 and f"{url}/nothing: no such file or directory" in capsys.readouterr().err
 
 
 def test_dataset_without_optional_fields(tmp_path, capsys):

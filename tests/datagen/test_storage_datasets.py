@@ -150,3 +150,11 @@ def test_reindex_writes_member_tables_in_the_store(tiny, s3_bucket, tmp_path, ca
     assert reindex.main([url]) == 1
     shard = f"{url}/{doc['shard']}"
     assert f"ERROR {table} disagrees with its shard {shard}" in capsys.readouterr().out
+    # a shard whose first tar header is damaged (same size): the scan's error names the object, not the
+    # temporary file it was downloaded to
+    data = bytearray(local[doc["shard"]])
+    data[100] ^= 0xFF  # the header's mode field: its checksum no longer holds
+    put_object(shard, bytes(data))
+    assert reindex.main([url, "--rebuild"]) == 1
+    out = capsys.readouterr().out
+    assert f"ERROR {shard}" in out and "any4d-reindex-" not in out
