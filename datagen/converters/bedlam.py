@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, Coverage, FrameSample, SceneWriter
+from ..format import Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_exr, read_pil, read_png_rgb, read_text
@@ -262,9 +262,7 @@ class BedlamConverter(Converter):
             counts["invalid"] += int((~valid & ~sky).sum())
             counts["sky"] += int(sky.sum())
             size = target_size(W, H, o.max_side)
-            mask = (
-                np.where(valid, MASK_VALID, 0) | np.where(dynamic, MASK_DYNAMIC, 0) | np.where(sky, MASK_SKY, 0)
-            ).astype(np.uint8)
+            mask = mask_bits(valid, dynamic=dynamic, sky=sky)
             index = int(stem.rsplit("_", 1)[-1]) if stem.rsplit("_", 1)[-1].isdigit() else k
             return FrameSample(
                 rgb=resize_rgb(rgb, size),

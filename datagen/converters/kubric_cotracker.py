@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, FrameSample, SceneWriter
+from ..format import FrameSample, SceneWriter, mask_bits
 from .base import ConversionError
 from .common import (
     LazyFrames,
@@ -269,9 +269,7 @@ class CoTrackerScene:
         )
         valid, sky = valid.astype(bool), sky.astype(bool)
         dyn = np.isin(seg, self.moving_segments(t)) & valid
-        mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0) | np.where(dyn, MASK_DYNAMIC, 0)).astype(
-            np.uint8
-        )
+        mask = mask_bits(valid, dynamic=dyn, sky=sky)
         if t + 1 < self.T:
             dt = 1.0 / self.fps
             bg = valid & (seg == 0)

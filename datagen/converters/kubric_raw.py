@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, FrameSample, SceneWriter
+from ..format import FrameSample, SceneWriter, mask_bits
 from .base import ConversionError
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .kubric_core import (
@@ -194,9 +194,7 @@ class RawCamera:
         z, seg, valid, sky = (resize_nearest(a, size) for a in (z, seg, valid.astype(np.uint8), sky.astype(np.uint8)))
         valid, sky = valid.astype(bool), sky.astype(bool)
         dyn = np.isin(seg, dynamic_ids(self.poses, t, self.o.moving_threshold)) & valid
-        mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0) | np.where(dyn, MASK_DYNAMIC, 0)).astype(
-            np.uint8
-        )
+        mask = mask_bits(valid, dynamic=dyn, sky=sky)
         poses_t = {k: P[t] for k, P in self.poses.items()}
         if t + 1 < self.T:
             X = geometry.unproject_depth_z(z, self.K, self.world_from_cam[t])

@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_SKY, MASK_VALID, Coverage, FrameSample, SceneWriter
+from ..format import Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_exr, read_json, read_png_rgb
@@ -184,7 +184,7 @@ class MVSSynthConverter(Converter):
             counts["invalid"] += int((~valid & ~sky).sum())
             z = np.where(valid, z, 0.0).astype(np.float32)
             size = target_size(W, H, o.max_side)
-            mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
+            mask = mask_bits(valid, sky=sky)
             return FrameSample(
                 rgb=resize_rgb(rgb, size),
                 K_pix=geometry.resize_K(geometry.make_K(fx, fy, cx - shift, cy - shift), *scale_factors((W, H), size)),

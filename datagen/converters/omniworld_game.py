@@ -77,7 +77,7 @@ from cfg import validate
 
 from .. import geometry
 from ..clips import clip_tracks, clip_windows, select_tracks, stable_seed
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
+from ..format import ClipSample, Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import resize_nearest, resize_rgb, resize_uv, scale_factors, target_size
 from .native_io import read_json, read_png, read_png_rgb, read_text
@@ -336,14 +336,14 @@ class OmniWorldGameConverter(Converter):
                     raise ConversionError(
                         d / "color" / f"{ids[k]:06d}.png", f"is {rgb.shape[1]}x{rgb.shape[0]}, frame 0 {W0}x{H0}"
                     )
-                mask = np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)
                 files = [d / "color" / f"{ids[k]:06d}.png", d / "depth" / f"{ids[k]:06d}.png"]
+                dynamic = None
                 if o.dynamic_mask == "gdino":
                     p = d / "gdino_mask" / f"{ids[k]:06d}.png"
                     dyn = read_png(p, np.uint8, (1, 3, 4), (H, W), "gdino mask")
-                    dyn = dyn if dyn.ndim == 2 else dyn[..., :3].max(-1)
-                    mask = mask | np.where(dyn > 0, MASK_DYNAMIC, 0)
+                    dynamic = (dyn if dyn.ndim == 2 else dyn[..., :3].max(-1)) > 0
                     files.append(p)
+                mask = mask_bits(valid, dynamic=dynamic, sky=sky)
                 frames.append(
                     FrameSample(
                         rgb=resize_rgb(rgb, size),
@@ -352,7 +352,7 @@ class OmniWorldGameConverter(Converter):
                         frame_index=int(ids[k]),
                         timestamp=None if fps is None else ids[k] / fps,
                         depth_z=resize_nearest(z.astype(np.float32), size),
-                        mask=resize_nearest(mask.astype(np.uint8), size),
+                        mask=resize_nearest(mask, size),
                         source_files=[rel(p) for p in files],
                     )
                 )

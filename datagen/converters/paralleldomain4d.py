@@ -73,7 +73,7 @@ from typing import Literal
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
+from ..format import ClipSample, Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_json, read_npz, read_png_rgb
@@ -275,7 +275,7 @@ class ParallelDomain4DConverter(Converter):
             invalid[0] += int((~valid & ~sky).sum())
             z = np.where(valid, z, 0.0).astype(np.float32)
             size = target_size(W, H, o.max_side)
-            mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
+            mask = mask_bits(valid, sky=sky)
             K = geometry.resize_K(info["K"][cam], *scale_factors((W, H), size))
             return FrameSample(
                 rgb=resize_rgb(rgb, size),

@@ -57,7 +57,7 @@ import numpy as np
 import yaml
 
 from .. import geometry
-from ..format import MASK_SKY, MASK_VALID, Coverage, FrameSample, SceneWriter
+from ..format import Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_bytes, read_npz, read_text
@@ -231,7 +231,7 @@ class SailVos3DConverter(Converter):
             z = np.where(valid, z, 0.0).astype(np.float32)
             world_from_cam = geometry.invert_rigid(np.vstack([Rt, [0, 0, 0, 1]])) @ GL_TO_CV
             size = target_size(W, H, o.max_side)
-            mask = (np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
+            mask = mask_bits(valid, sky=sky)
             return FrameSample(
                 rgb=resize_rgb(rgb, size),
                 K_pix=geometry.resize_K(K, *scale_factors((W, H), size)),

@@ -68,7 +68,7 @@ import numpy as np
 
 from .. import geometry
 from ..clips import stable_seed
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
+from ..format import ClipSample, Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import (
     LazyFrames,
@@ -285,9 +285,7 @@ class SpringConverter(Converter):
                         samples[t] = self._sample(seq, cam, name, t, m, depth(t + 1)[0], (sx, sy))
                         counts["flow_points"] += len(samples[t][0])
                 counts["dynamic"] += int(dynamic.sum())
-                mask = (
-                    np.where(valid, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0) | np.where(dynamic, MASK_DYNAMIC, 0)
-                ).astype(np.uint8)
+                mask = mask_bits(valid, dynamic=dynamic, sky=sky)
                 return FrameSample(
                     rgb=resize_rgb(rgb, size),
                     K_pix=geometry.resize_K(seq.K[t], sx, sy),

@@ -69,7 +69,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
+from ..format import ClipSample, Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_npy, read_png, read_png_rgb, read_text
@@ -316,7 +316,7 @@ class TartanAirConverter(Converter):
                     err = self._flow_error(cam, t, z)
                     if err is not None:
                         flow_err.append(err)
-                mask = (np.where(z > 0, MASK_VALID, 0) | np.where(sky, MASK_SKY, 0)).astype(np.uint8)
+                mask = mask_bits(z > 0, sky=sky)
                 return FrameSample(
                     rgb=resize_rgb(rgb, size),
                     K_pix=K,

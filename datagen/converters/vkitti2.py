@@ -56,7 +56,7 @@ from typing import Literal
 import numpy as np
 
 from .. import geometry
-from ..format import MASK_DYNAMIC, MASK_SKY, MASK_VALID, ClipSample, Coverage, FrameSample, SceneWriter
+from ..format import ClipSample, Coverage, FrameSample, SceneWriter, mask_bits
 from .base import ConversionError, Converter, ConvertOptions
 from .common import LazyFrames, resize_nearest, resize_rgb, scale_factors, set_covisibility, target_size, video_clips
 from .native_io import read_palette_indices, read_pil, read_png, read_text
@@ -483,9 +483,7 @@ class _Camera:
         sky_o = resize_nearest((raw == DEPTH_SKY).astype(np.uint8), (w, h)) > 0
         valid = depth_o > 0
         dynamic = np.isin(inst_o, sorted(s.moving[t])) & valid
-        mask = (
-            np.where(valid, MASK_VALID, 0) | np.where(dynamic, MASK_DYNAMIC, 0) | np.where(sky_o, MASK_SKY, 0)
-        ).astype(np.uint8)
+        mask = mask_bits(valid, dynamic=dynamic, sky=sky_o)
         K, wfc = self.K[t], s.world_from_cam[c]
         doppler = np.full((h, w), np.nan, np.float32)
         if t + 1 < s.T:

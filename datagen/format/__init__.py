@@ -1,7 +1,7 @@
 """Shard format v2 (reads v1 and v2; see docs/format.md): spec, validated samples, writer, reader, index."""
 
 from .reader import Clip, FormatError, iter_clips, read_shards
-from .sample import ClipSample, FrameSample, SampleError, Tracks
+from .sample import ClipSample, FrameSample, SampleError, Tracks, mask_bits
 from .spec import (
     CONVENTIONS,
     FORMAT_VERSION,
@@ -21,6 +21,7 @@ from .writer import SceneWriter, ShardInfo
 __all__ = [
     "Clip",
     "FormatError",
+    "mask_bits",
     "iter_clips",
     "read_shards",
     "ClipSample",

@@ -14,11 +14,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import geometry
-from .spec import CLIP_KINDS, MASK_ALL, MASK_VALID
+from .spec import CLIP_KINDS, MASK_ALL, MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_SKY, MASK_VALID
 
 
 class SampleError(ValueError):
     """A frame sample violates the format (shape, dtype, finiteness, convention)."""
+
+
+def mask_bits(valid, dynamic=None, sky=None, image_invalid=None) -> np.ndarray:
+    """The mask.png bit field (H, W) uint8 from boolean maps of one shape (None: that bit is clear
+    everywhere): what a converter writes as ``FrameSample.mask``."""
+    out = np.where(valid, MASK_VALID, 0).astype(np.uint8)
+    for m, bit in ((dynamic, MASK_DYNAMIC), (sky, MASK_SKY), (image_invalid, MASK_IMAGE_INVALID)):
+        if m is not None:
+            out |= np.where(m, bit, 0).astype(np.uint8)
+    return out
 
 
 @dataclass

@@ -324,3 +324,16 @@ def test_writer_zstd_shards_read_back_identically(tmp_path):
         np.testing.assert_array_equal(d["doppler"], f.doppler)
     with pytest.raises(ValueError, match="exr_compression"):
         SceneWriter(tmp_path, "toy", "scene-b", FIELDS, COV, exr_compression="lzw")
+
+
+def test_mask_bits_by_hand():
+    """The mask.png bit field from boolean maps (docs/format.md: 1 valid, 2 dynamic, 4 sky, 8 image invalid)."""
+    from datagen.format import mask_bits
+
+    valid = np.array([[1, 1, 0, 0]], bool)
+    dynamic = np.array([[1, 0, 0, 0]], bool)
+    sky = np.array([[0, 0, 1, 0]], bool)
+    bad = np.array([[0, 0, 0, 1]], bool)
+    m = mask_bits(valid, dynamic=dynamic, sky=sky, image_invalid=bad)
+    assert m.dtype == np.uint8 and m.tolist() == [[3, 1, 4, 8]]
+    assert mask_bits(valid).tolist() == [[1, 1, 0, 0]]
