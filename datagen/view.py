@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry
+from .format import storage
 from .format.reader import Clip, FormatError
 from .format.spec import MASK_DYNAMIC, MASK_IMAGE_INVALID, MASK_SKY, MASK_VALID
 from .inspect import cloud
@@ -196,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         p.exit(2, f"{p.prog}: error: format error: {e}\n")
     where = "the spawned viewer" if args.spawn else str(out)
     print(
-        f"wrote {where}: {clip.dataset}/{clip.scene} clip {clip.clip_id} (#{args.clip} of {count} in {shard.name}): "
+        f"wrote {where}: {clip.dataset}/{clip.scene} clip {clip.clip_id} (#{args.clip} of {count} in {storage.name_of(shard)}): "
         f"{counts['frames']} frames, {counts['points']} points, {counts['arrows']} scene-flow arrows, "
         f"up to {counts['tracks']} tracks per frame"
     )
